@@ -1,0 +1,55 @@
+//! `s2act`: train, evaluate, inspect and simulate S2Act policies.
+
+#![allow(clippy::print_stdout, clippy::print_stderr)] // a command-line tool prints by design
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use s2act_cli::cmd;
+
+/// s2act turns a trained reinforcement-learning policy into a program for the Loihi
+/// neuromorphic chip, and runs it on a bit-accurate simulator.
+///
+/// Every command prints human-readable text by default and JSON with `--json`.
+/// Exit status: 0 on success, 1 when a comparison found differences, 2 on any error.
+#[derive(Parser)]
+#[command(
+    name = "s2act",
+    version,
+    propagate_version = true,
+    max_term_width = 100
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Show, compare, verify and evaluate IR graphs (`.s2ir` text or `.json`)
+    #[command(subcommand)]
+    Ir(cmd::ir::Command),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Ir(c) => cmd::ir::run(c),
+    };
+    match result {
+        Ok(status) => ExitCode::from(status),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cli_definition_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
+    }
+}

@@ -1,0 +1,65 @@
+//! File input and output shared by the commands: loading graphs by file type, and writing
+//! results atomically (a temporary file, then a rename), so nothing is left half-written.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use s2act_ir::Graph;
+
+/// Reads a graph from a `.s2ir` text file or a `.json` graph dump, verifying nothing.
+pub fn load_graph(path: &Path) -> Result<Graph> {
+    let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if path.extension().is_some_and(|e| e == "json") {
+        return serde_json::from_slice(&bytes)
+            .with_context(|| format!("{}: not a valid s2act graph JSON file", path.display()));
+    }
+    let Ok(text) = std::str::from_utf8(&bytes) else {
+        bail!(
+            "{}: not a text IR file (it is not UTF-8); expected `.s2ir` text or `.json`",
+            path.display()
+        );
+    };
+    s2act_ir::parse(text).map_err(|e| anyhow::anyhow!("{}:{e}", path.display()))
+}
+
+/// Writes `contents` to `path` atomically: into a temporary file in the same directory, then
+/// renamed over the target, so a crash never leaves a half-written file behind.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
+    let tmp = temp_path(path);
+    let result = (|| -> Result<()> {
+        let mut f =
+            fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(contents)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all()
+            .with_context(|| format!("flushing {}", tmp.display()))?;
+        fs::rename(&tmp, path)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn temp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp.{}", std::process::id()))
+}
+
+/// Serialises `value` as pretty JSON followed by a newline.
+pub fn to_json_pretty<T: serde::Serialize>(value: &T) -> Result<String> {
+    let mut s = serde_json::to_string_pretty(value).context("serialising JSON")?;
+    s.push('\n');
+    Ok(s)
+}

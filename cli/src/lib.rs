@@ -1,0 +1,13 @@
+//! The s2act command-line tools: `s2act` (subcommands) and `s2act-compile`.
+//!
+//! Each subcommand is a module under [`cmd`] with an `Options` struct (clap) and a `run`
+//! function; the binaries only parse arguments and map errors to exit codes.
+
+#![allow(clippy::print_stdout, clippy::print_stderr)] // a command-line tool prints by design
+
+pub mod cmd;
+pub mod io;
+
+/// Exit status of a command that ran: 0 for success, 1 for "differences found" (like `diff`).
+/// Errors are reported by the binaries with status 2.
+pub type Status = u8;
