@@ -16,10 +16,7 @@ pub fn load_graph(path: &Path) -> Result<Graph> {
             .with_context(|| format!("{}: not a valid s2act graph JSON file", path.display()));
     }
     let Ok(text) = std::str::from_utf8(&bytes) else {
-        bail!(
-            "{}: not a text IR file (it is not UTF-8); expected `.s2ir` text or `.json`",
-            path.display()
-        );
+        bail!("{}: not a text IR file (it is not UTF-8); expected `.s2ir` text or `.json`", path.display());
     };
     s2act_ir::parse(text).map_err(|e| anyhow::anyhow!("{}:{e}", path.display()))
 }
@@ -27,21 +24,14 @@ pub fn load_graph(path: &Path) -> Result<Graph> {
 /// Writes `contents` to `path` atomically: into a temporary file in the same directory, then
 /// renamed over the target, so a crash never leaves a half-written file behind.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
     let tmp = temp_path(path);
     let result = (|| -> Result<()> {
-        let mut f =
-            fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(contents)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        f.sync_all()
-            .with_context(|| format!("flushing {}", tmp.display()))?;
-        fs::rename(&tmp, path)
-            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+        let mut f = fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(contents).with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all().with_context(|| format!("flushing {}", tmp.display()))?;
+        fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
     })();
     if result.is_err() {
         let _ = fs::remove_file(&tmp);
@@ -50,10 +40,7 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
 }
 
 fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     path.with_file_name(format!(".{name}.tmp.{}", std::process::id()))
 }
 

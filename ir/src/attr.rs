@@ -70,10 +70,7 @@ pub struct AttrReader {
 impl AttrReader {
     /// A reader over `attrs` of the op called `op` (used in messages).
     pub fn new(op: &str, attrs: Vec<Attr>) -> AttrReader {
-        AttrReader {
-            op: op.to_string(),
-            attrs,
-        }
+        AttrReader { op: op.to_string(), attrs }
     }
 
     /// Removes and returns the attribute `name`, if present.
@@ -84,16 +81,11 @@ impl AttrReader {
 
     /// Removes and returns the attribute `name`, or an error naming the op.
     pub fn take(&mut self, name: &str) -> Result<AttrValue, String> {
-        self.take_opt(name)
-            .ok_or_else(|| format!("`{}` requires attribute `{name}`", self.op))
+        self.take_opt(name).ok_or_else(|| format!("`{}` requires attribute `{name}`", self.op))
     }
 
     fn wrong(&self, name: &str, expected: &str, found: &AttrValue) -> String {
-        format!(
-            "`{}` attribute `{name}`: expected {expected}, found {}",
-            self.op,
-            found.kind()
-        )
+        format!("`{}` attribute `{name}`: expected {expected}, found {}", self.op, found.kind())
     }
 
     /// A required float attribute (integers are accepted).
@@ -113,25 +105,16 @@ impl AttrReader {
     /// A required integer attribute within `lo..=hi`.
     pub fn int(&mut self, name: &str, lo: i64, hi: i64) -> Result<i64, String> {
         let v = self.take(name)?;
-        let i = v
-            .as_i64()
-            .ok_or_else(|| self.wrong(name, "an integer", &v))?;
+        let i = v.as_i64().ok_or_else(|| self.wrong(name, "an integer", &v))?;
         if i < lo || i > hi {
-            return Err(format!(
-                "`{}` attribute `{name}` = {i} is outside {lo}..={hi}",
-                self.op
-            ));
+            return Err(format!("`{}` attribute `{name}` = {i} is outside {lo}..={hi}", self.op));
         }
         Ok(i)
     }
 
     /// An optional integer attribute within `lo..=hi`.
     pub fn int_opt(&mut self, name: &str, lo: i64, hi: i64) -> Result<Option<i64>, String> {
-        if self.attrs.iter().any(|(k, _)| k == name) {
-            self.int(name, lo, hi).map(Some)
-        } else {
-            Ok(None)
-        }
+        if self.attrs.iter().any(|(k, _)| k == name) { self.int(name, lo, hi).map(Some) } else { Ok(None) }
     }
 
     /// An optional boolean attribute (also accepts 0 and 1, as ONNX writes them).

@@ -110,19 +110,13 @@ pub struct GraphDiff {
 impl GraphDiff {
     /// Whether the graphs are the same.
     pub fn is_empty(&self) -> bool {
-        self.graph.is_empty()
-            && self.added.is_empty()
-            && self.removed.is_empty()
-            && self.changed.is_empty()
+        self.graph.is_empty() && self.added.is_empty() && self.removed.is_empty() && self.changed.is_empty()
     }
 }
 
 /// Compares graph `a` with graph `b`.
 pub fn diff(a: &Graph, b: &Graph) -> GraphDiff {
-    let mut out = GraphDiff {
-        graph: graph_level(a, b),
-        ..GraphDiff::default()
-    };
+    let mut out = GraphDiff { graph: graph_level(a, b), ..GraphDiff::default() };
     let (num_a, num_b) = (canonical_numbers(a), canonical_numbers(b));
     let node_ref = |g: &Graph, nums: &HashMap<NodeId, u32>, n: NodeId| NodeRef {
         id: nums[&n],
@@ -137,11 +131,7 @@ pub fn diff(a: &Graph, b: &Graph) -> GraphDiff {
             Some(&m) => {
                 let changes = compare_nodes(a, b, n, m, &matching, &num_a, &num_b);
                 if !changes.is_empty() {
-                    out.changed.push(NodeChange {
-                        a: node_ref(a, &num_a, n),
-                        b: node_ref(b, &num_b, m),
-                        changes,
-                    });
+                    out.changed.push(NodeChange { a: node_ref(a, &num_a, n), b: node_ref(b, &num_b, m), changes });
                 }
             }
         }
@@ -162,8 +152,7 @@ fn graph_level(a: &Graph, b: &Graph) -> Vec<String> {
     if a.phase != b.phase {
         v.push(format!("phase: {} -> {}", a.phase, b.phase));
     }
-    let keys: std::collections::BTreeSet<&String> =
-        a.metadata.keys().chain(b.metadata.keys()).collect();
+    let keys: std::collections::BTreeSet<&String> = a.metadata.keys().chain(b.metadata.keys()).collect();
     for k in keys {
         match (a.metadata.get(k), b.metadata.get(k)) {
             (Some(x), Some(y)) if x == y => {}
@@ -194,11 +183,7 @@ fn match_nodes(a: &Graph, b: &Graph) -> HashMap<NodeId, NodeId> {
                 count.entry(k).or_default().push(n);
             }
         }
-        count
-            .into_iter()
-            .filter(|(_, v)| v.len() == 1)
-            .map(|(k, v)| (k, v[0]))
-            .collect::<HashMap<_, _>>()
+        count.into_iter().filter(|(_, v)| v.len() == 1).map(|(k, v)| (k, v[0])).collect::<HashMap<_, _>>()
     };
     let (ka, kb) = (unique_keys(a), unique_keys(b));
     let mut matching: HashMap<NodeId, NodeId> = HashMap::new();
@@ -240,51 +225,34 @@ fn compare_nodes(
     let (x, y) = (&a[na], &b[nb]);
     let mut changes = Vec::new();
     if x.op.name() != y.op.name() {
-        changes.push(Change::Op {
-            from: x.op.name().into(),
-            to: y.op.name().into(),
-        });
+        changes.push(Change::Op { from: x.op.name().into(), to: y.op.name().into() });
     } else {
         compare_attrs(&x.op.attrs(), &y.op.attrs(), "", &mut changes);
     }
     let ops_a = a.operands(na);
     let ops_b = b.operands(nb);
     let same_operands = ops_a.len() == ops_b.len()
-        && ops_a
-            .iter()
-            .zip(&ops_b)
-            .all(|(p, q)| matching.get(&p.node) == Some(&q.node) && p.port == q.port);
+        && ops_a.iter().zip(&ops_b).all(|(p, q)| matching.get(&p.node) == Some(&q.node) && p.port == q.port);
     if !same_operands {
         let show = |ops: &[crate::Outlet], nums: &HashMap<NodeId, u32>| -> Vec<String> {
             ops.iter()
                 .map(|o| {
                     let n = nums.get(&o.node).copied().unwrap_or(o.node.0);
-                    if o.port == 0 {
-                        format!("%{n}")
-                    } else {
-                        format!("%{n}.{}", o.port)
-                    }
+                    if o.port == 0 { format!("%{n}") } else { format!("%{n}.{}", o.port) }
                 })
                 .collect()
         };
-        changes.push(Change::Operands {
-            from: show(&ops_a, num_a),
-            to: show(&ops_b, num_b),
-        });
+        changes.push(Change::Operands { from: show(&ops_a, num_a), to: show(&ops_b, num_b) });
     }
     if x.outputs != y.outputs {
         let show = |v: &[crate::TensorType]| v.iter().map(ToString::to_string).collect();
-        changes.push(Change::Types {
-            from: show(&x.outputs),
-            to: show(&y.outputs),
-        });
+        changes.push(Change::Types { from: show(&x.outputs), to: show(&y.outputs) });
     }
     changes
 }
 
 fn compare_attrs(xa: &[crate::Attr], ya: &[crate::Attr], prefix: &str, changes: &mut Vec<Change>) {
-    let find =
-        |list: &[crate::Attr], k: &str| list.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone());
+    let find = |list: &[crate::Attr], k: &str| list.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone());
     let mut keys: Vec<&String> = xa.iter().map(|(k, _)| k).collect();
     for (k, _) in ya {
         if !keys.contains(&k) {
@@ -296,11 +264,7 @@ fn compare_attrs(xa: &[crate::Attr], ya: &[crate::Attr], prefix: &str, changes: 
         match (find(xa, k), find(ya, k)) {
             (Some(AttrValue::Tensor(p)), Some(AttrValue::Tensor(q))) => match p.compare(&q) {
                 Some(delta) if delta.n_changed == 0 => {}
-                Some(delta) => changes.push(Change::Weights {
-                    name,
-                    n_elements: p.len(),
-                    delta,
-                }),
+                Some(delta) => changes.push(Change::Weights { name, n_elements: p.len(), delta }),
                 None => changes.push(Change::Attr {
                     name,
                     from: Some(show_value(&AttrValue::Tensor(p))),
@@ -311,11 +275,9 @@ fn compare_attrs(xa: &[crate::Attr], ya: &[crate::Attr], prefix: &str, changes: 
                 compare_attrs(&pf, &qf, &format!("{name}."), changes);
             }
             (p, q) if p == q => {}
-            (p, q) => changes.push(Change::Attr {
-                name,
-                from: p.as_ref().map(show_value),
-                to: q.as_ref().map(show_value),
-            }),
+            (p, q) => {
+                changes.push(Change::Attr { name, from: p.as_ref().map(show_value), to: q.as_ref().map(show_value) })
+            }
         }
     }
 }
@@ -361,17 +323,9 @@ fn describe_change(ch: &Change) -> String {
     match ch {
         Change::Op { from, to } => format!("op: {from} -> {to}"),
         Change::Attr { name, from, to } => {
-            format!(
-                "{name}: {} -> {}",
-                from.as_deref().unwrap_or("(none)"),
-                to.as_deref().unwrap_or("(none)")
-            )
+            format!("{name}: {} -> {}", from.as_deref().unwrap_or("(none)"), to.as_deref().unwrap_or("(none)"))
         }
-        Change::Weights {
-            name,
-            n_elements,
-            delta,
-        } => format!(
+        Change::Weights { name, n_elements, delta } => format!(
             "{name}: {} of {n_elements} elements changed, max |diff| = {}",
             delta.n_changed,
             crate::text::num::fmt_short(delta.max_abs_diff)

@@ -31,11 +31,7 @@ pub struct Node {
 impl Node {
     /// A node with one result.
     pub fn new(op: Op, output: TensorType) -> Node {
-        Node {
-            op,
-            outputs: vec![output],
-            name: None,
-        }
+        Node { op, outputs: vec![output], name: None }
     }
 
     /// The same node with a source name.
@@ -83,10 +79,7 @@ fn id(ix: NodeIndex<u32>) -> NodeId {
 impl Graph {
     /// An empty graph in the `imported` phase.
     pub fn new(name: impl Into<String>) -> Graph {
-        Graph {
-            name: name.into(),
-            ..Graph::default()
-        }
+        Graph { name: name.into(), ..Graph::default() }
     }
 
     /// Adds a node reading `operands` in slot order.
@@ -96,18 +89,8 @@ impl Graph {
     pub fn add(&mut self, node: Node, operands: &[Outlet]) -> NodeId {
         let new = self.inner.add_node(node);
         for (slot, o) in operands.iter().enumerate() {
-            assert!(
-                self.contains(o.node),
-                "operand {o} of a new node does not exist"
-            );
-            self.inner.add_edge(
-                ix(o.node),
-                new,
-                Edge {
-                    port: o.port,
-                    slot: slot as u16,
-                },
-            );
+            assert!(self.contains(o.node), "operand {o} of a new node does not exist");
+            self.inner.add_edge(ix(o.node), new, Edge { port: o.port, slot: slot as u16 });
         }
         id(new)
     }
@@ -121,10 +104,7 @@ impl Graph {
 
     /// Adds a graph output reading `value`, with the value's type.
     pub fn add_output(&mut self, name: impl Into<String>, value: Outlet) -> NodeId {
-        let ty = self
-            .outlet_type(value)
-            .cloned()
-            .expect("output value exists");
+        let ty = self.outlet_type(value).cloned().expect("output value exists");
         let node = self.add(Node::new(Op::Output { name: name.into() }, ty), &[value]);
         self.outputs.push(node);
         node
@@ -169,32 +149,20 @@ impl Graph {
 
     /// The operands of `node`, in slot order.
     pub fn operands(&self, node: NodeId) -> Vec<Outlet> {
-        self.operand_edges(node)
-            .into_iter()
-            .map(|(_, o, _)| o)
-            .collect()
+        self.operand_edges(node).into_iter().map(|(_, o, _)| o).collect()
     }
 
     /// The operands with their slot numbers, as stored (for the verifier, which must see
     /// duplicate or missing slots).
     pub fn operand_slots(&self, node: NodeId) -> Vec<(u16, Outlet)> {
-        self.operand_edges(node)
-            .into_iter()
-            .map(|(slot, o, _)| (slot, o))
-            .collect()
+        self.operand_edges(node).into_iter().map(|(slot, o, _)| (slot, o)).collect()
     }
 
     fn operand_edges(&self, node: NodeId) -> Vec<(u16, Outlet, EdgeIndex<u32>)> {
         let mut v: Vec<_> = self
             .inner
             .edges_directed(ix(node), Direction::Incoming)
-            .map(|e| {
-                (
-                    e.weight().slot,
-                    Outlet::new(id(e.source()), e.weight().port),
-                    e.id(),
-                )
-            })
+            .map(|e| (e.weight().slot, Outlet::new(id(e.source()), e.weight().port), e.id()))
             .collect();
         v.sort_by_key(|(slot, o, _)| (*slot, *o));
         v
@@ -202,10 +170,7 @@ impl Graph {
 
     /// The operand in `slot`, if connected.
     pub fn operand(&self, node: NodeId, slot: usize) -> Option<Outlet> {
-        self.operand_edges(node)
-            .into_iter()
-            .find(|(s, _, _)| usize::from(*s) == slot)
-            .map(|(_, o, _)| o)
+        self.operand_edges(node).into_iter().find(|(s, _, _)| usize::from(*s) == slot).map(|(_, o, _)| o)
     }
 
     /// Who reads `value`: `(consumer, slot)` pairs, sorted.
@@ -222,11 +187,7 @@ impl Graph {
 
     /// Every node that reads any result of `node`, without duplicates, sorted.
     pub fn users(&self, node: NodeId) -> Vec<NodeId> {
-        let mut v: Vec<_> = self
-            .inner
-            .neighbors_directed(ix(node), Direction::Outgoing)
-            .map(id)
-            .collect();
+        let mut v: Vec<_> = self.inner.neighbors_directed(ix(node), Direction::Outgoing).map(id).collect();
         v.sort_unstable();
         v.dedup();
         v
@@ -239,24 +200,13 @@ impl Graph {
 
     /// Replaces the operands of `node` with `operands`, in slot order.
     pub fn set_operands(&mut self, node: NodeId, operands: &[Outlet]) {
-        let old: Vec<_> = self
-            .inner
-            .edges_directed(ix(node), Direction::Incoming)
-            .map(|e| e.id())
-            .collect();
+        let old: Vec<_> = self.inner.edges_directed(ix(node), Direction::Incoming).map(|e| e.id()).collect();
         for e in old {
             self.inner.remove_edge(e);
         }
         for (slot, o) in operands.iter().enumerate() {
             assert!(self.contains(o.node), "operand {o} does not exist");
-            self.inner.add_edge(
-                ix(o.node),
-                ix(node),
-                Edge {
-                    port: o.port,
-                    slot: slot as u16,
-                },
-            );
+            self.inner.add_edge(ix(o.node), ix(node), Edge { port: o.port, slot: slot as u16 });
         }
     }
 
@@ -273,14 +223,7 @@ impl Graph {
             .collect();
         for (e, target, slot) in edges {
             self.inner.remove_edge(e);
-            self.inner.add_edge(
-                ix(new.node),
-                target,
-                Edge {
-                    port: new.port,
-                    slot,
-                },
-            );
+            self.inner.add_edge(ix(new.node), target, Edge { port: new.port, slot });
         }
     }
 
@@ -306,36 +249,20 @@ impl Graph {
     /// Every node from which some graph output can be reached (the live part of the graph).
     pub fn live_nodes(&self) -> Vec<NodeId> {
         let mut seen = vec![false; self.inner.node_bound()];
-        let mut stack: Vec<NodeId> = self
-            .outputs
-            .iter()
-            .copied()
-            .filter(|&n| self.contains(n))
-            .collect();
+        let mut stack: Vec<NodeId> = self.outputs.iter().copied().filter(|&n| self.contains(n)).collect();
         while let Some(n) = stack.pop() {
             if std::mem::replace(&mut seen[n.index()], true) {
                 continue;
             }
-            stack.extend(
-                self.inner
-                    .neighbors_directed(ix(n), Direction::Incoming)
-                    .map(id),
-            );
+            stack.extend(self.inner.neighbors_directed(ix(n), Direction::Incoming).map(id));
         }
-        self.node_ids()
-            .into_iter()
-            .filter(|n| seen[n.index()])
-            .collect()
+        self.node_ids().into_iter().filter(|n| seen[n.index()]).collect()
     }
 
     /// Renumbers the nodes `0..len` in canonical order, returning the map from old to new ids.
     pub fn compact(&mut self) -> HashMap<NodeId, NodeId> {
         let order = self.canonical_order();
-        let map: HashMap<NodeId, NodeId> = order
-            .iter()
-            .enumerate()
-            .map(|(i, &old)| (old, NodeId(i as u32)))
-            .collect();
+        let map: HashMap<NodeId, NodeId> = order.iter().enumerate().map(|(i, &old)| (old, NodeId(i as u32))).collect();
         let mut inner = StableDiGraph::with_capacity(order.len(), self.inner.edge_count());
         for &old in &order {
             inner.add_node(self.inner[ix(old)].clone());
@@ -353,11 +280,7 @@ impl Graph {
     /// A name for `node` in messages: `%3` plus the source name when it has one.
     pub fn describe(&self, node: NodeId) -> String {
         match self.get(node) {
-            Some(Node {
-                name: Some(name),
-                op,
-                ..
-            }) => format!("{node} ({} `{name}`)", op.name()),
+            Some(Node { name: Some(name), op, .. }) => format!("{node} ({} `{name}`)", op.name()),
             Some(n) => format!("{node} ({})", n.op.name()),
             None => format!("{node} (missing)"),
         }
@@ -372,10 +295,7 @@ impl Graph {
     pub(crate) fn insert_at(&mut self, at: NodeId, node: Node) {
         let mut pads = Vec::new();
         while self.inner.node_bound() < at.index() {
-            pads.push(
-                self.inner
-                    .add_node(Node::new(Op::Identity, TensorType::f32([0usize; 0]))),
-            );
+            pads.push(self.inner.add_node(Node::new(Op::Identity, TensorType::f32([0usize; 0]))));
         }
         let got = self.inner.add_node(node);
         debug_assert_eq!(got.index(), at.index());
@@ -387,14 +307,7 @@ impl Graph {
     /// Connects `operand` to `node`'s `slot` directly (used by parsers that resolve forward
     /// references after all nodes exist).
     pub(crate) fn connect(&mut self, operand: Outlet, node: NodeId, slot: u16) {
-        self.inner.add_edge(
-            ix(operand.node),
-            ix(node),
-            Edge {
-                port: operand.port,
-                slot,
-            },
-        );
+        self.inner.add_edge(ix(operand.node), ix(node), Edge { port: operand.port, slot });
     }
 }
 
@@ -513,16 +426,8 @@ impl PartialEq for Graph {
             return false;
         }
         a.iter().zip(&b).all(|(&na, &nb)| {
-            let ops_a: Vec<_> = self
-                .operand_slots(na)
-                .into_iter()
-                .map(|(s, o)| (s, pos_a[&o.node], o.port))
-                .collect();
-            let ops_b: Vec<_> = other
-                .operand_slots(nb)
-                .into_iter()
-                .map(|(s, o)| (s, pos_b[&o.node], o.port))
-                .collect();
+            let ops_a: Vec<_> = self.operand_slots(na).into_iter().map(|(s, o)| (s, pos_a[&o.node], o.port)).collect();
+            let ops_b: Vec<_> = other.operand_slots(nb).into_iter().map(|(s, o)| (s, pos_b[&o.node], o.port)).collect();
             self[na] == other[nb] && ops_a == ops_b
         })
     }

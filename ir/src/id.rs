@@ -56,10 +56,6 @@ impl From<NodeId> for Outlet {
 impl fmt::Display for Outlet {
     /// `%3` for port 0 and `%3.1` for other ports, as in the text format.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.port == 0 {
-            write!(f, "{}", self.node)
-        } else {
-            write!(f, "{}.{}", self.node, self.port)
-        }
+        if self.port == 0 { write!(f, "{}", self.node) } else { write!(f, "{}.{}", self.node, self.port) }
     }
 }

@@ -27,11 +27,7 @@ pub fn infer_types(op: &Op, operands: &[&TensorType]) -> Result<Option<Vec<Tenso
             if let Some(b) = &d.bias
                 && b.shape() != [w[0]]
             {
-                return Err(format!(
-                    "bias must have shape [{}], found {:?}",
-                    w[0],
-                    b.shape()
-                ));
+                return Err(format!("bias must have shape [{}], found {:?}", w[0], b.shape()));
             }
             one(replace_last(x, w[1], w[0], "weight")?)
         }
@@ -61,17 +57,10 @@ pub fn infer_types(op: &Op, operands: &[&TensorType]) -> Result<Option<Vec<Tenso
         Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Greater | Op::Less => {
             let (a, b) = (operands[0], operands[1]);
             if a.dtype != b.dtype {
-                return Err(format!(
-                    "operands have different element types ({} and {})",
-                    a.dtype, b.dtype
-                ));
+                return Err(format!("operands have different element types ({} and {})", a.dtype, b.dtype));
             }
             let shape = broadcast_shapes(&a.shape, &b.shape)?;
-            let dtype = if matches!(op, Op::Greater | Op::Less) {
-                DType::Bool
-            } else {
-                a.dtype
-            };
+            let dtype = if matches!(op, Op::Greater | Op::Less) { DType::Bool } else { a.dtype };
             one(TensorType { dtype, shape })
         }
         Op::Where => {
@@ -80,40 +69,27 @@ pub fn infer_types(op: &Op, operands: &[&TensorType]) -> Result<Option<Vec<Tenso
                 return Err(format!("condition must be bool, found {}", c.dtype));
             }
             if a.dtype != b.dtype {
-                return Err(format!(
-                    "branches have different element types ({} and {})",
-                    a.dtype, b.dtype
-                ));
+                return Err(format!("branches have different element types ({} and {})", a.dtype, b.dtype));
             }
             let shape = broadcast_shapes(&broadcast_shapes(&c.shape, &a.shape)?, &b.shape)?;
-            one(TensorType {
-                dtype: a.dtype,
-                shape,
-            })
+            one(TensorType { dtype: a.dtype, shape })
         }
-        Op::Reshape { shape } => one(TensorType {
-            dtype: operands[0].dtype,
-            shape: infer_reshape(&operands[0].shape, shape)?,
-        }),
-        Op::Flatten { axis } => one(TensorType {
-            dtype: operands[0].dtype,
-            shape: infer_flatten(&operands[0].shape, *axis)?,
-        }),
-        Op::Expand { shape } => one(TensorType {
-            dtype: operands[0].dtype,
-            shape: broadcast_shapes(&operands[0].shape, shape)?,
-        }),
+        Op::Reshape { shape } => {
+            one(TensorType { dtype: operands[0].dtype, shape: infer_reshape(&operands[0].shape, shape)? })
+        }
+        Op::Flatten { axis } => {
+            one(TensorType { dtype: operands[0].dtype, shape: infer_flatten(&operands[0].shape, *axis)? })
+        }
+        Op::Expand { shape } => {
+            one(TensorType { dtype: operands[0].dtype, shape: broadcast_shapes(&operands[0].shape, shape)? })
+        }
         Op::Cast { to } => one(operands[0].with_dtype(*to)),
         _ => unreachable!("every op is handled above"),
     }
 }
 
 fn require_float(t: &TensorType, what: &str) -> Result<(), String> {
-    if t.dtype.is_float() {
-        Ok(())
-    } else {
-        Err(format!("{what} must be a float tensor, found {}", t.dtype))
-    }
+    if t.dtype.is_float() { Ok(()) } else { Err(format!("{what} must be a float tensor, found {}", t.dtype)) }
 }
 
 /// `x[..., from]` → `x[..., to]`, checking the last dimension.
@@ -122,15 +98,11 @@ fn replace_last(x: &TensorType, from: usize, to: usize, what: &str) -> Result<Te
         Some(Dim::Fixed(n)) if *n == from => {
             let mut shape = x.shape.clone();
             *shape.last_mut().expect("non-empty") = Dim::Fixed(to);
-            Ok(TensorType {
-                dtype: x.dtype,
-                shape,
-            })
+            Ok(TensorType { dtype: x.dtype, shape })
         }
-        _ => Err(format!(
-            "input has shape [{}] but the {what} expects a last dimension of {from}",
-            join_dims(&x.shape)
-        )),
+        _ => {
+            Err(format!("input has shape [{}] but the {what} expects a last dimension of {from}", join_dims(&x.shape)))
+        }
     }
 }
 
@@ -138,55 +110,27 @@ fn dims_agree(a: &Dim, b: &Dim) -> bool {
     a == b
 }
 
-fn infer_gemm(
-    trans_a: bool,
-    trans_b: bool,
-    ops: &[&TensorType],
-) -> Result<Option<Vec<TensorType>>, String> {
+fn infer_gemm(trans_a: bool, trans_b: bool, ops: &[&TensorType]) -> Result<Option<Vec<TensorType>>, String> {
     let (a, b) = (ops[0], ops[1]);
     if a.rank() != 2 || b.rank() != 2 {
-        return Err(format!(
-            "A and B must be 2-D, found [{}] and [{}]",
-            join_dims(&a.shape),
-            join_dims(&b.shape)
-        ));
+        return Err(format!("A and B must be 2-D, found [{}] and [{}]", join_dims(&a.shape), join_dims(&b.shape)));
     }
     if a.dtype != b.dtype {
-        return Err(format!(
-            "A and B have different element types ({} and {})",
-            a.dtype, b.dtype
-        ));
+        return Err(format!("A and B have different element types ({} and {})", a.dtype, b.dtype));
     }
-    let (m, ka) = if trans_a {
-        (&a.shape[1], &a.shape[0])
-    } else {
-        (&a.shape[0], &a.shape[1])
-    };
-    let (kb, n) = if trans_b {
-        (&b.shape[1], &b.shape[0])
-    } else {
-        (&b.shape[0], &b.shape[1])
-    };
+    let (m, ka) = if trans_a { (&a.shape[1], &a.shape[0]) } else { (&a.shape[0], &a.shape[1]) };
+    let (kb, n) = if trans_b { (&b.shape[1], &b.shape[0]) } else { (&b.shape[0], &b.shape[1]) };
     if !dims_agree(ka, kb) {
-        return Err(format!(
-            "inner dimensions differ: A' is [{m},{ka}], B' is [{kb},{n}]"
-        ));
+        return Err(format!("inner dimensions differ: A' is [{m},{ka}], B' is [{kb},{n}]"));
     }
     let out = vec![m.clone(), n.clone()];
     if let Some(c) = ops.get(2) {
         let bc = broadcast_shapes(&c.shape, &out)?;
         if bc != out {
-            return Err(format!(
-                "C of shape [{}] does not broadcast to [{}]",
-                join_dims(&c.shape),
-                join_dims(&out)
-            ));
+            return Err(format!("C of shape [{}] does not broadcast to [{}]", join_dims(&c.shape), join_dims(&out)));
         }
     }
-    Ok(Some(vec![TensorType {
-        dtype: a.dtype,
-        shape: out,
-    }]))
+    Ok(Some(vec![TensorType { dtype: a.dtype, shape: out }]))
 }
 
 fn infer_matmul(a: &TensorType, b: &TensorType) -> Result<Option<Vec<TensorType>>, String> {
@@ -194,10 +138,7 @@ fn infer_matmul(a: &TensorType, b: &TensorType) -> Result<Option<Vec<TensorType>
         return Err("matmul operands must have rank at least 1".into());
     }
     if a.dtype != b.dtype {
-        return Err(format!(
-            "operands have different element types ({} and {})",
-            a.dtype, b.dtype
-        ));
+        return Err(format!("operands have different element types ({} and {})", a.dtype, b.dtype));
     }
     let mut sa = a.shape.clone();
     let mut sb = b.shape.clone();
@@ -211,11 +152,7 @@ fn infer_matmul(a: &TensorType, b: &TensorType) -> Result<Option<Vec<TensorType>
     let (m, ka) = (&sa[sa.len() - 2], &sa[sa.len() - 1]);
     let (kb, n) = (&sb[sb.len() - 2], &sb[sb.len() - 1]);
     if !dims_agree(ka, kb) {
-        return Err(format!(
-            "inner dimensions differ: [{}] · [{}]",
-            join_dims(&a.shape),
-            join_dims(&b.shape)
-        ));
+        return Err(format!("inner dimensions differ: [{}] · [{}]", join_dims(&a.shape), join_dims(&b.shape)));
     }
     let mut shape = broadcast_shapes(&sa[..sa.len() - 2], &sb[..sb.len() - 2])?;
     if !drop_m {
@@ -224,10 +161,7 @@ fn infer_matmul(a: &TensorType, b: &TensorType) -> Result<Option<Vec<TensorType>
     if !drop_n {
         shape.push(n.clone());
     }
-    Ok(Some(vec![TensorType {
-        dtype: a.dtype,
-        shape,
-    }]))
+    Ok(Some(vec![TensorType { dtype: a.dtype, shape }]))
 }
 
 /// A product of dimensions: a fixed factor and a sorted list of symbolic factors.
@@ -238,10 +172,7 @@ struct Product {
 }
 
 fn product<'a>(dims: impl IntoIterator<Item = &'a Dim>) -> Product {
-    let mut p = Product {
-        fixed: 1,
-        syms: Vec::new(),
-    };
+    let mut p = Product { fixed: 1, syms: Vec::new() };
     for d in dims {
         match d {
             Dim::Fixed(n) => p.fixed = p.fixed.saturating_mul(*n),
@@ -257,12 +188,12 @@ fn infer_reshape(input: &[Dim], target: &[ReshapeDim]) -> Result<Vec<Dim>, Strin
     let mut infer_at = None;
     for (i, t) in target.iter().enumerate() {
         out.push(match t {
-            ReshapeDim::Keep => Some(input.get(i).cloned().ok_or_else(|| {
-                format!(
-                    "reshape entry {i} is 0 but the input has rank {}",
-                    input.len()
-                )
-            })?),
+            ReshapeDim::Keep => Some(
+                input
+                    .get(i)
+                    .cloned()
+                    .ok_or_else(|| format!("reshape entry {i} is 0 but the input has rank {}", input.len()))?,
+            ),
             ReshapeDim::Infer => {
                 if infer_at.replace(i).is_some() {
                     return Err("reshape target has more than one -1".into());
@@ -285,11 +216,7 @@ fn infer_reshape(input: &[Dim], target: &[ReshapeDim]) -> Result<Vec<Dim>, Strin
                 ReshapeDim::Sym(s) => s.clone(),
             })
             .collect();
-        format!(
-            "cannot reshape [{}] to [{}]",
-            join_dims(input),
-            shown.join(",")
-        )
+        format!("cannot reshape [{}] to [{}]", join_dims(input), shown.join(","))
     };
     match infer_at {
         None if have == known => Ok(out.into_iter().flatten().collect()),
@@ -316,10 +243,7 @@ fn infer_reshape(input: &[Dim], target: &[ReshapeDim]) -> Result<Vec<Dim>, Strin
 
 fn infer_flatten(input: &[Dim], axis: usize) -> Result<Vec<Dim>, String> {
     if axis > input.len() {
-        return Err(format!(
-            "flatten axis {axis} exceeds the input rank {}",
-            input.len()
-        ));
+        return Err(format!("flatten axis {axis} exceeds the input rank {}", input.len()));
     }
     let group = |dims: &[Dim]| -> Result<Dim, String> {
         let p = product(dims);
@@ -356,10 +280,7 @@ mod tests {
     #[test]
     fn flatten_keeps_batch_and_rejects_mixing() {
         let input = [sym("N"), Dim::Fixed(2), Dim::Fixed(3)];
-        assert_eq!(
-            infer_flatten(&input, 1).unwrap(),
-            vec![sym("N"), Dim::Fixed(6)]
-        );
+        assert_eq!(infer_flatten(&input, 1).unwrap(), vec![sym("N"), Dim::Fixed(6)]);
         assert!(infer_flatten(&input, 2).is_err());
     }
 
@@ -370,9 +291,6 @@ mod tests {
         let got = infer_matmul(&a, &b).unwrap().unwrap();
         assert_eq!(got[0], TensorType::f32([sym("N"), Dim::Fixed(64)]));
         let v = TensorType::f32([6usize]);
-        assert_eq!(
-            infer_matmul(&v, &b).unwrap().unwrap()[0],
-            TensorType::f32([64usize])
-        );
+        assert_eq!(infer_matmul(&v, &b).unwrap().unwrap()[0], TensorType::f32([64usize]));
     }
 }

@@ -71,9 +71,7 @@ pub use graph::{Graph, Node, canonical_order};
 pub use id::{NodeId, Outlet};
 pub use infer::infer_types;
 pub use lif::{HostAffine, LifInput, LifLayer, LifRole, Part, RateModel, Synapses};
-pub use op::{
-    Dense, Gemm, OP_NAMES, Op, ReshapeDim, SoftRellif, Unsupported, dims_attr, parse_dims,
-};
+pub use op::{Dense, Gemm, OP_NAMES, Op, ReshapeDim, SoftRellif, Unsupported, dims_attr, parse_dims};
 pub use phase::Phase;
 pub use serde_graph::GRAPH_JSON_VERSION;
 pub use tensor::{Tensor, TensorData, TensorDelta, TensorStats, element_count};

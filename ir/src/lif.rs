@@ -32,9 +32,7 @@ impl LifRole {
     }
 
     fn from_name(s: &str) -> Option<LifRole> {
-        [LifRole::Encoder, LifRole::Hidden, LifRole::Readout]
-            .into_iter()
-            .find(|r| r.name() == s)
+        [LifRole::Encoder, LifRole::Hidden, LifRole::Readout].into_iter().find(|r| r.name() == s)
     }
 }
 
@@ -78,9 +76,7 @@ impl RateModel {
             "linear" => RateModel::Linear,
             "soft_rellif" => RateModel::SoftRellif(SoftRellif::from_reader(&mut r)?),
             other => {
-                return Err(format!(
-                    "unknown rate model `{other}` (expected identity, relu, soft_rellif or linear)"
-                ));
+                return Err(format!("unknown rate model `{other}` (expected identity, relu, soft_rellif or linear)"));
             }
         };
         r.finish()?;
@@ -203,10 +199,7 @@ impl LifLayer {
             int("size", self.size as i64),
             ("input".into(), input_attr(&self.input)),
             ("rate".into(), self.rate.attr()),
-            (
-                "bias_mant".into(),
-                AttrValue::Tensor(self.bias_mant.clone()),
-            ),
+            ("bias_mant".into(), AttrValue::Tensor(self.bias_mant.clone())),
             ("bias_exp".into(), AttrValue::Tensor(self.bias_exp.clone())),
             int("decay_u", i64::from(self.decay_u)),
             int("decay_v", i64::from(self.decay_v)),
@@ -219,10 +212,7 @@ impl LifLayer {
             ("gain".into(), AttrValue::Float(self.gain)),
         ];
         if !self.parts.is_empty() {
-            a.push((
-                "parts".into(),
-                AttrValue::List(self.parts.iter().map(part_attr).collect()),
-            ));
+            a.push(("parts".into(), AttrValue::List(self.parts.iter().map(part_attr).collect())));
         }
         a
     }
@@ -232,9 +222,8 @@ impl LifLayer {
     /// problem is reported at once.
     pub fn from_reader(r: &mut AttrReader) -> Result<LifLayer, String> {
         let role_name = r.ident("role")?;
-        let role = LifRole::from_name(&role_name).ok_or_else(|| {
-            format!("`lif`: unknown role `{role_name}` (expected encoder, hidden or readout)")
-        })?;
+        let role = LifRole::from_name(&role_name)
+            .ok_or_else(|| format!("`lif`: unknown role `{role_name}` (expected encoder, hidden or readout)"))?;
         let size = r.int("size", 0, 1 << 31)? as usize;
         let (input_name, input_fields) = r.record("input")?;
         let input = input_from_record(&input_name, input_fields)?;
@@ -242,14 +231,9 @@ impl LifLayer {
         let rate = RateModel::from_record(&rate_name, rate_fields)?;
         let parts = match r.take_opt("parts") {
             None => Vec::new(),
-            Some(AttrValue::List(items)) => {
-                items.iter().map(part_from_attr).collect::<Result<_, _>>()?
-            }
+            Some(AttrValue::List(items)) => items.iter().map(part_from_attr).collect::<Result<_, _>>()?,
             Some(v) => {
-                return Err(format!(
-                    "`lif` attribute `parts`: expected a list, found {}",
-                    v.kind()
-                ));
+                return Err(format!("`lif` attribute `parts`: expected a list, found {}", v.kind()));
             }
         };
         Ok(LifLayer {
@@ -275,22 +259,15 @@ impl LifLayer {
 
 fn input_attr(input: &LifInput) -> AttrValue {
     match input {
-        LifInput::Observation { on_off } => AttrValue::Struct(
-            "observation".into(),
-            vec![("on_off".into(), AttrValue::Bool(*on_off))],
-        ),
+        LifInput::Observation { on_off } => {
+            AttrValue::Struct("observation".into(), vec![("on_off".into(), AttrValue::Bool(*on_off))])
+        }
         LifInput::Synapses(s) => AttrValue::Struct(
             "synapses".into(),
             vec![
-                (
-                    "weight_mant".into(),
-                    AttrValue::Tensor(s.weight_mant.clone()),
-                ),
+                ("weight_mant".into(), AttrValue::Tensor(s.weight_mant.clone())),
                 ("wgt_exp".into(), AttrValue::Int(i64::from(s.wgt_exp))),
-                (
-                    "weight_bits".into(),
-                    AttrValue::Int(i64::from(s.weight_bits)),
-                ),
+                ("weight_bits".into(), AttrValue::Int(i64::from(s.weight_bits))),
             ],
         ),
         LifInput::HostAffine(h) => AttrValue::Struct(
@@ -306,22 +283,15 @@ fn input_attr(input: &LifInput) -> AttrValue {
 fn input_from_record(name: &str, fields: Vec<Attr>) -> Result<LifInput, String> {
     let mut r = AttrReader::new(name, fields);
     let input = match name {
-        "observation" => LifInput::Observation {
-            on_off: r.bool_or("on_off", false)?,
-        },
+        "observation" => LifInput::Observation { on_off: r.bool_or("on_off", false)? },
         "synapses" => LifInput::Synapses(Synapses {
             weight_mant: r.tensor("weight_mant")?,
             wgt_exp: r.int("wgt_exp", -128, 127)? as i8,
             weight_bits: r.int("weight_bits", 0, 255)? as u8,
         }),
-        "host_affine" => LifInput::HostAffine(HostAffine {
-            weight: r.tensor("weight")?,
-            bias: r.tensor("bias")?,
-        }),
+        "host_affine" => LifInput::HostAffine(HostAffine { weight: r.tensor("weight")?, bias: r.tensor("bias")? }),
         other => {
-            return Err(format!(
-                "unknown LIF input `{other}` (expected observation, synapses or host_affine)"
-            ));
+            return Err(format!("unknown LIF input `{other}` (expected observation, synapses or host_affine)"));
         }
     };
     r.finish()?;
@@ -329,10 +299,8 @@ fn input_from_record(name: &str, fields: Vec<Attr>) -> Result<LifInput, String> 
 }
 
 fn part_attr(p: &Part) -> AttrValue {
-    let mut fields = vec![
-        ("start".into(), AttrValue::Int(i64::from(p.start))),
-        ("len".into(), AttrValue::Int(i64::from(p.len))),
-    ];
+    let mut fields =
+        vec![("start".into(), AttrValue::Int(i64::from(p.start))), ("len".into(), AttrValue::Int(i64::from(p.len)))];
     if let Some(core) = p.core {
         fields.push(("core".into(), AttrValue::Int(i64::from(core))));
     }
@@ -341,15 +309,10 @@ fn part_attr(p: &Part) -> AttrValue {
 
 fn part_from_attr(v: &AttrValue) -> Result<Part, String> {
     let AttrValue::Struct(name, fields) = v else {
-        return Err(format!(
-            "`lif` parts: expected `part{{...}}` records, found {}",
-            v.kind()
-        ));
+        return Err(format!("`lif` parts: expected `part{{...}}` records, found {}", v.kind()));
     };
     if name != "part" {
-        return Err(format!(
-            "`lif` parts: expected `part{{...}}`, found `{name}{{...}}`"
-        ));
+        return Err(format!("`lif` parts: expected `part{{...}}`, found `{name}{{...}}`"));
     }
     let mut r = AttrReader::new("part", fields.clone());
     let max = i64::from(u32::MAX);

@@ -46,12 +46,7 @@ pub struct Gemm {
 
 impl Default for Gemm {
     fn default() -> Gemm {
-        Gemm {
-            alpha: 1.0,
-            beta: 1.0,
-            trans_a: false,
-            trans_b: false,
-        }
+        Gemm { alpha: 1.0, beta: 1.0, trans_a: false, trans_b: false }
     }
 }
 
@@ -78,13 +73,7 @@ pub struct SoftRellif {
 impl Default for SoftRellif {
     /// The paper's parameters (C_m = 1, τ_m = 1, τ_ref = 0, γ = 0.003) with METHOD.md's V_th = 1.
     fn default() -> SoftRellif {
-        SoftRellif {
-            tau_m: 1.0,
-            tau_ref: 0.0,
-            v_th: 1.0,
-            gamma: 0.003,
-            amplitude: 1.0,
-        }
+        SoftRellif { tau_m: 1.0, tau_ref: 0.0, v_th: 1.0, gamma: 0.003, amplitude: 1.0 }
     }
 }
 
@@ -316,10 +305,7 @@ impl Op {
 
     /// Whether the op is an element-wise binary op with broadcasting.
     pub fn is_binary_elementwise(&self) -> bool {
-        matches!(
-            self,
-            Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Greater | Op::Less
-        )
+        matches!(self, Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Greater | Op::Less)
     }
 
     /// Whether the op is a rate activation that the chip maps to spiking neurons.
@@ -344,19 +330,13 @@ impl Op {
                 a
             }
             Op::Gemm(g) => {
-                vec![
-                    f("alpha", g.alpha),
-                    f("beta", g.beta),
-                    b("trans_a", g.trans_a),
-                    b("trans_b", g.trans_b),
-                ]
+                vec![f("alpha", g.alpha), f("beta", g.beta), b("trans_a", g.trans_a), b("trans_b", g.trans_b)]
             }
             Op::SoftRellif(s) => s.attrs(),
             Op::Lif(l) => l.attrs(),
-            Op::Reshape { shape } => vec![(
-                "shape".into(),
-                AttrValue::List(shape.iter().map(reshape_dim_attr).collect()),
-            )],
+            Op::Reshape { shape } => {
+                vec![("shape".into(), AttrValue::List(shape.iter().map(reshape_dim_attr).collect()))]
+            }
             Op::Flatten { axis } => vec![("axis".into(), AttrValue::Int(*axis as i64))],
             Op::Expand { shape } => vec![("shape".into(), dims_attr(shape))],
             Op::Cast { to } => vec![("to".into(), AttrValue::Ident(to.name().into()))],
@@ -392,17 +372,10 @@ impl Op {
     pub fn from_parts(name: &str, attrs: Vec<Attr>) -> Result<Op, String> {
         let mut r = AttrReader::new(name, attrs);
         let op = match name {
-            "input" => Op::Input {
-                name: r.string("name")?,
-            },
-            "output" => Op::Output {
-                name: r.string("name")?,
-            },
+            "input" => Op::Input { name: r.string("name")? },
+            "output" => Op::Output { name: r.string("name")? },
             "const" => Op::Const(r.tensor("value")?),
-            "dense" => Op::Dense(Dense {
-                weight: r.tensor("weight")?,
-                bias: r.tensor_opt("bias")?,
-            }),
+            "dense" => Op::Dense(Dense { weight: r.tensor("weight")?, bias: r.tensor_opt("bias")? }),
             "gemm" => Op::Gemm(Gemm {
                 alpha: r.f64_or("alpha", 1.0)?,
                 beta: r.f64_or("beta", 1.0)?,
@@ -411,25 +384,14 @@ impl Op {
             }),
             "soft_rellif" => Op::SoftRellif(SoftRellif::from_reader(&mut r)?),
             "lif" => Op::Lif(Box::new(LifLayer::from_reader(&mut r)?)),
-            "reshape" => Op::Reshape {
-                shape: r
-                    .list("shape")?
-                    .iter()
-                    .map(parse_reshape_dim)
-                    .collect::<Result<_, _>>()?,
-            },
-            "flatten" => Op::Flatten {
-                axis: r.int("axis", 0, i64::from(u16::MAX))? as usize,
-            },
-            "expand" => Op::Expand {
-                shape: parse_dims(&r.list("shape")?)?,
-            },
+            "reshape" => {
+                Op::Reshape { shape: r.list("shape")?.iter().map(parse_reshape_dim).collect::<Result<_, _>>()? }
+            }
+            "flatten" => Op::Flatten { axis: r.int("axis", 0, i64::from(u16::MAX))? as usize },
+            "expand" => Op::Expand { shape: parse_dims(&r.list("shape")?)? },
             "cast" => {
                 let to = r.ident("to")?;
-                Op::Cast {
-                    to: DType::from_name(&to)
-                        .ok_or_else(|| format!("`cast`: unknown dtype `{to}`"))?,
-                }
+                Op::Cast { to: DType::from_name(&to).ok_or_else(|| format!("`cast`: unknown dtype `{to}`"))? }
             }
             "unsupported" => {
                 let op_type = r.string("op_type")?;
@@ -437,17 +399,10 @@ impl Op {
                     None => String::new(),
                     Some(AttrValue::Str(s)) => s,
                     Some(v) => {
-                        return Err(format!(
-                            "`unsupported` attribute `domain`: expected a string, found {}",
-                            v.kind()
-                        ));
+                        return Err(format!("`unsupported` attribute `domain`: expected a string, found {}", v.kind()));
                     }
                 };
-                return Ok(Op::Unsupported(Unsupported {
-                    op_type,
-                    domain,
-                    attrs: r.into_rest(),
-                }));
+                return Ok(Op::Unsupported(Unsupported { op_type, domain, attrs: r.into_rest() }));
             }
             _ => match simple_op(name) {
                 Some(op) => op,
@@ -531,10 +486,7 @@ fn parse_reshape_dim(v: &AttrValue) -> Result<ReshapeDim, String> {
         AttrValue::Int(-1) => Ok(ReshapeDim::Infer),
         AttrValue::Int(n) if *n > 0 => Ok(ReshapeDim::Fixed(*n as usize)),
         AttrValue::Ident(s) => Ok(ReshapeDim::Sym(s.clone())),
-        other => Err(format!(
-            "`reshape` shape entries are sizes, 0, -1 or names; found {}",
-            describe(other)
-        )),
+        other => Err(format!("`reshape` shape entries are sizes, 0, -1 or names; found {}", describe(other))),
     }
 }
 
@@ -557,10 +509,7 @@ pub fn parse_dims(list: &[AttrValue]) -> Result<Vec<Dim>, String> {
         .map(|v| match v {
             AttrValue::Int(n) if *n >= 0 => Ok(Dim::Fixed(*n as usize)),
             AttrValue::Ident(s) => Ok(Dim::Sym(s.clone())),
-            other => Err(format!(
-                "shape entries are sizes or names; found {}",
-                describe(other)
-            )),
+            other => Err(format!("shape entries are sizes or names; found {}", describe(other))),
         })
         .collect()
 }
@@ -595,10 +544,7 @@ mod tests {
         ];
         for (y, want) in table {
             let got = act.rate(y + act.v_th);
-            assert!(
-                ((got - want) / want).abs() < 1e-8,
-                "y = {y}: got {got}, want {want}"
-            );
+            assert!(((got - want) / want).abs() < 1e-8, "y = {y}: got {got}, want {want}");
         }
     }
 
@@ -610,9 +556,6 @@ mod tests {
                 assert_eq!(op.name(), name);
             }
         }
-        assert_eq!(
-            Op::from_parts("frobnicate", vec![]).unwrap_err(),
-            "unknown op `frobnicate`"
-        );
+        assert_eq!(Op::from_parts("frobnicate", vec![]).unwrap_err(), "unknown op `frobnicate`");
     }
 }

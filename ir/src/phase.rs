@@ -6,9 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// The lowering phase of a graph. Phases only move forward; each has invariants that
 /// [`verify`](crate::verify) checks (see the crate documentation).
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
-)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Phase {
     /// As imported: any op, including unsupported ones.
@@ -26,13 +24,8 @@ pub enum Phase {
 
 impl Phase {
     /// Every phase, in order.
-    pub const ALL: [Phase; 5] = [
-        Phase::Imported,
-        Phase::Optimized,
-        Phase::Quantized,
-        Phase::Partitioned,
-        Phase::Placed,
-    ];
+    pub const ALL: [Phase; 5] =
+        [Phase::Imported, Phase::Optimized, Phase::Quantized, Phase::Partitioned, Phase::Placed];
 
     /// The name used in the text format and on the command line.
     pub fn name(self) -> &'static str {

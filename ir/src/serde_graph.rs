@@ -65,10 +65,9 @@ impl From<&AttrValue> for JsonAttr {
             AttrValue::Ident(s) => JsonAttr::Ident(s.clone()),
             AttrValue::List(l) => JsonAttr::List(l.iter().map(JsonAttr::from).collect()),
             AttrValue::Tensor(t) => JsonAttr::Tensor(t.clone()),
-            AttrValue::Struct(n, f) => JsonAttr::Struct(
-                n.clone(),
-                f.iter().map(|(k, v)| (k.clone(), v.into())).collect(),
-            ),
+            AttrValue::Struct(n, f) => {
+                JsonAttr::Struct(n.clone(), f.iter().map(|(k, v)| (k.clone(), v.into())).collect())
+            }
         }
     }
 }
@@ -83,9 +82,7 @@ impl From<JsonAttr> for AttrValue {
             JsonAttr::Ident(s) => AttrValue::Ident(s),
             JsonAttr::List(l) => AttrValue::List(l.into_iter().map(AttrValue::from).collect()),
             JsonAttr::Tensor(t) => AttrValue::Tensor(t),
-            JsonAttr::Struct(n, f) => {
-                AttrValue::Struct(n, f.into_iter().map(|(k, v)| (k, v.into())).collect())
-            }
+            JsonAttr::Struct(n, f) => AttrValue::Struct(n, f.into_iter().map(|(k, v)| (k, v.into())).collect()),
         }
     }
 }
@@ -103,12 +100,7 @@ impl Serialize for Graph {
                     operands: self.operands(id),
                     outputs: n.outputs.clone(),
                     name: n.name.clone(),
-                    attrs: n
-                        .op
-                        .attrs()
-                        .iter()
-                        .map(|(k, v)| (k.clone(), v.into()))
-                        .collect(),
+                    attrs: n.op.attrs().iter().map(|(k, v)| (k.clone(), v.into())).collect(),
                 }
             })
             .collect();
@@ -138,20 +130,13 @@ impl<'de> Deserialize<'de> for Graph {
         let mut nodes = repr.nodes;
         nodes.sort_by_key(|n| n.id);
         if let Some(w) = nodes.windows(2).find(|w| w[0].id == w[1].id) {
-            return Err(D::Error::custom(format!(
-                "node {} is defined twice",
-                w[0].id
-            )));
+            return Err(D::Error::custom(format!("node {} is defined twice", w[0].id)));
         }
         // Ids are kept, but a gap larger than the graph itself is refused so that a bad file
         // cannot make deserialisation allocate billions of placeholder nodes.
         let id_limit = nodes.len() * 2 + 1024;
         if let Some(n) = nodes.iter().find(|n| n.id.index() >= id_limit) {
-            return Err(D::Error::custom(format!(
-                "node id {} is far beyond the node count {}",
-                n.id,
-                nodes.len()
-            )));
+            return Err(D::Error::custom(format!("node id {} is far beyond the node count {}", n.id, nodes.len())));
         }
         let mut graph = Graph::new(repr.name);
         graph.phase = repr.phase;
@@ -159,28 +144,13 @@ impl<'de> Deserialize<'de> for Graph {
         let mut edges = Vec::new();
         for n in nodes {
             let attrs = n.attrs.into_iter().map(|(k, v)| (k, v.into())).collect();
-            let op = Op::from_parts(&n.op, attrs)
-                .map_err(|e| D::Error::custom(format!("node {}: {e}", n.id)))?;
-            edges.extend(
-                n.operands
-                    .iter()
-                    .enumerate()
-                    .map(|(slot, o)| (*o, n.id, slot as u16)),
-            );
-            graph.insert_at(
-                n.id,
-                Node {
-                    op,
-                    outputs: n.outputs,
-                    name: n.name,
-                },
-            );
+            let op = Op::from_parts(&n.op, attrs).map_err(|e| D::Error::custom(format!("node {}: {e}", n.id)))?;
+            edges.extend(n.operands.iter().enumerate().map(|(slot, o)| (*o, n.id, slot as u16)));
+            graph.insert_at(n.id, Node { op, outputs: n.outputs, name: n.name });
         }
         for (from, to, slot) in edges {
             if !graph.contains(from.node) {
-                return Err(D::Error::custom(format!(
-                    "node {to} reads {from}, which is not defined"
-                )));
+                return Err(D::Error::custom(format!("node {to} reads {from}, which is not defined")));
             }
             graph.connect(from, to, slot);
         }
@@ -195,11 +165,7 @@ mod exact_f64 {
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub(super) fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
-        if x.is_finite() {
-            s.serialize_f64(*x)
-        } else {
-            s.serialize_str(&crate::text::num::fmt_f64(*x))
-        }
+        if x.is_finite() { s.serialize_f64(*x) } else { s.serialize_str(&crate::text::num::fmt_f64(*x)) }
     }
 
     pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
@@ -211,8 +177,9 @@ mod exact_f64 {
         }
         match Num::deserialize(d)? {
             Num::F(x) => Ok(x),
-            Num::S(s) => crate::text::num::parse_f64(&s)
-                .ok_or_else(|| serde::de::Error::custom(format!("invalid float `{s}`"))),
+            Num::S(s) => {
+                crate::text::num::parse_f64(&s).ok_or_else(|| serde::de::Error::custom(format!("invalid float `{s}`")))
+            }
         }
     }
 }

@@ -119,14 +119,10 @@ impl<'de> Deserialize<'de> for Tensor {
 impl Tensor {
     /// A tensor, or an error when the element count does not match the shape.
     pub fn new(shape: Vec<usize>, data: TensorData) -> Result<Tensor, String> {
-        let expected = element_count(&shape).ok_or_else(|| {
-            format!("tensor shape {shape:?} has more elements than fit in memory")
-        })?;
+        let expected = element_count(&shape)
+            .ok_or_else(|| format!("tensor shape {shape:?} has more elements than fit in memory"))?;
         if expected != data.len() {
-            return Err(format!(
-                "tensor of shape {shape:?} needs {expected} elements, found {}",
-                data.len()
-            ));
+            return Err(format!("tensor of shape {shape:?} needs {expected} elements, found {}", data.len()));
         }
         Ok(Tensor { shape, data })
     }
@@ -178,10 +174,7 @@ impl Tensor {
 
     /// The tensor's type.
     pub fn tensor_type(&self) -> TensorType {
-        TensorType {
-            dtype: self.dtype(),
-            shape: self.shape.iter().map(|&n| Dim::Fixed(n)).collect(),
-        }
+        TensorType { dtype: self.dtype(), shape: self.shape.iter().map(|&n| Dim::Fixed(n)).collect() }
     }
 
     /// Every element widened to `f64`.
@@ -252,12 +245,7 @@ impl Tensor {
                 n += 1;
             }
         }
-        (n > 0).then(|| TensorStats {
-            min,
-            max,
-            mean: sum / n as f64,
-            non_finite: self.len() - n,
-        })
+        (n > 0).then(|| TensorStats { min, max, mean: sum / n as f64, non_finite: self.len() - n })
     }
 
     /// Compares two tensors element by element: how many elements differ (by bits) and the
@@ -266,10 +254,7 @@ impl Tensor {
         if self.dtype() != other.dtype() || self.shape != other.shape {
             return None;
         }
-        let mut delta = TensorDelta {
-            n_changed: 0,
-            max_abs_diff: 0.0,
-        };
+        let mut delta = TensorDelta { n_changed: 0, max_abs_diff: 0.0 };
         for i in 0..self.len() {
             if self.data.bits(i) != other.data.bits(i) {
                 delta.n_changed += 1;
@@ -313,11 +298,7 @@ pub struct TensorDelta {
 
 impl fmt::Display for TensorDelta {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "{} elements changed, max |diff| = {:e}",
-            self.n_changed, self.max_abs_diff
-        )
+        write!(f, "{} elements changed, max |diff| = {:e}", self.n_changed, self.max_abs_diff)
     }
 }
 
@@ -395,9 +376,7 @@ mod f32_exact {
     use serde::{Deserializer, Serializer};
 
     pub(super) fn serialize<S: Serializer>(v: &[f32], s: S) -> Result<S::Ok, S::Error> {
-        let elems = v
-            .iter()
-            .map(|&x| float_exact::encode(f64::from(x), u64::from(x.to_bits()), 32));
+        let elems = v.iter().map(|&x| float_exact::encode(f64::from(x), u64::from(x.to_bits()), 32));
         float_exact::serialize_all(elems.collect(), s)
     }
 

@@ -31,16 +31,8 @@ pub enum DType {
 
 impl DType {
     /// Every dtype, in the order of the enum.
-    pub const ALL: [DType; 8] = [
-        DType::F32,
-        DType::F64,
-        DType::I8,
-        DType::I16,
-        DType::I32,
-        DType::I64,
-        DType::U8,
-        DType::Bool,
-    ];
+    pub const ALL: [DType; 8] =
+        [DType::F32, DType::F64, DType::I8, DType::I16, DType::I32, DType::I64, DType::U8, DType::Bool];
 
     /// The name used in the text format (`f32`, `i64`, `bool`, ...).
     pub fn name(self) -> &'static str {
@@ -68,10 +60,7 @@ impl DType {
 
     /// Whether this is an integer type (booleans excluded).
     pub fn is_int(self) -> bool {
-        matches!(
-            self,
-            DType::I8 | DType::I16 | DType::I32 | DType::I64 | DType::U8
-        )
+        matches!(self, DType::I8 | DType::I16 | DType::I32 | DType::I64 | DType::U8)
     }
 }
 
@@ -134,10 +123,7 @@ pub struct TensorType {
 impl TensorType {
     /// A tensor type from a dtype and anything that converts into dimensions.
     pub fn new(dtype: DType, shape: impl IntoIterator<Item = impl Into<Dim>>) -> TensorType {
-        TensorType {
-            dtype,
-            shape: shape.into_iter().map(Into::into).collect(),
-        }
+        TensorType { dtype, shape: shape.into_iter().map(Into::into).collect() }
     }
 
     /// An `f32` tensor type.
@@ -162,10 +148,7 @@ impl TensorType {
 
     /// The same shape with another element type.
     pub fn with_dtype(&self, dtype: DType) -> TensorType {
-        TensorType {
-            dtype,
-            shape: self.shape.clone(),
-        }
+        TensorType { dtype, shape: self.shape.clone() }
     }
 }
 
@@ -211,20 +194,12 @@ pub fn broadcast_shapes(a: &[Dim], b: &[Dim]) -> Result<Vec<Dim>, String> {
 const ONE: Dim = Dim::Fixed(1);
 
 fn dim_from_right(shape: &[Dim], from_right: usize) -> &Dim {
-    if from_right < shape.len() {
-        &shape[shape.len() - 1 - from_right]
-    } else {
-        &ONE
-    }
+    if from_right < shape.len() { &shape[shape.len() - 1 - from_right] } else { &ONE }
 }
 
 /// Formats dimensions as `N,64` for messages.
 pub fn join_dims(shape: &[Dim]) -> String {
-    shape
-        .iter()
-        .map(ToString::to_string)
-        .collect::<Vec<_>>()
-        .join(",")
+    shape.iter().map(ToString::to_string).collect::<Vec<_>>().join(",")
 }
 
 #[cfg(test)]
@@ -243,13 +218,7 @@ mod tests {
 
     #[test]
     fn tensor_type_display_is_the_text_format() {
-        assert_eq!(
-            TensorType::f32([Dim::from("N"), 6.into()]).to_string(),
-            "f32[N,6]"
-        );
-        assert_eq!(
-            TensorType::new(DType::Bool, Vec::<Dim>::new()).to_string(),
-            "bool[]"
-        );
+        assert_eq!(TensorType::f32([Dim::from("N"), 6.into()]).to_string(), "f32[N,6]");
+        assert_eq!(TensorType::new(DType::Bool, Vec::<Dim>::new()).to_string(), "bool[]");
     }
 }

@@ -47,26 +47,16 @@ impl fmt::Display for Diagnostic {
 /// every population is covered by parts of at most 1024 compartments. `placed`: every part has
 /// a core and no core holds two parts.
 pub fn verify(graph: &Graph) -> Result<(), Vec<Diagnostic>> {
-    let mut cx = Checker {
-        graph,
-        found: Vec::new(),
-    };
+    let mut cx = Checker { graph, found: Vec::new() };
     cx.check_io_lists();
     for node in graph.node_ids() {
         cx.check_node(node);
     }
     if let Err(on_cycle) = graph.topo_order() {
-        cx.at(
-            on_cycle,
-            "node is on a cycle: the graph must be acyclic".into(),
-        );
+        cx.at(on_cycle, "node is on a cycle: the graph must be acyclic".into());
     }
     cx.check_phase();
-    if cx.found.is_empty() {
-        Ok(())
-    } else {
-        Err(cx.found)
-    }
+    if cx.found.is_empty() { Ok(()) } else { Err(cx.found) }
 }
 
 /// Renders diagnostics one per line.
@@ -82,19 +72,11 @@ struct Checker<'g> {
 impl Checker<'_> {
     fn at(&mut self, node: NodeId, message: String) {
         let onnx_name = self.graph.get(node).and_then(|n| n.name.clone());
-        self.found.push(Diagnostic {
-            node: Some(node),
-            onnx_name,
-            message,
-        });
+        self.found.push(Diagnostic { node: Some(node), onnx_name, message });
     }
 
     fn global(&mut self, message: String) {
-        self.found.push(Diagnostic {
-            node: None,
-            onnx_name: None,
-            message,
-        });
+        self.found.push(Diagnostic { node: None, onnx_name: None, message });
     }
 
     fn check_io_lists(&mut self) {
@@ -109,27 +91,16 @@ impl Checker<'_> {
                 }
                 match g.get(n).map(|node| &node.op) {
                     None => self.global(format!("graph {what} {n} does not exist")),
-                    Some(Op::Input { name }) if is_input => {
-                        check_unique(&mut names, name, n, &mut self.found)
-                    }
-                    Some(Op::Output { name }) if !is_input => {
-                        check_unique(&mut names, name, n, &mut self.found)
-                    }
-                    Some(op) => self.at(
-                        n,
-                        format!("listed as a graph {what} but is a `{}` node", op.name()),
-                    ),
+                    Some(Op::Input { name }) if is_input => check_unique(&mut names, name, n, &mut self.found),
+                    Some(Op::Output { name }) if !is_input => check_unique(&mut names, name, n, &mut self.found),
+                    Some(op) => self.at(n, format!("listed as a graph {what} but is a `{}` node", op.name())),
                 }
             }
         }
         for n in g.node_ids() {
             match g[n].op {
-                Op::Input { .. } if !g.inputs.contains(&n) => {
-                    self.at(n, "input node is not a graph input".into())
-                }
-                Op::Output { .. } if !g.outputs.contains(&n) => {
-                    self.at(n, "output node is not a graph output".into())
-                }
+                Op::Input { .. } if !g.inputs.contains(&n) => self.at(n, "input node is not a graph input".into()),
+                Op::Output { .. } if !g.outputs.contains(&n) => self.at(n, "output node is not a graph output".into()),
                 _ => {}
             }
         }
@@ -152,40 +123,19 @@ impl Checker<'_> {
             match g.outlet_type(*o) {
                 Some(t) => operand_types.push(t),
                 None => {
-                    self.at(
-                        id,
-                        format!("operand {slot} reads {o}, which does not exist"),
-                    );
+                    self.at(id, format!("operand {slot} reads {o}, which does not exist"));
                     operands_ok = false;
                 }
             }
         }
         if slots.len() < min || slots.len() > max {
-            let want = if min == max {
-                format!("{min}")
-            } else {
-                format!("{min} to {max}")
-            };
-            self.at(
-                id,
-                format!(
-                    "`{}` takes {want} operands, found {}",
-                    node.op.name(),
-                    slots.len()
-                ),
-            );
+            let want = if min == max { format!("{min}") } else { format!("{min} to {max}") };
+            self.at(id, format!("`{}` takes {want} operands, found {}", node.op.name(), slots.len()));
             operands_ok = false;
         }
         let expected_outputs = !matches!(node.op, Op::Unsupported(_));
         if expected_outputs && node.outputs.len() != 1 {
-            self.at(
-                id,
-                format!(
-                    "`{}` has one result, found {} result types",
-                    node.op.name(),
-                    node.outputs.len()
-                ),
-            );
+            self.at(id, format!("`{}` has one result, found {} result types", node.op.name(), node.outputs.len()));
             operands_ok = false;
         }
         if matches!(node.op, Op::Output { .. }) && !g.users(id).is_empty() {
@@ -195,19 +145,11 @@ impl Checker<'_> {
         if operands_ok {
             match infer_types(&node.op, &operand_types) {
                 Ok(Some(inferred)) if inferred != node.outputs => {
-                    let show = |v: &[crate::TensorType]| {
-                        v.iter()
-                            .map(ToString::to_string)
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    };
+                    let show =
+                        |v: &[crate::TensorType]| v.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ");
                     self.at(
                         id,
-                        format!(
-                            "result type is {} but the operands give {}",
-                            show(&node.outputs),
-                            show(&inferred)
-                        ),
+                        format!("result type is {} but the operands give {}", show(&node.outputs), show(&inferred)),
                     );
                 }
                 Ok(_) => {}
@@ -219,22 +161,12 @@ impl Checker<'_> {
     fn check_tensors(&mut self, id: NodeId) {
         if let Op::Dense(d) = &self.graph[id].op {
             if !d.weight.dtype().is_float() {
-                self.at(
-                    id,
-                    format!("dense weight must be float, found {}", d.weight.dtype()),
-                );
+                self.at(id, format!("dense weight must be float, found {}", d.weight.dtype()));
             }
             if let Some(b) = &d.bias
                 && b.dtype() != d.weight.dtype()
             {
-                self.at(
-                    id,
-                    format!(
-                        "dense bias is {} but the weight is {}",
-                        b.dtype(),
-                        d.weight.dtype()
-                    ),
-                );
+                self.at(id, format!("dense bias is {} but the weight is {}", b.dtype(), d.weight.dtype()));
             }
         }
     }
@@ -247,26 +179,12 @@ impl Checker<'_> {
                 let op = &g[n].op;
                 if matches!(
                     op,
-                    Op::Unsupported(_)
-                        | Op::Gemm(_)
-                        | Op::MatMul
-                        | Op::Identity
-                        | Op::Cast { .. }
-                        | Op::Expand { .. }
+                    Op::Unsupported(_) | Op::Gemm(_) | Op::MatMul | Op::Identity | Op::Cast { .. } | Op::Expand { .. }
                 ) {
-                    self.at(
-                        n,
-                        format!("`{}` is not allowed in the {} phase", op.name(), g.phase),
-                    );
+                    self.at(n, format!("`{}` is not allowed in the {} phase", op.name(), g.phase));
                 }
                 if !live.contains(&n) {
-                    self.at(
-                        n,
-                        format!(
-                            "dead node in the {} phase (no output depends on it)",
-                            g.phase
-                        ),
-                    );
+                    self.at(n, format!("dead node in the {} phase (no output depends on it)", g.phase));
                 }
             }
         }
@@ -291,11 +209,7 @@ impl Checker<'_> {
                     }
                     op => self.at(
                         n,
-                        format!(
-                            "`{}` is not allowed in the {} phase (only input, lif, output)",
-                            op.name(),
-                            g.phase
-                        ),
+                        format!("`{}` is not allowed in the {} phase (only input, lif, output)", op.name(), g.phase),
                     ),
                 }
             }
@@ -303,12 +217,7 @@ impl Checker<'_> {
     }
 }
 
-fn check_unique(
-    names: &mut BTreeMap<String, NodeId>,
-    name: &str,
-    n: NodeId,
-    found: &mut Vec<Diagnostic>,
-) {
+fn check_unique(names: &mut BTreeMap<String, NodeId>, name: &str, n: NodeId, found: &mut Vec<Diagnostic>) {
     if let Some(first) = names.insert(name.to_string(), n) {
         found.push(Diagnostic {
             node: Some(n),
@@ -323,9 +232,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
     let mut p = Vec::new();
     let mut range = |what: &str, v: i64, lo: i64, hi: i64| {
         if v < lo || v > hi {
-            p.push(format!(
-                "{what} = {v} is outside {lo}..={hi} (LOIHI.md §4.1)"
-            ));
+            p.push(format!("{what} = {v} is outside {lo}..={hi} (LOIHI.md §4.1)"));
         }
     };
     range("decay_u", i64::from(l.decay_u), 0, 4095);
@@ -336,11 +243,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
     range("pos_vm_limit", i64::from(l.pos_vm_limit), 0, 7);
     check_int_vector(&mut p, "bias_mant", &l.bias_mant, l.size, -4096, 4095);
     check_int_vector(&mut p, "bias_exp", &l.bias_exp, l.size, 0, 7);
-    for (what, v) in [
-        ("w_scale", l.w_scale),
-        ("b_scale", l.b_scale),
-        ("gain", l.gain),
-    ] {
+    for (what, v) in [("w_scale", l.w_scale), ("b_scale", l.b_scale), ("gain", l.gain)] {
         if !(v.is_finite() && v > 0.0) {
             p.push(format!("{what} = {v} must be finite and positive"));
         }
@@ -348,10 +251,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
     match (&l.role, &l.input, &l.rate) {
         (LifRole::Encoder, LifInput::Observation { on_off }, RateModel::Identity) => {
             if *on_off && !l.size.is_multiple_of(2) {
-                p.push(format!(
-                    "an on/off encoder needs an even size, found {}",
-                    l.size
-                ));
+                p.push(format!("an on/off encoder needs an even size, found {}", l.size));
             }
         }
         (
@@ -370,22 +270,11 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
     match &l.input {
         LifInput::Synapses(s) => check_synapses(&mut p, s.wgt_exp, s.weight_bits, &s.weight_mant),
         LifInput::HostAffine(h) => {
-            if h.weight.dtype() != DType::F32
-                || h.weight.shape().len() != 2
-                || h.weight.shape()[0] != l.size
-            {
-                p.push(format!(
-                    "host-affine weight must be f32[{}, n_obs], found {}",
-                    l.size,
-                    h.weight.tensor_type()
-                ));
+            if h.weight.dtype() != DType::F32 || h.weight.shape().len() != 2 || h.weight.shape()[0] != l.size {
+                p.push(format!("host-affine weight must be f32[{}, n_obs], found {}", l.size, h.weight.tensor_type()));
             }
             if h.bias.dtype() != DType::F32 || h.bias.shape() != [l.size] {
-                p.push(format!(
-                    "host-affine bias must be f32[{}], found {}",
-                    l.size,
-                    h.bias.tensor_type()
-                ));
+                p.push(format!("host-affine bias must be f32[{}], found {}", l.size, h.bias.tensor_type()));
             }
         }
         LifInput::Observation { .. } => {}
@@ -398,42 +287,26 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
 
 fn check_synapses(p: &mut Vec<String>, wgt_exp: i8, weight_bits: u8, mant: &Tensor) {
     if !(-7..=7).contains(&wgt_exp) {
-        p.push(format!(
-            "wgt_exp = {wgt_exp} is outside -7..=7 (LOIHI.md §5)"
-        ));
+        p.push(format!("wgt_exp = {wgt_exp} is outside -7..=7 (LOIHI.md §5)"));
     }
     if ![1, 2, 3, 4, 5, 6, 8].contains(&weight_bits) {
-        p.push(format!(
-            "weight_bits = {weight_bits} is not a real weight width (1-6 or 8, LOIHI.md §3.3)"
-        ));
+        p.push(format!("weight_bits = {weight_bits} is not a real weight width (1-6 or 8, LOIHI.md §3.3)"));
         return;
     }
     // Mixed sign costs one LSB (LOIHI.md §5); s2act also keeps `mant · 2^wgt_exp` integral.
-    let shift = (8 - i32::from(weight_bits) + 1)
-        .max(-i32::from(wgt_exp))
-        .max(0);
+    let shift = (8 - i32::from(weight_bits) + 1).max(-i32::from(wgt_exp)).max(0);
     let step = 1i32 << shift;
     let Some(values) = mant.as_i32() else {
-        p.push(format!(
-            "weight mantissas must be i32, found {}",
-            mant.dtype()
-        ));
+        p.push(format!("weight mantissas must be i32, found {}", mant.dtype()));
         return;
     };
-    let bad_range = values
-        .iter()
-        .filter(|&&m| !(-256..=255).contains(&m))
-        .count();
+    let bad_range = values.iter().filter(|&&m| !(-256..=255).contains(&m)).count();
     let bad_step = values.iter().filter(|&&m| m % step != 0).count();
     if bad_range > 0 {
-        p.push(format!(
-            "{bad_range} weight mantissas are outside -256..=255"
-        ));
+        p.push(format!("{bad_range} weight mantissas are outside -256..=255"));
     }
     if bad_step > 0 {
-        p.push(format!(
-            "{bad_step} weight mantissas are not multiples of the precision step {step}"
-        ));
+        p.push(format!("{bad_step} weight mantissas are not multiples of the precision step {step}"));
     }
 }
 
@@ -445,10 +318,7 @@ fn check_int_vector(p: &mut Vec<String>, what: &str, t: &Tensor, size: usize, lo
                 p.push(format!("{bad} entries of {what} are outside {lo}..={hi}"));
             }
         }
-        _ => p.push(format!(
-            "{what} must be i32[{size}], found {}",
-            t.tensor_type()
-        )),
+        _ => p.push(format!("{what} must be i32[{size}], found {}", t.tensor_type())),
     }
 }
 
@@ -456,23 +326,14 @@ fn check_parts(p: &mut Vec<String>, l: &LifLayer, phase: Phase) {
     let mut next = 0u64;
     for part in &l.parts {
         if u64::from(part.start) != next {
-            p.push(format!(
-                "parts must tile the population: a part starts at {} instead of {next}",
-                part.start
-            ));
+            p.push(format!("parts must tile the population: a part starts at {} instead of {next}", part.start));
         }
         if part.len == 0 || part.len > 1024 {
-            p.push(format!(
-                "a part has {} compartments (1..=1024 per core, LOIHI.md §3.1)",
-                part.len
-            ));
+            p.push(format!("a part has {} compartments (1..=1024 per core, LOIHI.md §3.1)", part.len));
         }
         next = u64::from(part.start) + u64::from(part.len);
         if phase >= Phase::Placed && part.core.is_none() {
-            p.push(format!(
-                "part at {} has no core in the placed phase",
-                part.start
-            ));
+            p.push(format!("part at {} has no core in the placed phase", part.start));
         }
     }
     if next != l.size as u64 {

@@ -13,12 +13,7 @@ use s2act_cli::cmd;
 /// Every command prints human-readable text by default and JSON with `--json`.
 /// Exit status: 0 on success, 1 when a comparison found differences, 2 on any error.
 #[derive(Parser)]
-#[command(
-    name = "s2act",
-    version,
-    propagate_version = true,
-    max_term_width = 100
-)]
+#[command(name = "s2act", version, propagate_version = true, max_term_width = 100)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -78,10 +78,7 @@ fn show(o: &ShowOptions) -> Result<Status> {
     } else if let Err(diags) = &check {
         print!("{}", annotated(&graph, diags));
     } else {
-        print!(
-            "{}",
-            s2act_ir::print(&graph, if o.full { Form::Full } else { Form::Summary })
-        );
+        print!("{}", s2act_ir::print(&graph, if o.full { Form::Full } else { Form::Summary }));
     }
     fail_on_diagnostics(&o.file, &graph, check)
 }
@@ -123,12 +120,7 @@ fn verify_cmd(o: &VerifyOptions) -> Result<Status> {
     if let Err(diags) = &check {
         print!("{}", annotated(&graph, diags));
     } else {
-        println!(
-            "ok: {}: {} nodes, phase {}",
-            o.file.display(),
-            graph.len(),
-            graph.phase
-        );
+        println!("ok: {}: {} nodes, phase {}", o.file.display(), graph.len(), graph.phase);
     }
     fail_on_diagnostics(&o.file, &graph, check)
 }
@@ -139,10 +131,7 @@ fn annotated(graph: &Graph, diags: &[s2act_ir::Diagnostic]) -> String {
     let mut global = String::new();
     for d in diags {
         match d.node {
-            Some(n) if graph.contains(n) => notes
-                .entry(n)
-                .or_default()
-                .push(format!("error: {}", d.message)),
+            Some(n) if graph.contains(n) => notes.entry(n).or_default().push(format!("error: {}", d.message)),
             _ => global.push_str(&format!("// error: {}\n", d.message)),
         }
     }
@@ -162,19 +151,12 @@ fn fail_on_diagnostics(
             let numbers = s2act_ir::text::canonical_numbers(graph);
             let lines: Vec<String> = diags
                 .iter()
-                .map(
-                    |d| match d.node.and_then(|n| numbers.get(&n).map(|c| (n, *c))) {
-                        Some((n, c)) if n.0 != c => format!("  {d} (printed as %{c})"),
-                        _ => format!("  {d}"),
-                    },
-                )
+                .map(|d| match d.node.and_then(|n| numbers.get(&n).map(|c| (n, *c))) {
+                    Some((n, c)) if n.0 != c => format!("  {d} (printed as %{c})"),
+                    _ => format!("  {d}"),
+                })
                 .collect();
-            bail!(
-                "{}: {} problem(s) found:\n{}",
-                file.display(),
-                diags.len(),
-                lines.join("\n")
-            )
+            bail!("{}: {} problem(s) found:\n{}", file.display(), diags.len(), lines.join("\n"))
         }
     }
 }

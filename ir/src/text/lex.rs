@@ -53,13 +53,7 @@ pub(crate) struct Lexer<'a> {
 
 impl<'a> Lexer<'a> {
     pub(crate) fn new(src: &'a str) -> Lexer<'a> {
-        Lexer {
-            src,
-            at: 0,
-            line: 1,
-            col: 1,
-            peeked: None,
-        }
+        Lexer { src, at: 0, line: 1, col: 1, peeked: None }
     }
 
     /// The next token without consuming it.
@@ -117,10 +111,7 @@ impl<'a> Lexer<'a> {
 
     fn lex(&mut self) -> (Pos, Result<Tok, String>) {
         self.skip_trivia();
-        let pos = Pos {
-            line: self.line,
-            col: self.col,
-        };
+        let pos = Pos { line: self.line, col: self.col };
         let Some(c) = self.cur() else {
             return (pos, Ok(Tok::Eof));
         };
@@ -165,15 +156,11 @@ impl<'a> Lexer<'a> {
     fn lex_value(&mut self) -> Result<Tok, String> {
         self.bump();
         let digits = self.take_while(|c| c.is_ascii_digit());
-        let node = digits
-            .parse::<u32>()
-            .map_err(|_| format!("expected a node number after `%`, found {digits:?}"))?;
+        let node = digits.parse::<u32>().map_err(|_| format!("expected a node number after `%`, found {digits:?}"))?;
         if self.cur() == Some('.') {
             self.bump();
             let port = self.take_while(|c| c.is_ascii_digit());
-            let port = port
-                .parse::<u16>()
-                .map_err(|_| format!("expected a port number after `%{node}.`"))?;
+            let port = port.parse::<u16>().map_err(|_| format!("expected a port number after `%{node}.`"))?;
             return Ok(Tok::Value(node, Some(port)));
         }
         Ok(Tok::Value(node, None))

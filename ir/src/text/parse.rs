@@ -30,10 +30,7 @@ pub struct ParseError {
 /// be written down and then reported by the verifier), but every referenced node must be
 /// defined. The graph is not verified here: call [`verify`](crate::verify).
 pub fn parse(src: &str) -> Result<Graph, ParseError> {
-    Parser {
-        lex: Lexer::new(src),
-    }
-    .graph()
+    Parser { lex: Lexer::new(src) }.graph()
 }
 
 struct Parser<'a> {
@@ -50,16 +47,12 @@ type PResult<T> = Result<T, ParseError>;
 
 impl Parser<'_> {
     fn err<T>(&self, pos: Pos, message: impl Into<String>) -> PResult<T> {
-        Err(ParseError {
-            pos,
-            message: message.into(),
-        })
+        Err(ParseError { pos, message: message.into() })
     }
 
     fn next(&mut self) -> PResult<(Pos, Tok)> {
         let (pos, tok) = self.lex.next();
-        tok.map(|t| (pos, t))
-            .map_err(|message| ParseError { pos, message })
+        tok.map(|t| (pos, t)).map_err(|message| ParseError { pos, message })
     }
 
     fn peek_is(&mut self, c: char) -> bool {
@@ -83,11 +76,7 @@ impl Parser<'_> {
 
     fn keyword(&mut self, word: &str, context: &str) -> PResult<()> {
         let (pos, got) = self.ident(&format!("`{word}` {context}"))?;
-        if got == word {
-            Ok(())
-        } else {
-            self.err(pos, format!("expected `{word}` {context}, found `{got}`"))
-        }
+        if got == word { Ok(()) } else { self.err(pos, format!("expected `{word}` {context}, found `{got}`")) }
     }
 
     fn graph(&mut self) -> PResult<Graph> {
@@ -106,7 +95,12 @@ impl Parser<'_> {
             let (pos, p) = self.ident("a phase name")?;
             graph.phase = match Phase::from_name(&p) {
                 Some(phase) => phase,
-                None => return self.err(pos, format!("unknown phase `{p}` (expected imported, optimized, quantized, partitioned or placed)")),
+                None => {
+                    return self.err(
+                        pos,
+                        format!("unknown phase `{p}` (expected imported, optimized, quantized, partitioned or placed)"),
+                    );
+                }
             };
         }
         self.expect('{', "to open the graph body")?;
@@ -124,34 +118,22 @@ impl Parser<'_> {
                 }
                 Tok::Value(id, None) => {
                     if let Some(first) = defined.insert(id, pos) {
-                        return self.err(
-                            pos,
-                            format!("`%{id}` is already defined at {}:{}", first.line, first.col),
-                        );
+                        return self.err(pos, format!("`%{id}` is already defined at {}:{}", first.line, first.col));
                     }
                     pending.push(self.node_body(id)?);
                 }
                 Tok::Eof => {
-                    return self.err(
-                        pos,
-                        "unexpected end of input: the graph body is not closed with `}`",
-                    );
+                    return self.err(pos, "unexpected end of input: the graph body is not closed with `}`");
                 }
                 other => {
-                    return self.err(
-                        pos,
-                        format!("expected a node (`%N = ...`), `meta` or `}}`, found {other}"),
-                    );
+                    return self.err(pos, format!("expected a node (`%N = ...`), `meta` or `}}`, found {other}"));
                 }
             }
         }
         match self.next()? {
             (_, Tok::Eof) => {}
             (pos, other) => {
-                return self.err(
-                    pos,
-                    format!("expected end of input after the graph, found {other}"),
-                );
+                return self.err(pos, format!("expected end of input after the graph, found {other}"));
             }
         }
         self.build(graph, pending)
@@ -160,10 +142,7 @@ impl Parser<'_> {
     fn string(&mut self, what: &str) -> PResult<String> {
         match self.next()? {
             (_, Tok::Str(s)) => Ok(s),
-            (pos, other) => self.err(
-                pos,
-                format!("expected {what} (a quoted string), found {other}"),
-            ),
+            (pos, other) => self.err(pos, format!("expected {what} (a quoted string), found {other}")),
         }
     }
 
@@ -178,10 +157,7 @@ impl Parser<'_> {
                     match self.next()? {
                         (pos, Tok::Value(n, port)) => operands.push((pos, n, port.unwrap_or(0))),
                         (pos, other) => {
-                            return self.err(
-                                pos,
-                                format!("expected an operand (`%N` or `%N.P`), found {other}"),
-                            );
+                            return self.err(pos, format!("expected an operand (`%N` or `%N.P`), found {other}"));
                         }
                     }
                     if self.peek_is(',') {
@@ -193,40 +169,19 @@ impl Parser<'_> {
             }
             self.expect(')', "to close the operand list")?;
         }
-        let attrs = if self.peek_is('{') {
-            self.attr_block()?
-        } else {
-            Vec::new()
-        };
+        let attrs = if self.peek_is('{') { self.attr_block()? } else { Vec::new() };
         if !OP_NAMES.contains(&op_name.as_str()) {
-            return self.err(
-                op_pos,
-                format!(
-                    "unknown op `{op_name}` (known ops: {})",
-                    OP_NAMES.join(", ")
-                ),
-            );
+            return self.err(op_pos, format!("unknown op `{op_name}` (known ops: {})", OP_NAMES.join(", ")));
         }
-        let op = Op::from_parts(&op_name, attrs).map_err(|message| ParseError {
-            pos: op_pos,
-            message,
-        })?;
+        let op = Op::from_parts(&op_name, attrs).map_err(|message| ParseError { pos: op_pos, message })?;
         self.expect(':', "before the result types")?;
         let outputs = self.types()?;
-        let mut node = Node {
-            op,
-            outputs,
-            name: None,
-        };
+        let mut node = Node { op, outputs, name: None };
         if self.peek_is('@') {
             self.next()?;
             node.name = Some(self.string("the node's source name")?);
         }
-        Ok(PendingNode {
-            text_id,
-            node,
-            operands,
-        })
+        Ok(PendingNode { text_id, node, operands })
     }
 
     fn attr_block(&mut self) -> PResult<Vec<Attr>> {
@@ -248,10 +203,7 @@ impl Parser<'_> {
                 (_, Tok::Punct(',')) => {}
                 (_, Tok::Punct('}')) => return Ok(attrs),
                 (pos, other) => {
-                    return self.err(
-                        pos,
-                        format!("expected `,` or `}}` after an attribute, found {other}"),
-                    );
+                    return self.err(pos, format!("expected `,` or `}}` after an attribute, found {other}"));
                 }
             }
         }
@@ -285,8 +237,7 @@ impl Parser<'_> {
                         (_, Tok::Punct(',')) => {}
                         (_, Tok::Punct(']')) => return Ok(AttrValue::List(items)),
                         (pos, other) => {
-                            return self
-                                .err(pos, format!("expected `,` or `]` in a list, found {other}"));
+                            return self.err(pos, format!("expected `,` or `]` in a list, found {other}"));
                         }
                     }
                 }
@@ -300,10 +251,7 @@ impl Parser<'_> {
         let (type_pos, ty) = self.tensor_type()?;
         self.expect('>', "after the tensor type")?;
         let Some(shape) = ty.fixed_shape() else {
-            return self.err(
-                type_pos,
-                format!("a tensor literal needs a fixed shape, found {ty}"),
-            );
+            return self.err(type_pos, format!("a tensor literal needs a fixed shape, found {ty}"));
         };
         let count = element_count(&shape).unwrap_or(usize::MAX);
         if self.peek_is('{') {
@@ -315,9 +263,7 @@ impl Parser<'_> {
             loop {
                 match self.next()? {
                     (pos, Tok::Number(s)) => texts.push((pos, s)),
-                    (pos, Tok::Ident(w))
-                        if matches!(w.as_str(), "true" | "false" | "inf" | "nan") =>
-                    {
+                    (pos, Tok::Ident(w)) if matches!(w.as_str(), "true" | "false" | "inf" | "nan") => {
                         texts.push((pos, w))
                     }
                     (pos, other) => {
@@ -328,10 +274,7 @@ impl Parser<'_> {
                     (_, Tok::Punct(',')) => {}
                     (_, Tok::Punct(']')) => break,
                     (pos, other) => {
-                        return self.err(
-                            pos,
-                            format!("expected `,` or `]` in tensor elements, found {other}"),
-                        );
+                        return self.err(pos, format!("expected `,` or `]` in tensor elements, found {other}"));
                     }
                 }
             }
@@ -339,27 +282,14 @@ impl Parser<'_> {
             self.next()?;
         }
         if texts.len() != count {
-            return self.err(
-                start,
-                format!(
-                    "tensor of type {ty} needs {count} elements, found {}",
-                    texts.len()
-                ),
-            );
+            return self.err(start, format!("tensor of type {ty} needs {count} elements, found {}", texts.len()));
         }
         let data = self.elements(ty.dtype, &texts)?;
-        Tensor::new(shape, data).map_err(|message| ParseError {
-            pos: start,
-            message,
-        })
+        Tensor::new(shape, data).map_err(|message| ParseError { pos: start, message })
     }
 
     fn elements(&self, dtype: DType, texts: &[(Pos, String)]) -> PResult<TensorData> {
-        fn each<T>(
-            texts: &[(Pos, String)],
-            dtype: DType,
-            f: impl Fn(&str) -> Option<T>,
-        ) -> PResult<Vec<T>> {
+        fn each<T>(texts: &[(Pos, String)], dtype: DType, f: impl Fn(&str) -> Option<T>) -> PResult<Vec<T>> {
             texts
                 .iter()
                 .map(|(pos, s)| {
@@ -389,7 +319,8 @@ impl Parser<'_> {
     fn tensor_type(&mut self) -> PResult<(Pos, TensorType)> {
         let (pos, name) = self.ident("an element type (f32, i64, ...)")?;
         let Some(dtype) = DType::from_name(&name) else {
-            return self.err(pos, format!("unknown element type `{name}` (expected f32, f64, i8, i16, i32, i64, u8 or bool)"));
+            return self
+                .err(pos, format!("unknown element type `{name}` (expected f32, f64, i8, i16, i32, i64, u8 or bool)"));
         };
         self.expect('[', "to open the shape")?;
         let mut shape = Vec::new();
@@ -405,10 +336,7 @@ impl Parser<'_> {
                 },
                 (_, Tok::Ident(s)) => shape.push(Dim::Sym(s)),
                 (p, other) => {
-                    return self.err(
-                        p,
-                        format!("expected a dimension (a size or a name), found {other}"),
-                    );
+                    return self.err(p, format!("expected a dimension (a size or a name), found {other}"));
                 }
             }
             match self.next()? {
@@ -437,31 +365,19 @@ impl Parser<'_> {
                 (_, Tok::Punct(',')) => {}
                 (_, Tok::Punct(')')) => return Ok(types),
                 (pos, other) => {
-                    return self.err(
-                        pos,
-                        format!("expected `,` or `)` in the result types, found {other}"),
-                    );
+                    return self.err(pos, format!("expected `,` or `)` in the result types, found {other}"));
                 }
             }
         }
     }
 
     fn build(&self, mut graph: Graph, pending: Vec<PendingNode>) -> PResult<Graph> {
-        let ids: HashMap<u32, NodeId> = pending
-            .iter()
-            .enumerate()
-            .map(|(i, p)| (p.text_id, NodeId(i as u32)))
-            .collect();
-        for (slot_pos, p) in pending
-            .iter()
-            .flat_map(|p| p.operands.iter().map(move |o| (o, p)))
-        {
+        let ids: HashMap<u32, NodeId> =
+            pending.iter().enumerate().map(|(i, p)| (p.text_id, NodeId(i as u32))).collect();
+        for (slot_pos, p) in pending.iter().flat_map(|p| p.operands.iter().map(move |o| (o, p))) {
             let (pos, n, _) = *slot_pos;
             if !ids.contains_key(&n) {
-                return self.err(
-                    pos,
-                    format!("`%{n}` is not defined (used by `%{}`)", p.text_id),
-                );
+                return self.err(pos, format!("`%{n}` is not defined (used by `%{}`)", p.text_id));
             }
         }
         let mut edges = Vec::new();
@@ -490,11 +406,7 @@ impl Parser<'_> {
 /// special float.
 fn number_value(s: &str) -> Option<AttrValue> {
     let is_float = s.contains(['.', 'e', 'E']) || s.contains("inf") || s.starts_with("nan");
-    if is_float {
-        parse_f64(s).map(AttrValue::Float)
-    } else {
-        s.parse::<i64>().ok().map(AttrValue::Int)
-    }
+    if is_float { parse_f64(s).map(AttrValue::Float) } else { s.parse::<i64>().ok().map(AttrValue::Int) }
 }
 
 impl fmt::Display for Pos {

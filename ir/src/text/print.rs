@@ -42,12 +42,7 @@ pub fn print_annotated(graph: &Graph, notes: &HashMap<NodeId, Vec<String>>) -> S
 
 /// The canonical number each node gets when printed.
 pub fn canonical_numbers(graph: &Graph) -> HashMap<NodeId, u32> {
-    graph
-        .canonical_order()
-        .into_iter()
-        .enumerate()
-        .map(|(i, n)| (n, i as u32))
-        .collect()
+    graph.canonical_order().into_iter().enumerate().map(|(i, n)| (n, i as u32)).collect()
 }
 
 impl fmt::Display for Graph {
@@ -59,18 +54,9 @@ impl fmt::Display for Graph {
     }
 }
 
-fn write_graph(
-    out: &mut String,
-    g: &Graph,
-    form: Form,
-    notes: &HashMap<NodeId, Vec<String>>,
-) -> fmt::Result {
+fn write_graph(out: &mut String, g: &Graph, form: Form, notes: &HashMap<NodeId, Vec<String>>) -> fmt::Result {
     let numbers = canonical_numbers(g);
-    let name = if is_ident(&g.name) {
-        g.name.clone()
-    } else {
-        quote(&g.name)
-    };
+    let name = if is_ident(&g.name) { g.name.clone() } else { quote(&g.name) };
     writeln!(out, "graph @{name} phase={} {{", g.phase)?;
     for (k, v) in &g.metadata {
         writeln!(out, "  meta {} = {}", quote(k), quote(v))?;
@@ -85,13 +71,7 @@ fn write_graph(
     Ok(())
 }
 
-fn write_node(
-    out: &mut String,
-    g: &Graph,
-    n: NodeId,
-    form: Form,
-    numbers: &HashMap<NodeId, u32>,
-) -> fmt::Result {
+fn write_node(out: &mut String, g: &Graph, n: NodeId, form: Form, numbers: &HashMap<NodeId, u32>) -> fmt::Result {
     let node = &g[n];
     write!(out, "  %{} = {}", numbers[&n], node.op.name())?;
     let operands = g.operands(n);
@@ -129,11 +109,7 @@ fn write_node(
 fn write_outlet(out: &mut String, o: Outlet, numbers: &HashMap<NodeId, u32>) -> fmt::Result {
     // A dangling operand has no canonical number; print its raw id so the problem is visible.
     let num = numbers.get(&o.node).copied().unwrap_or(o.node.0);
-    if o.port == 0 {
-        write!(out, "%{num}")
-    } else {
-        write!(out, "%{num}.{}", o.port)
-    }
+    if o.port == 0 { write!(out, "%{num}") } else { write!(out, "%{num}.{}", o.port) }
 }
 
 fn write_types(out: &mut String, types: &[TensorType]) -> fmt::Result {
@@ -193,13 +169,7 @@ fn write_tensor(out: &mut String, t: &Tensor, form: Form) -> fmt::Result {
     if form == Form::Summary && t.len() > SUMMARY_MAX_ELEMENTS {
         write!(out, "{{#{:016x}", t.fingerprint())?;
         if let Some(s) = t.stats() {
-            write!(
-                out,
-                " min={} max={} mean={}",
-                fmt_short(s.min),
-                fmt_short(s.max),
-                fmt_short(s.mean)
-            )?;
+            write!(out, " min={} max={} mean={}", fmt_short(s.min), fmt_short(s.max), fmt_short(s.mean))?;
             if s.non_finite > 0 {
                 write!(out, " non_finite={}", s.non_finite)?;
             }
