@@ -303,10 +303,13 @@ fn check_synapses(p: &mut Vec<String>, wgt_exp: i8, weight_bits: u8, mant: &Tens
     let bad_range = values.iter().filter(|&&m| !(-256..=255).contains(&m)).count();
     let bad_step = values.iter().filter(|&&m| m % step != 0).count();
     if bad_range > 0 {
-        p.push(format!("{bad_range} weight mantissas are outside -256..=255"));
+        p.push(format!("weight mantissas: {bad_range} of {} are outside -256..=255", values.len()));
     }
     if bad_step > 0 {
-        p.push(format!("{bad_step} weight mantissas are not multiples of the precision step {step}"));
+        p.push(format!(
+            "weight mantissas: {bad_step} of {} are not multiples of the precision step {step}",
+            values.len()
+        ));
     }
 }
 
@@ -315,7 +318,7 @@ fn check_int_vector(p: &mut Vec<String>, what: &str, t: &Tensor, size: usize, lo
         Some(v) if t.shape() == [size] => {
             let bad = v.iter().filter(|&&x| x < lo || x > hi).count();
             if bad > 0 {
-                p.push(format!("{bad} entries of {what} are outside {lo}..={hi}"));
+                p.push(format!("{what}: {bad} of {size} entries are outside {lo}..={hi}"));
             }
         }
         _ => p.push(format!("{what} must be i32[{size}], found {}", t.tensor_type())),

@@ -16,3 +16,31 @@ pub fn shared_reference() -> PathBuf {
     let candidates = [workspace_root().join("../shared/reference"), workspace_root().join("shared/reference")];
     candidates.iter().find(|p| p.exists()).cloned().unwrap_or_else(|| candidates[0].clone())
 }
+
+/// Reads a case file, panicking with the path on failure (test helper).
+pub fn read_case(path: &std::path::Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
+}
+
+/// What a human reviews for a failing IR case: the parse error, or the graph printed with
+/// each verifier diagnostic under its node followed by the list of diagnostics.
+pub fn render_ir_failure(src: &str) -> String {
+    match s2act_ir::parse(src) {
+        Err(e) => format!("parse error at {e}\n"),
+        Ok(graph) => match s2act_ir::verify(&graph) {
+            Ok(()) => "no error: the case parses and verifies\n".to_string(),
+            Err(diags) => {
+                let mut notes: std::collections::HashMap<s2act_ir::NodeId, Vec<String>> = Default::default();
+                for d in &diags {
+                    if let Some(n) = d.node {
+                        notes.entry(n).or_default().push(format!("error: {}", d.message));
+                    }
+                }
+                let mut out = s2act_ir::text::print_annotated(&graph, &notes);
+                out.push('\n');
+                out.push_str(&s2act_ir::render_diagnostics(&diags));
+                out
+            }
+        },
+    }
+}
