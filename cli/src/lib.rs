@@ -7,6 +7,7 @@
 
 pub mod cmd;
 pub mod io;
+pub mod plot;
 
 /// Exit status of a command that ran: 0 for success, 1 for "differences found" (like `diff`).
 /// Errors are reported by the binaries with status 2.

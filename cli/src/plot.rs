@@ -1,0 +1,177 @@
+//! Plots as PNG files (plotters' bitmap backend with a vendored DejaVu Sans font, so no
+//! system font libraries are needed): line charts with optional bands, and stacked bars.
+//! Other commands add their own chart kinds here so all plots share one look.
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{Context, Result, anyhow};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+static FONT: Once = Once::new();
+
+/// Registers the vendored font under the family name `sans-serif` (once per process).
+pub fn ensure_font() {
+    FONT.call_once(|| {
+        // The font is compiled in; registration can only fail on a malformed font file.
+        let font: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
+        if plotters::style::register_font("sans-serif", FontStyle::Normal, font).is_err() {
+            panic!("the vendored DejaVuSans.ttf is not a valid font");
+        }
+    });
+}
+
+/// The colour of series `i` (a colour-blind-friendly palette, Okabe-Ito).
+pub fn palette(i: usize) -> RGBColor {
+    const COLORS: [RGBColor; 8] = [
+        RGBColor(0, 114, 178),
+        RGBColor(230, 159, 0),
+        RGBColor(0, 158, 115),
+        RGBColor(213, 94, 0),
+        RGBColor(86, 180, 233),
+        RGBColor(204, 121, 167),
+        RGBColor(240, 228, 66),
+        RGBColor(0, 0, 0),
+    ];
+    COLORS[i % COLORS.len()]
+}
+
+/// One line of a line chart, with an optional band (`lo`, `hi` per point) drawn behind it.
+pub struct Series {
+    /// Legend label.
+    pub name: String,
+    /// `(x, y)` points in x order.
+    pub points: Vec<(f64, f64)>,
+    /// Band around the line: `(x, lo, hi)`.
+    pub band: Option<Vec<(f64, f64, f64)>>,
+}
+
+/// A line chart.
+pub struct LineChart<'a> {
+    /// Title above the plot.
+    pub title: &'a str,
+    /// X axis label.
+    pub x_label: &'a str,
+    /// Y axis label.
+    pub y_label: &'a str,
+    /// Log-scale x axis (for sweeps over powers of two).
+    pub log_x: bool,
+}
+
+/// Draws `series` as a line chart into a PNG at `path` (written atomically).
+pub fn line_chart(path: &Path, chart: &LineChart, series: &[Series]) -> Result<()> {
+    ensure_font();
+    let (w, h) = (900u32, 540u32);
+    let tmp = png_temp_path(path)?;
+    {
+        let root = BitMapBackend::new(&tmp, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let pts = series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|&(x, y)| (x, y, y)).chain(s.band.iter().flatten().copied()));
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for (x, lo, hi) in pts.filter(|p| p.0.is_finite() && p.1.is_finite() && p.2.is_finite()) {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(lo), y1.max(hi));
+        }
+        if !x0.is_finite() {
+            (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+        }
+        let pad = ((y1 - y0) * 0.05).max(1e-9);
+        let (y0, y1) = (y0 - pad, y1 + pad);
+        let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+        let mut builder = ChartBuilder::on(&root);
+        builder.caption(chart.title, ("sans-serif", 22)).margin(12).x_label_area_size(42).y_label_area_size(64);
+        if chart.log_x {
+            let mut c = builder.build_cartesian_2d((x0.max(1e-9)..x1).log_scale(), y0..y1).map_err(plot_err)?;
+            c.configure_mesh()
+                .x_desc(chart.x_label)
+                .y_desc(chart.y_label)
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(plot_err)?;
+            draw_series(&mut c, series)?;
+        } else {
+            let mut c = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(plot_err)?;
+            c.configure_mesh()
+                .x_desc(chart.x_label)
+                .y_desc(chart.y_label)
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(plot_err)?;
+            draw_series(&mut c, series)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    finish_png(&tmp, path)
+}
+
+fn draw_series<'a, 'b: 'a, X, Y>(c: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>, series: &[Series]) -> Result<()>
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    for (i, s) in series.iter().enumerate() {
+        let color = palette(i);
+        if let Some(band) = &s.band {
+            let upper = band.iter().map(|&(x, _, hi)| (x, hi));
+            let lower = band.iter().rev().map(|&(x, lo, _)| (x, lo));
+            let poly: Vec<(f64, f64)> = upper.chain(lower).collect();
+            c.draw_series(std::iter::once(Polygon::new(poly, color.mix(0.2).filled()))).map_err(plot_err)?;
+        }
+        c.draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))
+            .map_err(plot_err)?
+            .label(s.name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+    }
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(plot_err)?;
+    Ok(())
+}
+
+/// A temporary path next to `path` that still ends in `.png` (plotters picks the encoder from
+/// the extension); the drawing goes there and [`finish_png`] renames it into place, so a
+/// failed plot never leaves a half-written file.
+pub fn png_temp_path(path: &Path) -> Result<std::path::PathBuf> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
+    }
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    Ok(path.with_file_name(format!(".{stem}.{}.tmp.png", std::process::id())))
+}
+
+/// Moves a finished temporary plot into place.
+pub fn finish_png(tmp: &Path, path: &Path) -> Result<()> {
+    std::fs::rename(tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+/// Converts a plotters error (which is not `Send + Sync`) into an anyhow error.
+pub fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("drawing the plot failed: {e:?}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_chart_writes_a_png() {
+        let dir = std::env::temp_dir().join(format!("s2act-plot-{}", std::process::id()));
+        let path = dir.join("chart.png");
+        let series = vec![Series {
+            name: "return".into(),
+            points: (0..20).map(|i| (f64::from(i), f64::from(i).sqrt())).collect(),
+            band: Some((0..20).map(|i| (f64::from(i), f64::from(i).sqrt() - 0.3, f64::from(i).sqrt() + 0.3)).collect()),
+        }];
+        let chart = LineChart { title: "test", x_label: "steps", y_label: "return", log_x: false };
+        line_chart(&path, &chart, &series).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
