@@ -24,12 +24,17 @@ enum Command {
     /// Show, compare, verify and evaluate IR graphs (`.s2ir` text or `.json`)
     #[command(subcommand)]
     Ir(cmd::ir::Command),
+    /// Run the capture-the-flag and parking environments: outcome statistics and speed, or
+    /// an episode drawn as an animated GIF
+    #[command(subcommand)]
+    Env(cmd::env::Command),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Ir(c) => cmd::ir::run(c),
+        Command::Env(c) => cmd::env::run(c),
     };
     match result {
         Ok(status) => ExitCode::from(status),
