@@ -120,10 +120,25 @@ impl Enemy {
         &self.border_candidates
     }
 
-    /// One red agent's action at `pos`, drawing from `draws` in the original's order.
+    /// One red agent's action at `pos`, drawing from `draws` in the original's order:
+    /// the target draw (patrol on the border), the optimal-or-random draw, the random action.
     pub fn act(&mut self, map: &CtfMap, view: &EnemyView<'_>, pos: Cell, draws: &mut impl DrawSource) -> Action {
-        let target = match self.kind {
-            EnemyKind::RandomWalk => return random_action(draws),
+        if self.kind == EnemyKind::RandomWalk {
+            return random_action(draws);
+        }
+        let target = self.target(map, view, pos, draws);
+        let next = match (&mut self.dev_table, self.astar) {
+            (Some(table), AStarMode::ObstacleAware) => table.dev_first_step(map, pos, target),
+            _ => wheel_first_step(pos, target),
+        };
+        let optimal = draws.choice_p(ChoiceItems::Bools, &[self.p_optimal, 1.0 - self.p_optimal]) == 0;
+        if optimal { Action::toward(pos, next) } else { random_action(draws) }
+    }
+
+    /// `get_target` of the destination policies (random walk has none: its own cell).
+    pub fn target(&self, map: &CtfMap, view: &EnemyView<'_>, pos: Cell, draws: &mut impl DrawSource) -> Cell {
+        match self.kind {
+            EnemyKind::RandomWalk => pos,
             EnemyKind::Capture => map.blue_flag,
             EnemyKind::Fight => self.closest_blue(view, pos),
             EnemyKind::Patrol => self.patrol_target(pos, draws),
@@ -135,13 +150,7 @@ impl Enemy {
                     .any(|(c, dead)| (self.target_dead_agents || !dead) && in_red_territory(map, *c));
                 if intruder { self.closest_blue(view, pos) } else { self.patrol_target(pos, draws) }
             }
-        };
-        let next = match (&mut self.dev_table, self.astar) {
-            (Some(table), AStarMode::ObstacleAware) => table.dev_first_step(map, pos, target),
-            _ => wheel_first_step(pos, target),
-        };
-        let optimal = draws.choice_p(ChoiceItems::Bools, &[self.p_optimal, 1.0 - self.p_optimal]) == 0;
-        if optimal { Action::toward(pos, next) } else { random_action(draws) }
+        }
     }
 
     fn patrol_target(&self, pos: Cell, draws: &mut impl DrawSource) -> Cell {

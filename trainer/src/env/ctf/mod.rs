@@ -574,7 +574,6 @@ impl<D: DrawSource> CtfEnv<D> {
     }
 
     fn move_agents(&mut self) {
-        let n = self.pos.len();
         if self.config.is_one_vs_one() && self.config.move_order == MoveOrder::Wheel {
             self.order[0] = 0;
             self.order[1] = 1;
@@ -582,6 +581,30 @@ impl<D: DrawSource> CtfEnv<D> {
             self.order.iter_mut().enumerate().for_each(|(i, o)| *o = i);
             self.draws.shuffle(&mut self.order);
         }
+        self.move_in_order();
+    }
+
+    /// The movement phase alone (§1.6): every live agent in `order` tries its action, for
+    /// rule-by-rule checks against the original. All agents' actions are given (blue first).
+    pub fn apply_moves(&mut self, actions: &[Action], order: &[usize]) -> Result<(), ActionError> {
+        let n = self.pos.len();
+        if actions.len() != n || order.len() != n {
+            return Err(ActionError::WrongLength { expected: n, found: actions.len().min(order.len()) });
+        }
+        let mut seen = vec![false; n];
+        for &i in order {
+            if i >= n || std::mem::replace(&mut seen[i], true) {
+                return Err(ActionError::BadState(format!("order {order:?} is not a permutation of 0..{n}")));
+            }
+        }
+        self.actions.copy_from_slice(actions);
+        self.order.copy_from_slice(order);
+        self.move_in_order();
+        Ok(())
+    }
+
+    fn move_in_order(&mut self) {
+        let n = self.pos.len();
         for k in 0..n {
             let i = self.order[k];
             if !self.dead[i] {
