@@ -170,9 +170,9 @@ fn check_lists_and_observations(map: &CtfMap, lists: &Value) {
     assert_eq!(map.blue_territory, cells(&lists["blue_territory"]), "blue territory");
     assert_eq!(map.red_territory, cells(&lists["red_territory"]), "red territory");
     assert_eq!(map.obstacles, cells(&lists["obstacle"]), "obstacles");
-    for (config, pos, obs) in [
-        (CtfConfig::one_vs_one(), &lists["pos_1v1"], &lists["obs_1v1"]),
-        (CtfConfig::two_vs_two(), &lists["pos_2v2"], &lists["obs_2v2"]),
+    for (config, pos, obs, info) in [
+        (CtfConfig::one_vs_one(), &lists["pos_1v1"], &lists["obs_1v1"], &lists["info_1v1"]),
+        (CtfConfig::two_vs_two(), &lists["pos_2v2"], &lists["obs_2v2"], &lists["info_2v2"]),
     ] {
         let config = CtfConfig { observation: CtfObservation::Flattened, ..config };
         let mut env = CtfEnv::new(config, 0).unwrap();
@@ -181,6 +181,11 @@ fn check_lists_and_observations(map: &CtfMap, lists: &Value) {
         env.reset_to(&pos, &vec![false; pos.len()], &mut ours).unwrap();
         let theirs: Vec<f32> = obs.as_array().unwrap().iter().map(|v| v.as_i64().unwrap() as f32).collect();
         assert_eq!(ours, theirs, "flattened observation with {} agents", pos.len());
+        let ours_info = serde_json::to_value(env.info()).unwrap();
+        for (key, value) in info.as_object().unwrap() {
+            let (a, b) = (ours_info[key].as_f64().unwrap(), value.as_f64().unwrap());
+            assert!((a - b).abs() < 1e-12, "info {key} with {} agents: ours {a}, wheel {b}", pos.len());
+        }
     }
 }
 

@@ -180,6 +180,8 @@ def lists(map_path):
         "pos_1v1": [cell(a.pos) for a in env1.agents],
         "obs_2v2": [int(v) for v in obs2],
         "pos_2v2": [cell(a.pos) for a in env2.agents],
+        "info_1v1": env1._get_info(),
+        "info_2v2": env2._get_info(),
     }
 
 

@@ -251,6 +251,47 @@ pub struct CtfEvents {
     pub flag_lost: bool,
 }
 
+/// The raw events of the current episode (ENVS.md §1.17), next to its outcome.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EpisodeEvents {
+    /// Battles blue won.
+    pub battles_won: u32,
+    /// Battles blue lost.
+    pub battles_lost: u32,
+    /// Red agents defeated now.
+    pub red_defeated: u32,
+    /// Blue agents defeated now.
+    pub blue_defeated: u32,
+}
+
+/// The wheel's `_get_info` distances (ENVS.md §1.11), computed only on request. As in the
+/// original, "ba" is agent 0 and "ra" is agent 1, which in MvN is the second *blue* agent.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct InfoDistances {
+    /// Agent 0 to agent 1.
+    pub d_ba_ra: f64,
+    /// Agent 0 to the blue flag.
+    pub d_ba_bf: f64,
+    /// Agent 0 to the red flag.
+    pub d_ba_rf: f64,
+    /// Agent 1 to the blue flag.
+    pub d_ra_bf: f64,
+    /// Agent 1 to the red flag.
+    pub d_ra_rf: f64,
+    /// Between the flags.
+    pub d_bf_rf: f64,
+    /// Agent 0 to the nearest blue territory cell.
+    pub d_ba_bb: f64,
+    /// Agent 0 to the nearest red territory cell.
+    pub d_ba_rb: f64,
+    /// Agent 1 to the nearest blue territory cell.
+    pub d_ra_bb: f64,
+    /// Agent 1 to the nearest red territory cell.
+    pub d_ra_rb: f64,
+    /// Agent 0 to the nearest obstacle (infinite without obstacles; the original raises).
+    pub d_ba_ob: f64,
+}
+
 /// The result of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CtfStep {
@@ -289,6 +330,7 @@ pub struct CtfEnv<D: DrawSource = SeededDraws> {
     flat_constant: Vec<f32>,
     step_count: u32,
     done: bool,
+    episode: EpisodeEvents,
     battle_reward: f64,
     step_penalty: f64,
     obstacle_penalty: f64,
@@ -340,6 +382,7 @@ impl<D: DrawSource> CtfEnv<D> {
             flat_constant,
             step_count: 0,
             done: true,
+            episode: EpisodeEvents::default(),
             config,
             map,
             enemy,
@@ -412,6 +455,35 @@ impl<D: DrawSource> CtfEnv<D> {
         base + usize::from(self.config.include_time)
     }
 
+    /// The raw events of the current episode so far.
+    pub fn episode_events(&self) -> EpisodeEvents {
+        let mut e = self.episode;
+        e.blue_defeated = self.dead[..self.nb].iter().filter(|d| **d).count() as u32;
+        e.red_defeated = self.dead[self.nb..].iter().filter(|d| **d).count() as u32;
+        e
+    }
+
+    /// The `_get_info` distances of the current state.
+    pub fn info(&self) -> InfoDistances {
+        let d = |a: Cell, b: Cell| f64::from(a.dist2(b)).sqrt();
+        let area = |a: Cell, cells: &[Cell]| cells.iter().map(|c| d(a, *c)).fold(f64::INFINITY, f64::min);
+        let (ba, ra) = (self.pos[0], self.pos[1]);
+        let m = &self.map;
+        InfoDistances {
+            d_ba_ra: d(ba, ra),
+            d_ba_bf: d(ba, m.blue_flag),
+            d_ba_rf: d(ba, m.red_flag),
+            d_ra_bf: d(ra, m.blue_flag),
+            d_ra_rf: d(ra, m.red_flag),
+            d_bf_rf: d(m.blue_flag, m.red_flag),
+            d_ba_bb: area(ba, &m.blue_territory),
+            d_ba_rb: area(ba, &m.red_territory),
+            d_ra_bb: area(ra, &m.blue_territory),
+            d_ra_rb: area(ra, &m.red_territory),
+            d_ba_ob: area(ba, &m.obstacles),
+        }
+    }
+
     /// Starts an episode: spawns the agents (§1.5) and writes the first observation.
     pub fn reset(&mut self, obs: &mut [f32]) {
         self.spawn_agents();
@@ -421,6 +493,7 @@ impl<D: DrawSource> CtfEnv<D> {
         }
         self.step_count = 0;
         self.done = false;
+        self.episode = EpisodeEvents::default();
         self.write_obs(obs);
     }
 
@@ -442,6 +515,7 @@ impl<D: DrawSource> CtfEnv<D> {
         self.rebuild_occupancy();
         self.step_count = 0;
         self.done = false;
+        self.episode = EpisodeEvents::default();
         self.write_obs(obs);
         Ok(())
     }
@@ -501,6 +575,8 @@ impl<D: DrawSource> CtfEnv<D> {
         }
         let step = self.advance(blue_actions);
         self.done = step.terminated || step.truncated;
+        self.episode.battles_won += step.events.battles_won;
+        self.episode.battles_lost += step.events.battles_lost;
         self.write_obs(obs);
         Ok(step)
     }
