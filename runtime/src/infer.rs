@@ -1,0 +1,309 @@
+//! Inference: observations in through the program's input ports (host bias writes), the
+//! program's `timesteps` steps, outputs decoded from voltage probes, and the action the
+//! program's head picks.
+//!
+//! **Reset semantics.** By default every inference starts from zero state: `u`, `v`, `q`,
+//! refractory counters and spikes in flight are cleared and every bias is restored to the
+//! program's value before the input writes (LOIHI.md §7.5; on the chip, one management write
+//! per compartment). With [`SimOptions::carry_state`](crate::SimOptions::carry_state) the
+//! state of the previous inference carries over; only the biases the input ports target are
+//! rewritten. Counters always cover exactly one inference.
+
+use serde::Serialize;
+
+use s2act_ir::program::{Decode, Head, InputEncoding, Program};
+
+use crate::counters::{Counters, StepLog};
+use crate::energy::{EnergyModel, EnergyReport};
+use crate::error::SimError;
+use crate::lif::{self, BiasWrite};
+use crate::sim::{Footprint, Simulator};
+
+/// The action a head picked.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Action {
+    /// One categorical choice (argmax, ties to the lowest index).
+    Discrete(u32),
+    /// One choice per group, each relative to its group (argmax per group).
+    MultiDiscrete(Vec<u32>),
+    /// The outputs themselves (a Gaussian mean).
+    Continuous(Vec<f64>),
+}
+
+/// The result of one inference.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Inference {
+    /// Decoded outputs, in probe order then target order.
+    pub outputs: Vec<f64>,
+    /// The head's action.
+    pub action: Action,
+    /// What the inference cost, in counts.
+    pub counters: Counters,
+    /// Per-step, per-core activity (the latency models' input).
+    #[serde(skip)]
+    pub step_log: StepLog,
+    /// Chips, tiles and cores occupied.
+    pub footprint: Footprint,
+}
+
+impl Inference {
+    /// Energy and chip time of this inference under `model`.
+    pub fn energy(&self, model: &EnergyModel) -> EnergyReport {
+        model.estimate(&self.counters.total, &self.step_log, self.footprint)
+    }
+}
+
+/// A compartment by core index (into the program's core list) and compartment index.
+type Slot = (usize, usize);
+
+/// One input port, resolved against the core list.
+#[derive(Clone, Debug)]
+enum Port {
+    Rate {
+        name: String,
+        offset: usize,
+        scale: f64,
+        targets: Vec<(usize, i8, Slot)>,
+    },
+    Affine {
+        name: String,
+        offset: usize,
+        size: usize,
+        scale: f64,
+        weight: Vec<f64>,
+        bias: Vec<f64>,
+        targets: Vec<Slot>,
+    },
+}
+
+/// The program's inputs and outputs, resolved once at load, with scratch space so that an
+/// inference allocates only its result.
+#[derive(Clone, Debug)]
+pub(crate) struct Io {
+    ports: Vec<Port>,
+    n_inputs: usize,
+    outputs: Vec<(f64, Slot)>,
+    writes: Vec<(Slot, BiasWrite)>,
+    baseline: Vec<i32>,
+}
+
+impl Io {
+    pub fn resolve(program: &Program) -> Io {
+        let slot = |core: u32, cx: u16| -> Slot {
+            (program.cores.binary_search_by_key(&core, |c| c.id).expect("validated"), usize::from(cx))
+        };
+        let mut offset = 0;
+        let mut ports = Vec::new();
+        for port in &program.inputs {
+            ports.push(match &port.encoding {
+                InputEncoding::Rate { scale, targets } => Port::Rate {
+                    name: port.name.clone(),
+                    offset,
+                    scale: *scale,
+                    targets: targets
+                        .iter()
+                        .map(|t| (t.index as usize, t.sign, slot(t.target.core, t.target.compartment)))
+                        .collect(),
+                },
+                InputEncoding::HostAffine { scale, weight, bias, targets } => Port::Affine {
+                    name: port.name.clone(),
+                    offset,
+                    size: port.size as usize,
+                    scale: *scale,
+                    weight: weight.iter().map(|&w| f64::from(w)).collect(),
+                    bias: bias.iter().map(|&b| f64::from(b)).collect(),
+                    targets: targets.iter().map(|t| slot(t.core, t.compartment)).collect(),
+                },
+            });
+            offset += port.size as usize;
+        }
+        let outputs: Vec<(f64, Slot)> = program
+            .outputs
+            .iter()
+            .flat_map(|probe| {
+                let Decode::Voltage { scale } = probe.decode;
+                probe.targets.iter().map(move |t| (scale, slot(t.core, t.compartment)))
+            })
+            .collect();
+        let n_writes = ports
+            .iter()
+            .map(|p| match p {
+                Port::Rate { targets, .. } => targets.len(),
+                Port::Affine { targets, .. } => targets.len(),
+            })
+            .sum();
+        Io { ports, n_inputs: offset, baseline: vec![0; outputs.len()], outputs, writes: Vec::with_capacity(n_writes) }
+    }
+
+    /// Computes every bias write for `observation` into the scratch list, checking everything
+    /// before anything is written.
+    fn plan(&mut self, observation: &[f32]) -> Result<(), SimError> {
+        if observation.len() != self.n_inputs {
+            return Err(SimError::ObservationLength { expected: self.n_inputs, found: observation.len() });
+        }
+        if let Some((index, &value)) = observation.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+            return Err(SimError::NonFiniteObservation { index, value });
+        }
+        self.writes.clear();
+        for port in &self.ports {
+            match port {
+                Port::Rate { name, offset, scale, targets } => {
+                    for (i, &(index, sign, slot)) in targets.iter().enumerate() {
+                        let x = f64::from(observation[offset + index]) * f64::from(sign);
+                        let value = scale * x.max(0.0);
+                        self.writes.push((slot, host_bias(name, i, value)?));
+                    }
+                }
+                Port::Affine { name, offset, size, scale, weight, bias, targets } => {
+                    let x = &observation[*offset..offset + size];
+                    for (i, &slot) in targets.iter().enumerate() {
+                        let row = &weight[i * size..(i + 1) * size];
+                        let j: f64 = bias[i] + row.iter().zip(x).map(|(w, &x)| w * f64::from(x)).sum::<f64>();
+                        self.writes.push((slot, host_bias(name, i, scale * j)?));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `round(value)` (ties away from zero), split into mantissa and exponent (LOIHI.md §4.4).
+fn host_bias(port: &str, target: usize, value: f64) -> Result<BiasWrite, SimError> {
+    if !value.is_finite() {
+        return Err(SimError::NonFiniteBias { port: port.into(), target, value });
+    }
+    // Beyond ±2^62 the write saturates anyway; clamping first keeps the cast exact.
+    let rounded = value.round().clamp(-(2f64.powi(62)), 2f64.powi(62)) as i64;
+    Ok(lif::bias_to_manexp(rounded))
+}
+
+impl Simulator {
+    /// Writes the biases that encode `observation` (the host's management writes before an
+    /// inference window). Nothing is written if the observation is rejected.
+    pub fn encode(&mut self, observation: &[f32]) -> Result<(), SimError> {
+        self.io.plan(observation)?;
+        for i in 0..self.io.writes.len() {
+            let ((core_idx, cx), write) = self.io.writes[i];
+            self.write_bias(core_idx, cx, write.value());
+            if write.saturated {
+                self.count_bias_saturation(core_idx, cx);
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs one inference: reset (unless state carries over), encode, `timesteps` steps,
+    /// decode, head. Uses worker threads when the options ask for them.
+    pub fn infer(&mut self, observation: &[f32]) -> Result<Inference, SimError> {
+        self.begin(observation)?;
+        let (t_total, warmup) = (self.program.timesteps, self.program.warmup);
+        self.run(warmup);
+        self.snapshot_baseline(warmup);
+        self.run(t_total - warmup);
+        Ok(self.finish())
+    }
+
+    /// Like [`Simulator::infer`], calling `observer(step, sim)` after every step (for traces
+    /// and rasters). Runs on the calling thread.
+    pub fn infer_observed(
+        &mut self,
+        observation: &[f32],
+        mut observer: impl FnMut(u32, &Simulator),
+    ) -> Result<Inference, SimError> {
+        self.begin(observation)?;
+        let (t_total, warmup) = (self.program.timesteps, self.program.warmup);
+        self.snapshot_baseline(0);
+        for t in 0..t_total {
+            self.step();
+            observer(t, self);
+            if t + 1 == warmup {
+                self.snapshot_baseline(warmup);
+            }
+        }
+        Ok(self.finish())
+    }
+
+    /// Runs [`Simulator::infer`] on each observation in turn. The first bad observation stops
+    /// the batch with an error naming its position.
+    pub fn infer_batch<O: AsRef<[f32]>>(&mut self, observations: &[O]) -> Result<Vec<Inference>, SimError> {
+        observations
+            .iter()
+            .enumerate()
+            .map(|(index, o)| self.infer(o.as_ref()).map_err(|e| SimError::InBatch { index, source: Box::new(e) }))
+            .collect()
+    }
+
+    fn begin(&mut self, observation: &[f32]) -> Result<(), SimError> {
+        // Check first, so that a rejected observation leaves the simulator untouched.
+        self.io.plan(observation)?;
+        if !self.options.carry_state {
+            self.reset();
+        }
+        self.reset_counters();
+        self.encode(observation)
+    }
+
+    /// Records the probed voltages that decoding subtracts: `v` at the start of the window
+    /// when `warmup = 0`, else after step `warmup − 1`. Called with the warmup it is for.
+    fn snapshot_baseline(&mut self, warmup: u32) {
+        if warmup != self.program.warmup {
+            return;
+        }
+        for i in 0..self.io.outputs.len() {
+            let (_, (core_idx, cx)) = self.io.outputs[i];
+            self.io.baseline[i] = self.v_at(core_idx, cx);
+        }
+    }
+
+    fn finish(&mut self) -> Inference {
+        let window = f64::from(self.program.timesteps - self.program.warmup);
+        let outputs: Vec<f64> = self
+            .io
+            .outputs
+            .iter()
+            .zip(&self.io.baseline)
+            .map(|(&(scale, (core_idx, cx)), &base)| f64::from(self.v_at(core_idx, cx) - base) / (scale * window))
+            .collect();
+        Inference {
+            action: action(&self.program.head, &outputs),
+            outputs,
+            counters: self.counters(),
+            step_log: self.step_log(),
+            footprint: self.footprint(),
+        }
+    }
+}
+
+/// The head's action for `outputs` (validation guarantees the sizes agree).
+pub fn action(head: &Head, outputs: &[f64]) -> Action {
+    match head {
+        Head::Categorical { .. } => Action::Discrete(argmax(outputs)),
+        Head::MultiCategorical { sizes } => {
+            let mut start = 0;
+            Action::MultiDiscrete(
+                sizes
+                    .iter()
+                    .map(|&n| {
+                        let group = &outputs[start..start + n as usize];
+                        start += n as usize;
+                        argmax(group)
+                    })
+                    .collect(),
+            )
+        }
+        Head::Continuous { .. } => Action::Continuous(outputs.to_vec()),
+    }
+}
+
+/// Index of the largest value, the lowest index on ties (0 for an empty slice).
+fn argmax(values: &[f64]) -> u32 {
+    let mut best = 0;
+    for (i, &v) in values.iter().enumerate() {
+        if v > values[best] {
+            best = i;
+        }
+    }
+    best as u32
+}
