@@ -127,11 +127,26 @@ struct Vehicle {
     crashed: bool,
     impact: Option<(Vec2, Hit)>,
     crash_cause: Option<Hit>,
+    // The slip angle and its sine for `beta_steering`: the steering is held for a whole
+    // policy step, so the same (bit-identical) values are reused across its frames.
+    beta_steering: f64,
+    beta: f64,
+    sin_beta: f64,
 }
 
 impl Vehicle {
     fn new(state: VehicleState) -> Self {
-        Vehicle { state, steering: 0.0, acceleration: 0.0, crashed: false, impact: None, crash_cause: None }
+        Vehicle {
+            state,
+            steering: 0.0,
+            acceleration: 0.0,
+            crashed: false,
+            impact: None,
+            crash_cause: None,
+            beta_steering: 0.0,
+            beta: 0.0,
+            sin_beta: 0.0,
+        }
     }
 
     fn rect(&self) -> Rect {
@@ -166,8 +181,14 @@ impl Vehicle {
         } else if s.speed < MIN_SPEED {
             self.acceleration = self.acceleration.max(1.0 * (MIN_SPEED - s.speed));
         }
-        let beta = (0.5 * self.steering.tan()).atan();
-        let v = [s.speed * (s.heading + beta).cos(), s.speed * (s.heading + beta).sin()];
+        if self.steering.to_bits() != self.beta_steering.to_bits() {
+            self.beta_steering = self.steering;
+            self.beta = (0.5 * self.steering.tan()).atan();
+            self.sin_beta = self.beta.sin();
+        }
+        let (beta, sin_beta) = (self.beta, self.sin_beta);
+        let (sin_hb, cos_hb) = (s.heading + beta).sin_cos();
+        let v = [s.speed * cos_hb, s.speed * sin_hb];
         s.position[0] += v[0] * dt;
         s.position[1] += v[1] * dt;
         if let Some((impact, cause)) = self.impact.take() {
@@ -176,7 +197,7 @@ impl Vehicle {
             self.crash(cause);
         }
         let s = &mut self.state;
-        s.heading += s.speed * beta.sin() / (VEHICLE_LENGTH / 2.0) * dt;
+        s.heading += s.speed * sin_beta / (VEHICLE_LENGTH / 2.0) * dt;
         s.speed += self.acceleration * dt;
     }
 }
@@ -322,13 +343,15 @@ impl<D: DrawSource> ParkingEnv<D> {
         if self.done {
             return Err(ActionError::EpisodeOver);
         }
-        let step = self.advance(*u0, *u1);
+        let (step, full) = self.advance(*u0, *u1);
         self.done = step.terminated || step.truncated;
-        self.write_obs(obs);
+        for (o, v) in obs[..self.obs_dim()].iter_mut().zip(full) {
+            *o = v as f32;
+        }
         Ok(step)
     }
 
-    fn advance(&mut self, u0: f32, u1: f32) -> ParkingStep {
+    fn advance(&mut self, u0: f32, u1: f32) -> (ParkingStep, [f64; 18]) {
         self.time += 1.0 / self.config.policy_frequency as f64;
         let (acceleration, steering) = map_action(u0, u1);
         self.ego.acceleration = acceleration;
@@ -345,7 +368,8 @@ impl<D: DrawSource> ParkingEnv<D> {
             self.simulate_frame(dt);
         }
         self.step_count += 1;
-        let goal_reward = self.goal_reward();
+        let full = self.observation_f64();
+        let goal_reward = self.goal_reward(&full);
         let crashed = self.ego.crashed;
         let reward = goal_reward + self.config.collision_reward * f64::from(u8::from(crashed));
         let is_success = goal_reward > -self.config.success_goal_reward;
@@ -357,7 +381,7 @@ impl<D: DrawSource> ParkingEnv<D> {
             (false, _) if is_success => Outcome::Success,
             _ => Outcome::TimeUp,
         });
-        ParkingStep { reward, terminated, truncated, outcome, is_success, crashed }
+        (ParkingStep { reward, terminated, truncated, outcome, is_success, crashed }, full)
     }
 
     /// §2.12: a uniform acceleration, clipped so the end-of-step speed stays in [0, v_max].
@@ -397,9 +421,8 @@ impl<D: DrawSource> ParkingEnv<D> {
     }
 
     /// `compute_reward` without the crash term: `-(w · |achieved - desired|)^0.5`.
-    fn goal_reward(&self) -> f64 {
-        let achieved = features(&self.ego.state);
-        let desired = goal_features(&self.goal);
+    fn goal_reward(&self, obs: &[f64; 18]) -> f64 {
+        let (achieved, desired) = (&obs[..6], &obs[6..12]);
         let mut acc = 0.0;
         for i in 0..6 {
             acc += (achieved[i] - desired[i]).abs() * self.config.reward_weights[i];
@@ -452,7 +475,7 @@ fn lmap32(v: f32, lo: f64, hi: f64) -> f32 {
 
 /// `[x/100, y/100, vx/5, vy/5, cos h, sin h]` with `(vx, vy) = speed · (cos h, sin h)`.
 fn features(s: &VehicleState) -> [f64; 6] {
-    let (c, sn) = (s.heading.cos(), s.heading.sin());
+    let (sn, c) = s.heading.sin_cos();
     [s.position[0] / 100.0, s.position[1] / 100.0, s.speed * c / 5.0, s.speed * sn / 5.0, c / 1.0, sn / 1.0]
 }
 
