@@ -8,15 +8,19 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use s2act_ir::Graph;
 
-/// Reads a graph from a `.s2ir` text file or a `.json` graph dump, verifying nothing.
+/// Reads a graph from a `.s2ir` text file, a `.json` graph dump, or an ONNX model (imported,
+/// not optimised), verifying nothing.
 pub fn load_graph(path: &Path) -> Result<Graph> {
     let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if s2act_compiler::pipeline::is_onnx_file(path, &bytes) {
+        return s2act_compiler::onnx::import_onnx(&bytes).with_context(|| format!("importing {}", path.display()));
+    }
     if path.extension().is_some_and(|e| e == "json") {
         return serde_json::from_slice(&bytes)
             .with_context(|| format!("{}: not a valid s2act graph JSON file", path.display()));
     }
     let Ok(text) = std::str::from_utf8(&bytes) else {
-        bail!("{}: not a text IR file (it is not UTF-8); expected `.s2ir` text or `.json`", path.display());
+        bail!("{}: not a text IR file (it is not UTF-8); expected `.s2ir` text, `.json` or `.onnx`", path.display());
     };
     s2act_ir::parse(text).map_err(|e| anyhow::anyhow!("{}:{e}", path.display()))
 }

@@ -1,1 +1,16 @@
-//! placeholder
+//! # s2act-compiler
+//!
+//! Turns an ONNX policy into a Loihi placement program: [`onnx`] import, optimisation passes
+//! ([`passes`], with the e-graph activation recognition in [`optimize`]), and the reference
+//! float [`interp`]reter used to measure every later conversion error.
+
+#![warn(clippy::print_stdout, clippy::print_stderr)]
+
+pub use pipeline::{CompileError, OptimizeOptions, import_and_optimize, optimize};
+
+pub mod interp;
+pub mod onnx;
+pub mod optimize;
+pub mod passes;
+pub mod pipeline;
+pub mod tensor_ops;

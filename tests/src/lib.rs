@@ -2,6 +2,7 @@
 //! Python reference implementations of the interop suites.
 
 pub mod interop;
+pub mod onnx_cases;
 
 use std::path::PathBuf;
 

@@ -2,7 +2,27 @@
 
 #![allow(clippy::print_stdout, clippy::print_stderr)] // a command-line tool prints by design
 
-fn main() -> std::process::ExitCode {
-    eprintln!("error: s2act-compile is not built yet (ONNX import lands with the compiler front half)");
-    std::process::ExitCode::from(2)
+use std::process::ExitCode;
+
+use clap::Parser;
+use s2act_cli::cmd::compile;
+
+fn main() -> ExitCode {
+    let options = compile::Options::parse();
+    match compile::run(&options) {
+        Ok(status) => ExitCode::from(status),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cli_definition_is_consistent() {
+        use clap::CommandFactory;
+        s2act_cli::cmd::compile::Options::command().debug_assert();
+    }
 }
