@@ -7,13 +7,14 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use s2act_trainer::env::parking::ParkingConfig;
 use s2act_trainer::env::policy::RandomPolicy;
-use s2act_trainer::env::{Env, Scenario};
+use s2act_trainer::env::{Env, EnvConfig, Scenario};
 
 const STEPS: usize = 10_000;
 
-fn bench_scenario(c: &mut Criterion, scenario: Scenario) {
-    let mut env: Env = scenario.config().build(1).expect("scenario builds");
+fn bench_config(c: &mut Criterion, name: &str, config: &EnvConfig) {
+    let mut env: Env = config.build(1).expect("scenario builds");
     let dim = env.action_space().dim();
     let mut policy = RandomPolicy::new(2);
     let mut actions = vec![0.0f32; 4096 * dim];
@@ -25,7 +26,7 @@ fn bench_scenario(c: &mut Criterion, scenario: Scenario) {
     let mut k = 0;
     let mut group = c.benchmark_group("envs");
     group.throughput(Throughput::Elements(STEPS as u64));
-    group.bench_function(scenario.name(), |b| {
+    group.bench_function(name, |b| {
         b.iter(|| {
             for _ in 0..STEPS {
                 let a = &actions[k * dim..(k + 1) * dim];
@@ -44,8 +45,10 @@ fn bench_scenario(c: &mut Criterion, scenario: Scenario) {
 
 fn envs(c: &mut Criterion) {
     for scenario in Scenario::ALL {
-        bench_scenario(c, scenario);
+        bench_config(c, scenario.name(), &scenario.config());
     }
+    // Plain highway-env parking-v0 (no moving car), the like-for-like comparison with Python.
+    bench_config(c, "parking-v0", &EnvConfig::Parking(ParkingConfig::parking_v0()));
 }
 
 criterion_group!(benches, envs);
