@@ -54,3 +54,49 @@ pub fn to_json_pretty<T: serde::Serialize>(value: &T) -> Result<String> {
     s.push('\n');
     Ok(s)
 }
+
+/// Observations read from a JSON file: one observation (an array of numbers) or a batch (an
+/// array of such arrays).
+pub struct Observations {
+    /// The rows.
+    pub rows: Vec<Vec<f32>>,
+    /// Whether the file held a batch (so results are printed as a list).
+    pub batch: bool,
+}
+
+/// Reads `OBS.json`, checking that every value is a finite number and every row has `width`
+/// values (when given); errors name the file, the row and the value.
+pub fn load_observations(path: &Path, width: Option<usize>) -> Result<Observations> {
+    let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not valid JSON", path.display()))?;
+    let row = |v: &serde_json::Value, which: &str| -> Result<Vec<f32>> {
+        let items = v.as_array().with_context(|| format!("{}: {which} must be an array of numbers", path.display()))?;
+        items
+            .iter()
+            .enumerate()
+            .map(|(i, x)| match x.as_f64() {
+                Some(f) if f.is_finite() && f.abs() <= f64::from(f32::MAX) => Ok(f as f32),
+                _ => bail!("{}: {which}, value {i}: expected a finite number, found {x}", path.display()),
+            })
+            .collect()
+    };
+    let items = value
+        .as_array()
+        .with_context(|| format!("{}: expected an array of numbers or an array of arrays", path.display()))?;
+    let batch = items.first().is_some_and(serde_json::Value::is_array);
+    let rows = if batch {
+        items.iter().enumerate().map(|(i, r)| row(r, &format!("observation {i}"))).collect::<Result<Vec<_>>>()?
+    } else {
+        vec![row(&value, "the observation")?]
+    };
+    if rows.is_empty() {
+        bail!("{}: the batch is empty", path.display());
+    }
+    if let Some(w) = width
+        && let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != w)
+    {
+        bail!("{}: observation {i} has {} values, the model expects {w}", path.display(), r.len());
+    }
+    Ok(Observations { rows, batch })
+}

@@ -45,3 +45,10 @@ pub fn render_ir_failure(src: &str) -> String {
         },
     }
 }
+
+/// `n` observation rows of `width` values, uniform in [−1, 1], from a seeded generator.
+pub fn random_rows(n: usize, width: usize, seed: u64) -> Vec<Vec<f32>> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| (0..width).map(|_| rng.random_range(-1.0f32..1.0)).collect()).collect()
+}

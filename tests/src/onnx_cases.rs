@@ -44,8 +44,24 @@ fn linear(
     inp: usize,
     bias: (f32, f32),
 ) -> String {
+    linear_scaled(m, rng, prefix, x, out, inp, bias, 1.0)
+}
+
+/// [`linear`] with the weights multiplied by `scale`.
+#[allow(clippy::too_many_arguments)] // a test-model helper: every argument is one layer property
+fn linear_scaled(
+    m: &mut ModelBuilder,
+    rng: &mut ChaCha8Rng,
+    prefix: &str,
+    x: &str,
+    out: usize,
+    inp: usize,
+    bias: (f32, f32),
+    scale: f32,
+) -> String {
     let (w, b, y) = (format!("{prefix}.weight"), format!("{prefix}.bias"), format!("/{prefix}/Gemm_output_0"));
-    m.init_f32(&w, &[out, inp], &weights(rng, out, inp));
+    let values: Vec<f32> = weights(rng, out, inp).into_iter().map(|v| v * scale).collect();
+    m.init_f32(&w, &[out, inp], &values);
     m.init_f32(&b, &[out], &biases(rng, out, bias.0, bias.1));
     m.named_node(
         &format!("/{prefix}/Gemm"),
@@ -171,11 +187,15 @@ fn soft_rellif_branch(m: &mut ModelBuilder, p: &str, x: &str, a: Act, consts: &m
     out("Where")
 }
 
+/// An MLP actor. `scale` shrinks the weights: the plain soft-ReLLIF formula underflows in
+/// float32 below `y ≈ −0.3` (METHOD.md §2.5), where onnxruntime returns 0 and the true curve
+/// (which s2act computes) does not, so plain-form cases keep their pre-activations above it.
 fn actor(
     name: &'static str,
     sizes: &[usize],
     seed: u64,
     opset: i64,
+    scale: f32,
     mut act: impl FnMut(&mut ModelBuilder, usize, &str, &mut Vec<(f32, String)>) -> String,
 ) -> OnnxCase {
     let rng = &mut ChaCha8Rng::seed_from_u64(seed);
@@ -188,7 +208,7 @@ fn actor(
         let last = l == sizes.len() - 2;
         // Hidden biases sit above the threshold so the plain form stays in its accurate range.
         let bias = if last { (-0.1, 0.1) } else { (0.9, 1.3) };
-        x = linear(&mut m, rng, &format!("fc{}", l + 1), &x, sizes[l + 1], sizes[l], bias);
+        x = linear_scaled(&mut m, rng, &format!("fc{}", l + 1), &x, sizes[l + 1], sizes[l], bias, scale);
         if !last {
             x = act(&mut m, l + 1, &x, &mut consts);
         }
@@ -201,20 +221,20 @@ fn actor(
 /// Every case, in a fixed order.
 pub fn all_cases() -> Vec<OnnxCase> {
     vec![
-        actor("actor-relu-6-64-64-5", &[6, 64, 64, 5], 1, 17, |m, l, x, _| {
+        actor("actor-relu-6-64-64-5", &[6, 64, 64, 5], 1, 17, 1.0, |m, l, x, _| {
             let y = format!("/act{l}/Relu_output_0");
             m.named_node(&format!("/act{l}/Relu"), "Relu", &[x], &[&y], &[]);
             y
         }),
-        actor("actor-soft-rellif-plain-30-64-64-5", &[30, 64, 64, 5], 2, 18, |m, l, x, c| {
+        actor("actor-soft-rellif-plain-30-64-64-5", &[30, 64, 64, 5], 2, 18, 0.25, |m, l, x, c| {
             soft_rellif_plain(m, &format!("act{l}"), x, Act::PAPER, c)
         }),
-        actor("soft-rellif-sub-tauref-amplitude", &[4, 8, 3], 3, 17, |m, l, x, c| {
+        actor("soft-rellif-sub-tauref-amplitude", &[4, 8, 3], 3, 17, 0.25, |m, l, x, c| {
             // nengo's LIFRate-like constants: τ_rc = amplitude = 0.02 share one initializer.
             let a = Act { v_th: 1.5, gamma: 0.02, tau_m: 0.02, tau_ref: 0.002, amplitude: 0.02, explicit_sub: true };
             soft_rellif_plain(m, &format!("act{l}"), x, a, c)
         }),
-        actor("soft-rellif-two-branch", &[6, 16, 16, 5], 4, 18, |m, l, x, c| {
+        actor("soft-rellif-two-branch", &[6, 16, 16, 5], 4, 18, 1.0, |m, l, x, c| {
             soft_rellif_branch(m, &format!("act{l}"), x, Act::PAPER, c)
         }),
         matmul_add(),
@@ -366,4 +386,70 @@ fn constant_nodes() -> OnnxCase {
     m.named_node("/Relu", "Relu", &["h"], &["out"], &[]);
     m.output("out", DType::F32, &[batch(), Dim::Fixed(3)]);
     OnnxCase { name: "constant-nodes-opset-21", bytes: m.to_bytes() }
+}
+
+/// Malformed models for the error snapshots: `(name, bytes)`.
+pub fn error_cases() -> Vec<(&'static str, Vec<u8>)> {
+    let good = all_cases().remove(0).bytes;
+    let simple = |f: &dyn Fn(&mut ModelBuilder)| {
+        let mut m = ModelBuilder::new("bad", 17);
+        m.input("obs", DType::F32, &[batch(), Dim::Fixed(4)]);
+        f(&mut m);
+        m.to_bytes()
+    };
+    let gemm = |m: &mut ModelBuilder, w: &[usize]| {
+        let n: usize = w.iter().product();
+        m.init_f32("w", w, &vec![0.5; n]);
+        m.named_node("/fc/Gemm", "Gemm", &["obs", "w"], &["y"], &[("transB", NodeAttr::Int(1))]);
+    };
+    vec![
+        ("not-onnx", b"this is a text file, not an ONNX model\n".to_vec()),
+        ("empty-file", Vec::new()),
+        ("truncated", good[..good.len() / 2].to_vec()),
+        ("ir-version-too-old", {
+            let mut m = ModelBuilder::new("old", 17);
+            m.ir_version(3).input("obs", DType::F32, &[Dim::Fixed(4)]).output("obs", DType::F32, &[Dim::Fixed(4)]);
+            m.to_bytes()
+        }),
+        ("opset-too-old", {
+            let mut m = ModelBuilder::new("old", 11);
+            m.input("obs", DType::F32, &[Dim::Fixed(4)]).output("obs", DType::F32, &[Dim::Fixed(4)]);
+            m.to_bytes()
+        }),
+        ("missing-initializer", simple(&|m| {
+            m.named_node("/fc1/Gemm", "Gemm", &["obs", "fc1.weight"], &["y"], &[("transB", NodeAttr::Int(1))]);
+            m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
+        })),
+        ("shape-mismatch", simple(&|m| {
+            gemm(m, &[3, 5]);
+            m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
+        })),
+        ("graph-output-mismatch", simple(&|m| {
+            gemm(m, &[3, 4]);
+            m.output("y", DType::F32, &[batch(), Dim::Fixed(7)]);
+        })),
+        ("bad-attribute", simple(&|m| {
+            m.named_node("/Flatten", "Flatten", &["obs"], &["y"], &[("axis", NodeAttr::Int(7))]);
+            m.output("y", DType::F32, &[batch(), Dim::Fixed(4)]);
+        })),
+        ("bad-initializer", simple(&|m| {
+            let mut t = s2act_compiler::onnx::tensor_f32("w", &[3, 4], &[0.0; 12]);
+            t.raw_data.truncate(20);
+            m.init_raw(t);
+            m.named_node("/fc/Gemm", "Gemm", &["obs", "w"], &["y"], &[("transB", NodeAttr::Int(1))]);
+            m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
+        })),
+        ("cycle", simple(&|m| {
+            m.named_node("/a", "Add", &["obs", "c"], &["a"], &[]);
+            m.named_node("/b", "Relu", &["a"], &["b"], &[]);
+            m.named_node("/c", "Tanh", &["b"], &["c"], &[]);
+            m.output("c", DType::F32, &[batch(), Dim::Fixed(4)]);
+        })),
+        ("duplicate-output", simple(&|m| {
+            m.named_node("/a", "Relu", &["obs"], &["y"], &[]);
+            m.named_node("/b", "Tanh", &["obs"], &["y"], &[]);
+            m.output("y", DType::F32, &[batch(), Dim::Fixed(4)]);
+        })),
+        ("unsupported-operators", all_cases().into_iter().find(|c| c.name == "unsupported-operators").expect("case exists").bytes),
+    ]
 }

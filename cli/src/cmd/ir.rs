@@ -3,12 +3,12 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use s2act_ir::{Form, Graph, NodeId, verify};
 
 use crate::Status;
-use crate::io::{load_graph, to_json_pretty};
+use crate::io::{load_graph, load_observations, to_json_pretty};
 
 /// The `ir` subcommands.
 #[derive(Subcommand)]
@@ -23,6 +23,25 @@ pub enum Command {
     Diff(DiffOptions),
     /// Check a graph's structure, types and phase invariants, and report every problem.
     Verify(VerifyOptions),
+    /// Evaluate a graph with the reference float interpreter.
+    ///
+    /// FILE is an `.s2ir`/`.json` graph of any phase (quantised populations are evaluated with
+    /// their dequantised integers) or an ONNX model, which is imported and optimised first.
+    Eval(EvalOptions),
+}
+
+/// Options of `s2act ir eval`.
+#[derive(Args)]
+pub struct EvalOptions {
+    /// The graph or ONNX model.
+    pub file: PathBuf,
+    /// One observation (a JSON array of numbers) or a batch (an array of such arrays).
+    #[arg(long, value_name = "OBS.json")]
+    pub input: PathBuf,
+    /// Print the outputs as JSON: an object of output name to values, or a list of them for a
+    /// batch.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Options of `s2act ir show`.
@@ -66,6 +85,7 @@ pub fn run(cmd: &Command) -> Result<Status> {
         Command::Show(o) => show(o),
         Command::Diff(o) => diff(o),
         Command::Verify(o) => verify_cmd(o),
+        Command::Eval(o) => eval(o),
     }
 }
 
@@ -123,6 +143,70 @@ fn verify_cmd(o: &VerifyOptions) -> Result<Status> {
         println!("ok: {}: {} nodes, phase {}", o.file.display(), graph.len(), graph.phase);
     }
     fail_on_diagnostics(&o.file, &graph, check)
+}
+
+fn eval(o: &EvalOptions) -> Result<Status> {
+    let mut graph = load_graph(&o.file)?;
+    if graph.phase == s2act_ir::Phase::Imported {
+        s2act_compiler::optimize(&mut graph, &Default::default(), |_, _| {})
+            .with_context(|| format!("optimising {}", o.file.display()))?;
+    }
+    let [input] = graph.inputs.as_slice() else {
+        bail!("{}: `ir eval` needs a graph with exactly one input", o.file.display())
+    };
+    let ty = graph[*input].outputs[0].clone();
+    let feature_shape: Vec<usize> =
+        ty.shape.iter().skip(1).map(|d| d.fixed()).collect::<Option<_>>().with_context(|| {
+            format!("{}: the input {ty} must be [batch, ...] with fixed sizes after the batch", o.file.display())
+        })?;
+    let width: usize = feature_shape.iter().product();
+    let obs = load_observations(&o.input, Some(width))?;
+    let mut shape = vec![obs.rows.len()];
+    shape.extend(&feature_shape);
+    let x = s2act_ir::Tensor::from_f32(shape, obs.rows.concat());
+    let outs =
+        s2act_compiler::interp::eval(&graph, &[x]).with_context(|| format!("evaluating {}", o.file.display()))?;
+    let names: Vec<String> = graph
+        .outputs
+        .iter()
+        .map(|&n| match &graph[n].op {
+            s2act_ir::Op::Output { name } => name.clone(),
+            _ => n.to_string(),
+        })
+        .collect();
+    let n = obs.rows.len();
+    let per_row = |i: usize| -> Vec<(String, Vec<f64>)> {
+        names
+            .iter()
+            .zip(&outs)
+            .map(|(name, t)| {
+                let v = t.to_f64_vec();
+                let w = v.len() / n;
+                (name.clone(), v[i * w..(i + 1) * w].to_vec())
+            })
+            .collect()
+    };
+    if o.json {
+        let rows: Vec<serde_json::Value> = (0..n)
+            .map(|i| {
+                serde_json::Value::Object(per_row(i).into_iter().map(|(k, v)| (k, serde_json::json!(v))).collect())
+            })
+            .collect();
+        let value = if obs.batch { serde_json::Value::Array(rows) } else { rows.into_iter().next().expect("one row") };
+        print!("{}", to_json_pretty(&value)?);
+    } else {
+        for i in 0..n {
+            for (name, v) in per_row(i) {
+                let shown: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+                if obs.batch {
+                    println!("[{i}] {name} = [{}]", shown.join(", "))
+                } else {
+                    println!("{name} = [{}]", shown.join(", "))
+                }
+            }
+        }
+    }
+    Ok(0)
 }
 
 /// The graph with each diagnostic printed under its node, as the user will look for it.

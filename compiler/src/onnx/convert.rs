@@ -201,18 +201,18 @@ fn dim_name(raw: &str, index: usize) -> String {
 
 fn value_type(v: &ValueInfoProto) -> Result<TensorType, String> {
     let Some(type_proto::Value::TensorType(t)) = v.type_.as_ref().and_then(|t| t.value.as_ref()) else {
-        return Err("is not a tensor (sequences, maps and optionals are not supported)".into());
+        return Err("not a tensor (sequences, maps and optionals are not supported)".into());
     };
     let dtype = dtype_for(t.elem_type)?;
     let shape = match t.shape.as_ref() {
-        None => return Err("has no shape; s2act needs the rank of every graph input".into()),
+        None => return Err("no shape is declared; s2act needs the rank of every graph input".into()),
         Some(s) => s
             .dim
             .iter()
             .enumerate()
             .map(|(i, d)| match &d.value {
                 Some(dimension::Value::DimValue(n)) if *n > 0 => Ok(Dim::Fixed(*n as usize)),
-                Some(dimension::Value::DimValue(n)) => Err(format!("has dimension {n} at position {i}")),
+                Some(dimension::Value::DimValue(n)) => Err(format!("dimension {i} is {n}; sizes must be positive")),
                 Some(dimension::Value::DimParam(p)) => Ok(Dim::Sym(dim_name(p, i))),
                 _ => Ok(Dim::Sym(dim_name("", i))),
             })
@@ -661,12 +661,12 @@ impl Converter<'_> {
         let err = |reason: String| ImportError::BadValue { what: "graph output", name: out.name.clone(), reason };
         let o = self
             .materialise(&out.name)
-            .ok_or_else(|| err("is not produced by any node, input or initializer".into()))?;
+            .ok_or_else(|| err("not produced by any node, input or initializer".into()))?;
         let ty = self.graph.outlet_type(o).expect("exists").clone();
         if let Ok(declared) = value_type(out)
             && !compatible(&declared, &ty)
         {
-            return Err(err(format!("is declared as {declared} but the graph computes {ty}")));
+            return Err(err(format!("declared as {declared}, but the graph computes {ty}")));
         }
         self.graph.add_output(out.name.clone(), o);
         Ok(())

@@ -123,8 +123,20 @@ pub enum ImportError {
 
 /// Imports an ONNX model from its serialised bytes.
 pub fn import_onnx(bytes: &[u8]) -> Result<Graph, ImportError> {
-    let model = ModelProto::parse_from_bytes(bytes)
-        .map_err(|e| ImportError::NotOnnx(format!("{e} (is the file truncated?)")))?;
+    if bytes.is_empty() {
+        return Err(ImportError::NotOnnx("the file is empty".into()));
+    }
+    let model = ModelProto::parse_from_bytes(bytes).map_err(|e| {
+        let text = std::str::from_utf8(bytes).is_ok_and(|t| t.chars().all(|c| !c.is_control() || c.is_whitespace()));
+        ImportError::NotOnnx(if text {
+            "the file is text; an ONNX model is a binary protobuf file".to_string()
+        } else {
+            format!("protobuf decoding failed: {e} (is the file truncated?)")
+        })
+    })?;
+    if model.ir_version == 0 && model.graph.is_none() {
+        return Err(ImportError::NotOnnx("the bytes decode as protobuf but hold no ONNX model (no IR version, no graph)".into()));
+    }
     import_model(&model)
 }
 

@@ -31,7 +31,7 @@ pub(crate) fn dtype_for(code: i32) -> TensorResult<DType> {
 /// Decodes `t` into a tensor.
 pub(crate) fn decode(t: &TensorProto) -> TensorResult<Tensor> {
     if t.data_location.enum_value() == Ok(DataLocation::EXTERNAL) || !t.external_data.is_empty() {
-        return Err("stored as external data, which s2act does not read; save the model with weights inside".into());
+        return Err("the data is stored outside the model file (external data), which s2act does not read; save the model with its weights inside".into());
     }
     if t.segment.is_some() {
         return Err("segmented tensors are not supported".into());
@@ -39,7 +39,7 @@ pub(crate) fn decode(t: &TensorProto) -> TensorResult<Tensor> {
     let shape: Vec<usize> = t
         .dims
         .iter()
-        .map(|&d| usize::try_from(d).map_err(|_| format!("has a negative dimension {d}")))
+        .map(|&d| usize::try_from(d).map_err(|_| format!("negative dimension {d}")))
         .collect::<TensorResult<_>>()?;
     let n = element_count(&shape).ok_or_else(|| format!("shape {shape:?} is too large"))?;
     let code = t.data_type;
@@ -49,7 +49,7 @@ pub(crate) fn decode(t: &TensorProto) -> TensorResult<Tensor> {
 }
 
 fn check_len(found: usize, n: usize, what: &str) -> TensorResult<()> {
-    if found == n { Ok(()) } else { Err(format!("holds {found} {what} values but its shape needs {n} (truncated?)")) }
+    if found == n { Ok(()) } else { Err(format!("{found} {what} values, but its shape needs {n} (truncated?)")) }
 }
 
 fn raw(bytes: &[u8], dt: DataType, n: usize) -> TensorResult<TensorData> {
@@ -62,7 +62,7 @@ fn raw(bytes: &[u8], dt: DataType, n: usize) -> TensorResult<TensorData> {
     };
     if bytes.len() != n.checked_mul(width).ok_or("is too large")? {
         return Err(format!(
-            "has {} bytes of raw data but its shape needs {} ({} × {width})",
+            "{} bytes of raw data, but its shape needs {} ({} × {width})",
             bytes.len(),
             n * width,
             n
@@ -206,7 +206,7 @@ mod tests {
         t.dims = vec![2, 2];
         t.data_type = DataType::FLOAT as i32;
         t.raw_data = vec![0; 12];
-        assert!(decode(&t).unwrap_err().contains("has 12 bytes of raw data but its shape needs 16"));
+        assert!(decode(&t).unwrap_err().contains("12 bytes of raw data, but its shape needs 16"));
         t.raw_data = 1.5f32.to_le_bytes().repeat(4);
         assert_eq!(decode(&t).unwrap().as_f32().unwrap(), &[1.5; 4]);
     }

@@ -1,0 +1,100 @@
+//! ONNX front-half suites: the committed case files match their generator; the IR after every
+//! pass is snapshotted for every case in `tests/cases/onnx/`; the optimised graph computes the
+//! same function as the imported one; bad models give located errors (snapshotted).
+
+use s2act_compiler::onnx::import_onnx;
+use s2act_compiler::passes::{PassManager, optimize_pipeline};
+use s2act_ir::{Form, Graph, Tensor, print};
+use s2act_tests::onnx_cases::{all_cases, error_cases};
+use s2act_tests::{random_rows, workspace_root};
+
+fn case_bytes(path: &std::path::Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn onnx_case_files_match_their_generator() {
+    let dir = workspace_root().join("tests/cases/onnx");
+    for case in all_cases() {
+        let path = dir.join(format!("{}.onnx", case.name));
+        let committed = std::fs::read(&path).unwrap_or_else(|_| panic!("{} is missing: run `cargo run -p s2act-tests --bin make-onnx-cases`", path.display()));
+        assert!(committed == case.bytes, "{} is stale: run `cargo run -p s2act-tests --bin make-onnx-cases`", path.display());
+    }
+}
+
+/// The IR after import and after every pass that changed it, with the pass notes.
+fn pass_by_pass(bytes: &[u8]) -> String {
+    let mut graph = import_onnx(bytes).expect("imports");
+    let mut out = format!("== import\n{}", print(&graph, Form::Summary));
+    let mut dumps: Vec<(String, String)> = Vec::new();
+    let result = PassManager::new(optimize_pipeline(Default::default())).run(&mut graph, |pass, g| {
+        dumps.push((pass.to_string(), print(g, Form::Summary)));
+    });
+    let reports = match result {
+        Ok(r) => r,
+        Err(e) => return format!("{out}== compile error\n{e}\n"),
+    };
+    let mut last = String::new();
+    for ((pass, text), report) in dumps.into_iter().zip(reports) {
+        let notes = if report.notes.is_empty() { String::new() } else { format!(": {}", report.notes.join("; ")) };
+        if text == last || !report.changed {
+            out.push_str(&format!("== {pass} (unchanged){notes}\n"));
+        } else {
+            out.push_str(&format!("== {pass}{notes}\n{text}"));
+        }
+        last = text;
+    }
+    out
+}
+
+#[test]
+fn onnx_cases_after_each_pass() {
+    insta::glob!("../cases/onnx", "*.onnx", |path| {
+        insta::assert_snapshot!(pass_by_pass(&case_bytes(path)));
+    });
+}
+
+fn run(graph: &Graph, rows: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    s2act_compiler::interp::eval_rows(graph, rows).expect("evaluates").remove(0)
+}
+
+#[test]
+fn optimised_graphs_compute_what_the_imported_ones_do() {
+    for case in all_cases() {
+        let imported = import_onnx(&case.bytes).expect("imports");
+        let mut optimised = imported.clone();
+        if PassManager::new(optimize_pipeline(Default::default())).run(&mut optimised, |_, _| {}).is_err() {
+            continue; // The unsupported-operator case is covered by its snapshot.
+        }
+        let width = imported[imported.inputs[0]].outputs[0].shape.iter().skip(1).map(|d| d.fixed().unwrap()).product();
+        let rows = random_rows(64, width, 11);
+        let shape = imported[imported.inputs[0]].outputs[0].shape.iter().skip(1).map(|d| d.fixed().unwrap()).collect::<Vec<_>>();
+        let (a, b) = if shape.len() == 1 {
+            (run(&imported, &rows), run(&optimised, &rows))
+        } else {
+            let mut full = vec![rows.len()];
+            full.extend(&shape);
+            let x = Tensor::from_f32(full, rows.concat());
+            let ea = s2act_compiler::interp::eval(&imported, std::slice::from_ref(&x)).unwrap()[0].to_f64_vec();
+            let eb = s2act_compiler::interp::eval(&optimised, &[x]).unwrap()[0].to_f64_vec();
+            (vec![ea.iter().map(|&v| v as f32).collect()], vec![eb.iter().map(|&v| v as f32).collect()])
+        };
+        let scale = a.iter().flatten().fold(1.0f32, |m, v| m.max(v.abs()));
+        let worst = a.iter().flatten().zip(b.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-5 * scale, "{}: optimised graph differs by {worst} (output scale {scale})", case.name);
+    }
+}
+
+#[test]
+fn bad_onnx_models_give_located_errors() {
+    for (name, bytes) in error_cases() {
+        let rendered = match import_onnx(&bytes) {
+            Err(e) => format!("import error: {e}"),
+            Ok(mut g) => match PassManager::new(optimize_pipeline(Default::default())).run(&mut g, |_, _| {}) {
+                Err(e) => format!("compile error: {e}"),
+                Ok(_) => "no error".to_string(),
+            },
+        };
+        insta::assert_snapshot!(format!("onnx_error_{name}"), rendered);
+    }
+}
