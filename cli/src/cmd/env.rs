@@ -132,14 +132,14 @@ fn build_config(a: &EnvArgs) -> Result<EnvConfig> {
 }
 
 enum Blue {
-    Random(RandomPolicy),
+    Random(Box<RandomPolicy>),
     Heuristic(Heuristic),
 }
 
 impl Blue {
     fn new(kind: PolicyKind, env: &Env, seed: u64) -> Blue {
         match kind {
-            PolicyKind::Random => Blue::Random(RandomPolicy::new(env_seed(seed, usize::MAX))),
+            PolicyKind::Random => Blue::Random(Box::new(RandomPolicy::new(env_seed(seed, usize::MAX)))),
             PolicyKind::Heuristic => Blue::Heuristic(Heuristic::new(env)),
         }
     }
