@@ -1,4 +1,4 @@
-//! The learning side of s2act: the environments the policies are trained in ([`env`]:
+//! The learning side of s2act: the environments the policies are trained in ([`env`](mod@env):
 //! capture-the-flag and parking, exact Rust ports of the Python originals described in
 //! `shared/docs/ENVS.md`), and later the soft-ReLLIF actor-critic, PPO and ONNX export.
 //!

@@ -1,6 +1,6 @@
 //! The S2Act environments: capture-the-flag ([`ctf`]) and parking ([`parking`]), exact ports
 //! of gym-multigrid 1.0.0 and highway-env 1.12.1 (`shared/docs/ENVS.md`), behind one
-//! interface ([`Env`], [`Scenario`]) and a vectorised runner for the trainer ([`vec`]).
+//! interface ([`Env`], [`Scenario`]) and a vectorised runner for the trainer ([`vec`](mod@vec)).
 //!
 //! Every random draw comes from a [`draw::DrawSource`]: seeded for training, or a recorded
 //! Python trace for the replay tests.

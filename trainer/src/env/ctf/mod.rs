@@ -7,6 +7,20 @@
 //! field. One step follows §1.7 / §1.16 literally, including the order of the random draws,
 //! so recorded traces of the original replay exactly through a
 //! [`ReplayDraws`](crate::env::draw::ReplayDraws) source.
+//!
+//! Where the original crashes or is silent, this port decides, and says so:
+//! * a map with a second flag, or with agent codes 2 and 3, is rejected (the original takes
+//!   the first flag, and treats agent cells as no territory); non-square maps work, with
+//!   bounds `x < columns`, `y < rows` (the original only works on square maps);
+//! * in 1v1 a lost battle marks blue defeated (the original only ends the episode), so the
+//!   compact observation's `blue0.alive` is 0 in that terminal observation;
+//! * with `obstacle_penalty_ratio != 0` in 1v1, blue entering an obstacle is penalised and
+//!   defeated (the original's check raises a numpy error once blue has moved);
+//! * a patrol agent with no border or no target candidates targets its own cell, and the
+//!   obstacle-aware A* stays put when no path exists (the original raises in both cases);
+//! * `step` after the episode ended is an error (gymnasium leaves it undefined);
+//! * `observation_scaling` is not a parameter: it only changes the original's declared
+//!   bounds, never the values.
 
 pub mod astar;
 pub mod enemy;
