@@ -2,12 +2,19 @@
 //! `parking-v0`, 5 seeds, an open-loop action sequence) to 1e-9: ego pose and speed, crash
 //! flag, observation, desired goal, reward, termination, truncation and success, per step.
 
+#![allow(clippy::print_stderr)] // the largest difference is reported for the record
+
+use std::cell::Cell;
 use std::path::PathBuf;
 
 use s2act_trainer::env::parking::{ParkingConfig, ParkingEnv, Pose, VehicleState};
 use serde_json::Value;
 
 const TOL: f64 = 1e-9;
+
+thread_local! {
+    static MAX_DIFF: Cell<f64> = const { Cell::new(0.0) };
+}
 
 fn reference(name: &str) -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -25,6 +32,7 @@ fn floats(v: &Value) -> Vec<f64> {
 fn close(ours: &[f64], theirs: &[f64], what: &str, at: &str) {
     assert_eq!(ours.len(), theirs.len(), "{at}: {what} length");
     for (i, (a, b)) in ours.iter().zip(theirs).enumerate() {
+        MAX_DIFF.with(|m| m.set(m.get().max((a - b).abs())));
         assert!((a - b).abs() <= TOL, "{at}: {what}[{i}]: ours {a}, highway-env {b} (diff {:e})", (a - b).abs());
     }
 }
@@ -69,6 +77,7 @@ fn parking_trace_matches_highway_env_to_1e9() {
             other => panic!("{at}: unknown record kind {other}"),
         }
     }
+    eprintln!("parking trace: {steps} steps of {resets} seeds, largest difference {:e}", MAX_DIFF.with(Cell::get));
     assert_eq!((resets, steps), (5, 145));
     assert!(crashes >= 1, "the trace includes a wall crash");
 }
