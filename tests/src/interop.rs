@@ -46,8 +46,13 @@ pub fn run_script(env: &str, script: &str, args: &[&str], stdin: &str) -> String
         .stderr(Stdio::piped())
         .spawn()
         .unwrap_or_else(|e| panic!("cannot start {}: {e}", python.display()));
-    child.stdin.take().expect("piped").write_all(stdin.as_bytes()).expect("writing to the script");
+    // Feed stdin from a thread so a script that exits early shows its error instead of
+    // failing the test with a broken pipe.
+    let mut pipe = child.stdin.take().expect("piped");
+    let input = stdin.to_string();
+    let feeder = std::thread::spawn(move || pipe.write_all(input.as_bytes()));
     let out = child.wait_with_output().expect("waiting for the script");
+    let _ = feeder.join();
     assert!(out.status.success(), "{script} failed:\n{}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8(out.stdout).expect("the script prints UTF-8")
 }

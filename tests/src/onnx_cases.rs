@@ -341,8 +341,9 @@ fn model_function() -> OnnxCase {
         node_proto("log", "Log", &["q1"], &["l"], &[]),
         node_proto("rec", "Reciprocal", &["l"], &["r"], &[]),
     ];
-    m.function("ai.s2act", "SoftReLLIF", &["x"], &["r"], body, &[("gamma", NodeAttr::Float(0.003))]);
-    let h = linear(&mut m, rng, "fc1", "obs", 8, 3, (1.0, 2.0));
+    m.function("ai.s2act", "SoftReLLIF", &["x"], &["r"], body, &["v_th"], &[("gamma", NodeAttr::Float(0.003))]);
+    // Biases well above V_th = 0.5: the body is the plain formula, exact only above y ≈ −0.3.
+    let h = linear(&mut m, rng, "fc1", "obs", 8, 3, (1.5, 2.5));
     m.domain_node("ai.s2act", "SoftReLLIF", &[&h], &["h1"], &[("v_th", NodeAttr::Float(0.5))]);
     let out = linear(&mut m, rng, "fc2", "h1", 2, 8, (-0.1, 0.1));
     m.named_node("/Identity", "Identity", &[&out], &["logits"], &[]);

@@ -266,7 +266,9 @@ impl ModelBuilder {
         self
     }
 
-    /// Adds a model-local function with default attribute values.
+    /// Adds a model-local function: `attributes` are the names of attributes without a
+    /// default, `defaults` the attributes with one.
+    #[allow(clippy::too_many_arguments)] // mirrors FunctionProto's fields one to one
     pub fn function(
         &mut self,
         domain: &str,
@@ -274,6 +276,7 @@ impl ModelBuilder {
         inputs: &[&str],
         outputs: &[&str],
         nodes: Vec<NodeProto>,
+        attributes: &[&str],
         defaults: &[(&str, NodeAttr)],
     ) -> &mut Self {
         let mut f = FunctionProto::new();
@@ -282,6 +285,7 @@ impl ModelBuilder {
         f.input = inputs.iter().map(|s| s.to_string()).collect();
         f.output = outputs.iter().map(|s| s.to_string()).collect();
         f.node = nodes;
+        f.attribute = attributes.iter().map(|s| s.to_string()).collect();
         f.attribute_proto = defaults.iter().map(|(k, v)| attribute(k, v)).collect();
         let mut op = OperatorSetIdProto::new();
         op.version = self.model.opset_import[0].version;
