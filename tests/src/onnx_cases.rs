@@ -9,6 +9,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use s2act_compiler::onnx::export::{ScalarPool, SoftRellifExport, SoftRellifForm, write_soft_rellif};
 use s2act_compiler::onnx::{ModelBuilder, NodeAttr};
 use s2act_ir::{DType, Dim};
 
@@ -73,120 +74,6 @@ fn linear_scaled(
     y
 }
 
-/// Parameters of one exported soft-ReLLIF activation.
-#[derive(Clone, Copy)]
-pub struct Act {
-    /// Threshold.
-    pub v_th: f32,
-    /// Softening.
-    pub gamma: f32,
-    /// Membrane time constant.
-    pub tau_m: f32,
-    /// Refractory period (0 is dropped by the exporter).
-    pub tau_ref: f32,
-    /// Amplitude (1 is dropped).
-    pub amplitude: f32,
-    /// Whether the threshold shift is an explicit `Sub` (else it is folded into the bias).
-    pub explicit_sub: bool,
-}
-
-impl Act {
-    /// The paper's parameters with V_th = 1, shift folded into the bias.
-    pub const PAPER: Act =
-        Act { v_th: 1.0, gamma: 0.003, tau_m: 1.0, tau_ref: 0.0, amplitude: 1.0, explicit_sub: false };
-}
-
-/// `y = I − V_th` (a `Sub` or nothing), then the plain form; returns the output name. Scalar
-/// initializers are shared through `consts` by value, as torch merges equal constants.
-fn soft_rellif_plain(m: &mut ModelBuilder, p: &str, x: &str, a: Act, consts: &mut Vec<(f32, String)>) -> String {
-    let mut scalar = |m: &mut ModelBuilder, v: f32| -> String {
-        if let Some((_, n)) = consts.iter().find(|(c, _)| c.to_bits() == v.to_bits()) {
-            return n.clone();
-        }
-        let n = format!("scalar_{}", consts.len());
-        m.init_f32(&n, &[], &[v]);
-        consts.push((v, n.clone()));
-        n
-    };
-    let out = |s: &str| format!("/{p}/{s}_output_0");
-    let y = if a.explicit_sub {
-        let v = scalar(m, a.v_th);
-        m.named_node(&format!("/{p}/Sub"), "Sub", &[x, &v], &[&out("Sub")], &[]);
-        out("Sub")
-    } else {
-        x.to_string()
-    };
-    let g = scalar(m, a.gamma);
-    m.named_node(&format!("/{p}/Div"), "Div", &[&y, &g], &[&out("Div")], &[]);
-    let twenty = scalar(m, 20.0);
-    m.named_node(&format!("/{p}/Greater"), "Greater", &[&out("Div"), &twenty], &[&out("Greater")], &[]);
-    m.named_node(&format!("/{p}/Softplus"), "Softplus", &[&out("Div")], &[&out("Softplus")], &[]);
-    m.named_node(
-        &format!("/{p}/Where"),
-        "Where",
-        &[&out("Greater"), &out("Div"), &out("Softplus")],
-        &[&out("Where")],
-        &[],
-    );
-    m.named_node(&format!("/{p}/Mul"), "Mul", &[&g, &out("Where")], &[&out("Mul")], &[]);
-    m.named_node(&format!("/{p}/Reciprocal"), "Reciprocal", &[&out("Mul")], &[&out("Reciprocal")], &[]);
-    let frac = if a.v_th == 1.0 {
-        out("Reciprocal")
-    } else {
-        let v = scalar(m, a.v_th);
-        m.named_node(&format!("/{p}/Mul_vth"), "Mul", &[&out("Reciprocal"), &v], &[&out("Mul_vth")], &[]);
-        out("Mul_vth")
-    };
-    let one = scalar(m, 1.0);
-    m.named_node(&format!("/{p}/Add"), "Add", &[&frac, &one], &[&out("Add")], &[]);
-    m.named_node(&format!("/{p}/Log"), "Log", &[&out("Add")], &[&out("Log")], &[]);
-    let tm = scalar(m, a.tau_m);
-    m.named_node(&format!("/{p}/Mul_1"), "Mul", &[&out("Log"), &tm], &[&out("Mul_1")], &[]);
-    let den = if a.tau_ref == 0.0 {
-        out("Mul_1")
-    } else {
-        let tr = scalar(m, a.tau_ref);
-        m.named_node(&format!("/{p}/Add_1"), "Add", &[&tr, &out("Mul_1")], &[&out("Add_1")], &[]);
-        out("Add_1")
-    };
-    m.named_node(&format!("/{p}/Reciprocal_1"), "Reciprocal", &[&den], &[&out("Reciprocal_1")], &[]);
-    if a.amplitude == 1.0 {
-        return out("Reciprocal_1");
-    }
-    let amp = scalar(m, a.amplitude);
-    m.named_node(&format!("/{p}/Mul_2"), "Mul", &[&out("Reciprocal_1"), &amp], &[&out("Mul_2")], &[]);
-    out("Mul_2")
-}
-
-/// The two-branch safe form (METHOD.md §2.3), as the dynamo exporter writes nengo-dl's
-/// `SoftLIFRate`: `Where(s > −20, 1/(τ_m·log1p(V_th/(γ·sp))), 1/(τ_m·(ln V_th − ln γ − s)))`
-/// with the constant branch broadcast through `Shape`/`Expand`.
-fn soft_rellif_branch(m: &mut ModelBuilder, p: &str, x: &str, a: Act, consts: &mut Vec<(f32, String)>) -> String {
-    let out = |s: &str| format!("/{p}/{s}_output_0");
-    let plain = soft_rellif_plain(m, &format!("{p}/a"), x, Act { amplitude: 1.0, ..a }, consts);
-    let s = format!("/{p}/a/Div_output_0");
-    let minus20 = format!("{p}.minus20");
-    m.init_f32(&minus20, &[], &[-20.0]);
-    m.named_node(&format!("/{p}/Greater"), "Greater", &[&s, &minus20], &[&out("Greater")], &[]);
-    let c0 = format!("{p}.log_vth_minus_log_gamma");
-    m.init_f32(&c0, &[], &[(f64::from(a.v_th).ln() - f64::from(a.gamma).ln()) as f32]);
-    m.named_node(&format!("/{p}/Shape"), "Shape", &[&s], &[&out("Shape")], &[]);
-    m.named_node(&format!("/{p}/Expand"), "Expand", &[&c0, &out("Shape")], &[&out("Expand")], &[]);
-    m.named_node(&format!("/{p}/Neg"), "Neg", &[&s], &[&out("Neg")], &[]);
-    m.named_node(&format!("/{p}/Add"), "Add", &[&out("Expand"), &out("Neg")], &[&out("Add")], &[]);
-    let tm = consts.iter().find(|(c, _)| c.to_bits() == a.tau_m.to_bits()).expect("τ_m is shared").1.clone();
-    m.named_node(&format!("/{p}/Mul"), "Mul", &[&out("Add"), &tm], &[&out("Mul")], &[]);
-    m.named_node(&format!("/{p}/Reciprocal"), "Reciprocal", &[&out("Mul")], &[&out("Reciprocal")], &[]);
-    m.named_node(
-        &format!("/{p}/Where"),
-        "Where",
-        &[&out("Greater"), &plain, &out("Reciprocal")],
-        &[&out("Where")],
-        &[],
-    );
-    out("Where")
-}
-
 /// An MLP actor. `scale` shrinks the weights: the plain soft-ReLLIF formula underflows in
 /// float32 below `y ≈ −0.3` (METHOD.md §2.5), where onnxruntime returns 0 and the true curve
 /// (which s2act computes) does not, so plain-form cases keep their pre-activations above it.
@@ -196,13 +83,13 @@ fn actor(
     seed: u64,
     opset: i64,
     scale: f32,
-    mut act: impl FnMut(&mut ModelBuilder, usize, &str, &mut Vec<(f32, String)>) -> String,
+    mut act: impl FnMut(&mut ModelBuilder, usize, &str, &mut ScalarPool) -> String,
 ) -> OnnxCase {
     let rng = &mut ChaCha8Rng::seed_from_u64(seed);
     let mut m = ModelBuilder::new("main_graph", opset);
     m.producer("pytorch", "2.5.0");
     m.input("obs", DType::F32, &[batch(), Dim::Fixed(sizes[0])]);
-    let mut consts = Vec::new();
+    let mut consts = ScalarPool::default();
     let mut x = "obs".to_string();
     for l in 0..sizes.len() - 1 {
         let last = l == sizes.len() - 2;
@@ -227,15 +114,27 @@ pub fn all_cases() -> Vec<OnnxCase> {
             y
         }),
         actor("actor-soft-rellif-plain-30-64-64-5", &[30, 64, 64, 5], 2, 18, 0.25, |m, l, x, c| {
-            soft_rellif_plain(m, &format!("act{l}"), x, Act::PAPER, c)
+            let a = SoftRellifExport { form: SoftRellifForm::Plain, ..SoftRellifExport::PAPER };
+            write_soft_rellif(m, &format!("act{l}"), x, a, c)
         }),
         actor("soft-rellif-sub-tauref-amplitude", &[4, 8, 3], 3, 17, 0.25, |m, l, x, c| {
             // nengo's LIFRate-like constants: τ_rc = amplitude = 0.02 share one initializer.
-            let a = Act { v_th: 1.5, gamma: 0.02, tau_m: 0.02, tau_ref: 0.002, amplitude: 0.02, explicit_sub: true };
-            soft_rellif_plain(m, &format!("act{l}"), x, a, c)
+            let a = SoftRellifExport {
+                v_th: 1.5,
+                gamma: 0.02,
+                tau_m: 0.02,
+                tau_ref: 0.002,
+                amplitude: 0.02,
+                explicit_sub: true,
+                form: SoftRellifForm::Plain,
+            };
+            write_soft_rellif(m, &format!("act{l}"), x, a, c)
         }),
         actor("soft-rellif-two-branch", &[6, 16, 16, 5], 4, 18, 1.0, |m, l, x, c| {
-            soft_rellif_branch(m, &format!("act{l}"), x, Act::PAPER, c)
+            // The safe form with the branch `Where` on the denominators (the Python cases put it
+            // on the rates), τ_ref and an amplitude.
+            let a = SoftRellifExport { tau_ref: 0.01, amplitude: 1.5, ..SoftRellifExport::PAPER };
+            write_soft_rellif(m, &format!("act{l}"), x, a, c)
         }),
         matmul_add(),
         scalar_folding(),

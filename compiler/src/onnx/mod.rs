@@ -12,6 +12,7 @@
 
 mod build;
 mod convert;
+pub mod export;
 mod function;
 mod tensor;
 
