@@ -86,3 +86,19 @@ fn env_errors_name_the_argument() {
     assert!(stderr(&o).contains(&format!("{}:2:3: `9` is not a map code", map.display())), "{}", stderr(&o));
     let _ = std::fs::remove_file(&map);
 }
+
+#[test]
+fn env_render_runs_an_onnx_actor() {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let model = root.join("tests/cases/onnx/actor-relu-6-64-64-5.onnx");
+    let out = std::env::temp_dir().join(format!("s2act-cli-model-{}.gif", std::process::id()));
+    let (model, out_s) = (model.to_str().unwrap(), out.to_str().unwrap());
+    let o = s2act(&["env", "render", "--env", "ctf-1v1", "--seed", "2", "--model", model, "--out", out_s]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(&std::fs::read(&out).unwrap()[..6], b"GIF89a");
+    let _ = std::fs::remove_file(&out);
+    // A 6-input actor cannot drive the 18-value parking observation: the error says so.
+    let o = s2act(&["env", "render", "--env", "parking", "--model", model, "--out", out_s]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("expected shape f32[batch,6], found [1, 18]"), "{}", stderr(&o));
+}

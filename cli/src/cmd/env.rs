@@ -1,7 +1,7 @@
 //! `s2act env`: run the environments with a simple blue policy and report outcome
 //! statistics and speed (`stats`), or draw one episode as an animated GIF (`render`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -10,11 +10,11 @@ use s2act_trainer::env::ctf::enemy::EnemyKind;
 use s2act_trainer::env::policy::{Heuristic, RandomPolicy};
 use s2act_trainer::env::render::{Frame, GifWriter, ctf_frame, parking_frame};
 use s2act_trainer::env::vec::env_seed;
-use s2act_trainer::env::{Env, EnvConfig, Outcome, Scenario};
+use s2act_trainer::env::{ActionSpace, Env, EnvConfig, Outcome, Scenario};
 use serde::Serialize;
 
 use crate::Status;
-use crate::io::{to_json_pretty, write_atomic};
+use crate::io::{load_graph, to_json_pretty, write_atomic};
 
 /// The `env` subcommands.
 #[derive(Subcommand)]
@@ -83,7 +83,11 @@ pub struct RenderOptions {
     /// The environment and the blue policy.
     #[command(flatten)]
     pub env: EnvArgs,
-    /// Drive the blue side with a trained actor (ONNX) instead of `--policy`.
+    /// Drive the blue side with a trained actor instead of `--policy`: an ONNX file (or an
+    /// s2act graph) with one input `[batch, obs_dim]` whose first output has one value per
+    /// action logit (capture-the-flag: 5 per blue agent, the most likely action is taken) or
+    /// per action value (parking: the 2 means, clipped to [-1, 1]). It is run by the
+    /// compiler's reference interpreter.
     #[arg(long, conflicts_with = "policy")]
     pub model: Option<PathBuf>,
     /// The GIF to write.
@@ -134,6 +138,61 @@ fn build_config(a: &EnvArgs) -> Result<EnvConfig> {
 enum Blue {
     Random(Box<RandomPolicy>),
     Heuristic(Heuristic),
+    Model(Box<ModelPolicy>),
+}
+
+/// A trained actor evaluated by `s2act_compiler::interp`, acting greedily on observations.
+struct ModelPolicy {
+    graph: s2act_ir::Graph,
+    path: PathBuf,
+    space: ActionSpace,
+}
+
+impl ModelPolicy {
+    fn load(path: &Path, env: &Env) -> Result<ModelPolicy> {
+        let mut graph = load_graph(path)?;
+        if graph.phase == s2act_ir::Phase::Imported {
+            s2act_compiler::optimize(&mut graph, &Default::default(), |_, _| {})
+                .with_context(|| format!("optimising {}", path.display()))?;
+        }
+        if graph.inputs.len() != 1 {
+            bail!("--model {}: the actor must have exactly one input, it has {}", path.display(), graph.inputs.len());
+        }
+        let policy = ModelPolicy { graph, path: path.to_path_buf(), space: env.action_space() };
+        // One evaluation up front, so a size mismatch is reported before the episode starts.
+        let mut probe = vec![0.0; policy.space.dim()];
+        policy.act(&vec![0.0; env.obs_dim()], &mut probe)?;
+        Ok(policy)
+    }
+
+    fn act(&self, obs: &[f32], out: &mut [f32]) -> Result<()> {
+        let p = self.path.display();
+        let outs = s2act_compiler::interp::eval_rows(&self.graph, &[obs.to_vec()])
+            .with_context(|| format!("--model {p}: evaluating the actor on a {}-value observation", obs.len()))?;
+        let Some(row) = outs.first().and_then(|rows| rows.first()) else {
+            bail!("--model {p}: the actor has no output");
+        };
+        if row.len() != self.space.n_outputs() {
+            bail!(
+                "--model {p}: the actor's first output has {} values, the environment needs {}",
+                row.len(),
+                self.space.n_outputs()
+            );
+        }
+        match &self.space {
+            ActionSpace::Discrete(heads) => {
+                let mut start = 0;
+                for (slot, n) in out.iter_mut().zip(heads) {
+                    let logits = &row[start..start + n];
+                    let best = (0..*n).fold(0, |b, i| if logits[i] > logits[b] { i } else { b });
+                    *slot = best as f32;
+                    start += n;
+                }
+            }
+            ActionSpace::Continuous(_) => out.copy_from_slice(&row[..out.len()]),
+        }
+        Ok(())
+    }
 }
 
 impl Blue {
@@ -150,11 +209,13 @@ impl Blue {
         }
     }
 
-    fn act(&mut self, env: &Env, out: &mut [f32]) {
+    fn act(&mut self, env: &Env, obs: &[f32], out: &mut [f32]) -> Result<()> {
         match self {
             Blue::Random(p) => p.act(env, out),
             Blue::Heuristic(p) => p.act(env, out),
+            Blue::Model(p) => p.act(obs, out)?,
         }
+        Ok(())
     }
 }
 
@@ -194,7 +255,7 @@ fn stats(o: &StatsOptions) -> Result<Status> {
         env.reset(&mut obs);
         blue.reset();
         loop {
-            blue.act(&env, &mut action);
+            blue.act(&env, &obs, &mut action)?;
             let step = env.step(&action, &mut obs)?;
             total_return += step.reward;
             total_steps += 1;
@@ -248,21 +309,18 @@ fn frame(env: &Env) -> Frame {
 }
 
 fn render(o: &RenderOptions) -> Result<Status> {
-    if let Some(model) = &o.model {
-        bail!(
-            "--model {}: running an ONNX actor is not available yet (s2act-compiler has no ONNX evaluator); use --policy random|heuristic",
-            model.display()
-        );
-    }
     let config = build_config(&o.env)?;
     let mut env = config.build(o.env.seed)?;
-    let mut blue = Blue::new(o.env.policy, &env, o.env.seed);
+    let mut blue = match &o.model {
+        Some(path) => Blue::Model(Box::new(ModelPolicy::load(path, &env)?)),
+        None => Blue::new(o.env.policy, &env, o.env.seed),
+    };
     let mut obs = vec![0.0f32; env.obs_dim()];
     let mut action = vec![0.0f32; env.action_space().dim()];
     env.reset(&mut obs);
     let mut frames = vec![frame(&env)];
     let outcome = loop {
-        blue.act(&env, &mut action);
+        blue.act(&env, &obs, &mut action)?;
         let step = env.step(&action, &mut obs)?;
         frames.push(frame(&env));
         if let Some(outcome) = step.outcome {
