@@ -114,9 +114,10 @@ fn bad_files_fail_with_status_2_and_a_location() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("reading /nonexistent/graph.s2ir"));
 
+    // A binary file that is not ONNX: it is tried as ONNX (binary protobuf) and refused.
     let o = s2act(&["ir", "show", env!("CARGO_BIN_EXE_s2act")]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("not a text IR file"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not an ONNX model"), "{}", stderr(&o));
 }
 
 #[test]
