@@ -184,6 +184,12 @@ impl Simulator {
     /// inference window). Nothing is written if the observation is rejected.
     pub fn encode(&mut self, observation: &[f32]) -> Result<(), SimError> {
         self.io.plan(observation)?;
+        self.apply_writes();
+        Ok(())
+    }
+
+    /// Writes the planned biases, counting saturated writes.
+    fn apply_writes(&mut self) {
         for i in 0..self.io.writes.len() {
             let ((core_idx, cx), write) = self.io.writes[i];
             self.write_bias(core_idx, cx, write.value());
@@ -191,7 +197,6 @@ impl Simulator {
                 self.count_bias_saturation(core_idx, cx);
             }
         }
-        Ok(())
     }
 
     /// Runs one inference: reset (unless state carries over), encode, `timesteps` steps,
@@ -242,7 +247,8 @@ impl Simulator {
             self.reset();
         }
         self.reset_counters();
-        self.encode(observation)
+        self.apply_writes();
+        Ok(())
     }
 
     /// Records the probed voltages that decoding subtracts: `v` at the start of the window

@@ -1,0 +1,160 @@
+//! Speed of the simulator on the two networks of the runtime issue, and the same networks on
+//! nengo-loihi 1.1.0's emulator measured in the same run.
+//!
+//! * `actor-30-64-64-5`: 30 observations into a host-driven 64-neuron layer, a second
+//!   64-neuron layer and a 5-output accumulator readout, one layer per core, random integer
+//!   weights (`synth::random_network`, seed 30), T = 64.
+//! * `mlp-1024-1024-1024-10`: 1024 observations, two 1024-neuron layers, 10 outputs, split
+//!   over 13 cores by synapse memory and output axons, T = 64.
+//!
+//! Observations are uniform in [0, 1] (seeded). Criterion reports time per inference and
+//! simulated steps per second; afterwards a summary prints inferences/s, steps/s and
+//! synaptic events/s from a timed batch, and, when Python 3 is available, the nengo-loihi
+//! emulator's steps/s on the same program with the same biases
+//! (`tests/interop/nengo/time_emulator.py`, in the `nengo` interop environment) and the
+//! ratio. Set `S2ACT_BENCH_NENGO=0` to skip the emulator.
+
+#![allow(clippy::print_stdout, clippy::print_stderr)] // a benchmark reports on stdout
+
+use std::hint::black_box;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, Throughput};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use s2act_ir::program::{CompartmentRef, Program};
+use s2act_runtime::synth::{self, RandomOptions};
+use s2act_runtime::{SimOptions, Simulator};
+
+struct Net {
+    name: &'static str,
+    program: Program,
+    observations: Vec<Vec<f32>>,
+}
+
+fn net(name: &'static str, n_inputs: usize, hidden: &[usize], n_outputs: usize, seed: u64) -> Net {
+    let opts = RandomOptions::mlp(n_inputs, hidden, n_outputs);
+    let program = synth::build(&synth::random_network(seed, &opts)).expect("a valid network");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
+    let observations = (0..64).map(|_| (0..n_inputs).map(|_| rng.random_range(0.0f32..1.0)).collect()).collect();
+    Net { name, program, observations }
+}
+
+fn nets() -> Vec<Net> {
+    vec![net("actor-30-64-64-5", 30, &[64, 64], 5, 30), net("mlp-1024-1024-1024-10", 1024, &[1024, 1024], 10, 1024)]
+}
+
+fn bench(c: &mut Criterion, nets: &[Net]) {
+    let mut group = c.benchmark_group("infer");
+    for net in nets {
+        let mut sim = Simulator::new(&net.program).expect("loads");
+        group.throughput(Throughput::Elements(u64::from(net.program.timesteps)));
+        let mut i = 0;
+        group.bench_function(format!("{}/T{}", net.name, net.program.timesteps), |b| {
+            b.iter(|| {
+                i = (i + 1) % net.observations.len();
+                black_box(sim.infer(&net.observations[i]).expect("infers"))
+            })
+        });
+    }
+    group.finish();
+}
+
+/// Inferences/s, steps/s and synaptic events/s over a timed batch of at least `min_time`.
+fn measure(net: &Net, options: SimOptions, min_time: Duration) -> (f64, f64, f64) {
+    let mut sim = Simulator::with_options(&net.program, options).expect("loads");
+    let (mut n, mut synops) = (0u64, 0u64);
+    let start = Instant::now();
+    while start.elapsed() < min_time {
+        let inf = sim.infer(&net.observations[n as usize % net.observations.len()]).expect("infers");
+        synops += inf.counters.total.synops;
+        n += 1;
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let steps = n as f64 * f64::from(net.program.timesteps);
+    (n as f64 / seconds, steps / seconds, synops as f64 / seconds)
+}
+
+/// The program and the biases one observation writes, as `time_emulator.py` reads them.
+fn emulator_request(net: &Net, steps: u32) -> String {
+    let mut sim = Simulator::new(&net.program).expect("loads");
+    sim.encode(&net.observations[0]).expect("encodes");
+    let bias: Vec<Vec<i32>> = net
+        .program
+        .cores
+        .iter()
+        .map(|core| {
+            (0..core.compartments.len())
+                .map(|i| sim.bias(CompartmentRef { core: core.id, compartment: i as u16 }).expect("exists"))
+                .collect()
+        })
+        .collect();
+    serde_json::json!({ "program": net.program, "bias": bias, "steps": steps }).to_string()
+}
+
+fn nengo_python(root: &std::path::Path) -> Option<PathBuf> {
+    let out = Command::new("python3").arg(root.join("tests/interop/setup.py")).arg("nengo").output().ok()?;
+    out.status.success().then(|| PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
+}
+
+/// nengo-loihi emulator steps/s on `net` (None if the environment is not available).
+fn emulator_steps_per_s(net: &Net, python: &std::path::Path, root: &std::path::Path, steps: u32) -> Option<f64> {
+    let mut child = Command::new(python)
+        .arg(root.join("tests/interop/nengo/time_emulator.py"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .ok()?;
+    child.stdin.take()?.write_all(emulator_request(net, steps).as_bytes()).ok()?;
+    let out = child.wait_with_output().ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+    v["steps_per_s"].as_f64()
+}
+
+fn summary(nets: &[Net]) {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let python = if std::env::var("S2ACT_BENCH_NENGO").is_ok_and(|v| v == "0") { None } else { nengo_python(&root) };
+    println!("\nsummary (release build, this machine; observations uniform in [0, 1])");
+    println!(
+        "{:<24} {:>8} {:>12} {:>14} {:>16} {:>16} {:>9}",
+        "network", "threads", "inferences/s", "steps/s", "synaptic ev/s", "nengo steps/s", "ratio"
+    );
+    for net in nets {
+        let emulator_steps = match (&python, net.program.cores.len()) {
+            (Some(p), n) => emulator_steps_per_s(net, p, &root, if n > 3 { 64 } else { 2000 }),
+            (None, _) => None,
+        };
+        for threads in [1, 2] {
+            if threads > 1 && net.program.cores.len() < 4 {
+                continue;
+            }
+            let (inf_s, steps_s, synops_s) =
+                measure(net, SimOptions { threads, ..SimOptions::default() }, Duration::from_secs(3));
+            let (emu, ratio) = match emulator_steps {
+                Some(e) => (format!("{e:.1}"), format!("{:.0}x", steps_s / e)),
+                None => ("n/a".into(), "n/a".into()),
+            };
+            println!(
+                "{:<24} {threads:>8} {inf_s:>12.1} {steps_s:>14.0} {synops_s:>16.3e} {emu:>16} {ratio:>9}",
+                net.name
+            );
+        }
+    }
+    if python.is_none() {
+        println!("(nengo-loihi emulator not measured: needs python3; see tests/interop/setup.py)");
+    }
+}
+
+fn main() {
+    let nets = nets();
+    let mut c = Criterion::default().configure_from_args();
+    bench(&mut c, &nets);
+    c.final_summary();
+    if !std::env::args().any(|a| matches!(a.as_str(), "--test" | "--list" | "--profile-time")) {
+        summary(&nets);
+    }
+}
