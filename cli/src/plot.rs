@@ -134,6 +134,72 @@ where
     Ok(())
 }
 
+/// One layer's rows of a spike raster.
+pub struct RasterLayer {
+    /// Legend label.
+    pub name: String,
+    /// Neurons (rows).
+    pub size: usize,
+    /// `(step, neuron)` of every spike.
+    pub spikes: Vec<(u32, usize)>,
+}
+
+/// Draws a spike raster into a PNG at `path` (written atomically): time steps along x, the
+/// layers' neurons stacked along y (first layer at the bottom), one colour per layer.
+pub fn spike_raster(path: &Path, title: &str, n_steps: u32, layers: &[RasterLayer]) -> Result<()> {
+    ensure_font();
+    let rows: usize = layers.iter().map(|l| l.size).sum::<usize>().max(1);
+    let (w, h) = (1000u32, (240 + rows.min(2000) as u32 / 2).clamp(360, 1400));
+    let tmp = png_temp_path(path)?;
+    {
+        let root = BitMapBackend::new(&tmp, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(42)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0f64..f64::from(n_steps.max(1)), 0f64..rows as f64)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time step")
+            .y_desc("neuron (layers stacked)")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .label_style(("sans-serif", 14))
+            .disable_mesh()
+            .draw()
+            .map_err(plot_err)?;
+        // A mark covers most of its step and its row, leaving a gap to the next.
+        let dy = 0.8;
+        let mut base = 0usize;
+        for (i, layer) in layers.iter().enumerate() {
+            let color = palette(i);
+            let marks = layer.spikes.iter().map(|&(t, n)| {
+                let y = (base + n) as f64;
+                Rectangle::new([(f64::from(t), y), (f64::from(t) + 0.9, y + dy)], color.filled())
+            });
+            chart
+                .draw_series(marks)
+                .map_err(plot_err)?
+                .label(format!("{} ({} neurons)", layer.name, layer.size))
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+            base += layer.size;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.4))
+            .label_font(("sans-serif", 14))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    finish_png(&tmp, path)
+}
+
 /// A temporary path next to `path` that still ends in `.png` (plotters picks the encoder from
 /// the extension); the drawing goes there and [`finish_png`] renames it into place, so a
 /// failed plot never leaves a half-written file.
@@ -158,6 +224,20 @@ pub fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spike_raster_writes_a_png() {
+        let dir = std::env::temp_dir().join(format!("s2act-raster-{}", std::process::id()));
+        let path = dir.join("raster.png");
+        let layers = vec![
+            RasterLayer { name: "h1".into(), size: 8, spikes: (0..40).map(|t| (t, (t % 8) as usize)).collect() },
+            RasterLayer { name: "h2".into(), size: 4, spikes: vec![(3, 1), (9, 2)] },
+        ];
+        spike_raster(&path, "raster", 40, &layers).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn line_chart_writes_a_png() {

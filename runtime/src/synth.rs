@@ -637,3 +637,10 @@ pub fn single_compartment(neurons: Neurons, bias_mant: i32, bias_exp: u8, axons:
         head: Head::Continuous { dim: 0 },
     }
 }
+
+/// `n` seeded random observations of `dim` values, each uniform in [0, 1) (ChaCha8): the
+/// inputs of `s2act run --random` and of the benchmarks.
+pub fn random_observations(seed: u64, n: usize, dim: usize) -> Vec<Vec<f32>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| (0..dim).map(|_| rng.random_range(0.0f32..1.0)).collect()).collect()
+}

@@ -28,6 +28,10 @@ enum Command {
     /// an episode drawn as an animated GIF
     #[command(subcommand)]
     Env(cmd::env::Command),
+    /// Simulate a placement program on the bit-accurate Loihi 1 simulator: outputs, action,
+    /// operation counts, energy and chip time per observation, or a speed summary over
+    /// random observations
+    Run(Box<cmd::run::Options>),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +39,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Ir(c) => cmd::ir::run(c),
         Command::Env(c) => cmd::env::run(c),
+        Command::Run(o) => cmd::run::run(o),
     };
     match result {
         Ok(status) => ExitCode::from(status),

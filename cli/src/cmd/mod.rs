@@ -3,3 +3,4 @@
 pub mod compile;
 pub mod env;
 pub mod ir;
+pub mod run;
