@@ -57,7 +57,7 @@ pub trait DrawSource {
 ///
 /// The stream is reproducible from the seed on every platform (ChaCha8 is portable); it is
 /// not numpy's PCG64 stream, which ENVS.md §1.15 does not require.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct SeededDraws {
     rng: ChaCha8Rng,
 }

@@ -106,7 +106,7 @@ impl fmt::Display for Outcome {
 }
 
 /// The shape of an environment's action.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ActionSpace {
     /// Independent categorical choices, one per entry, with that many options
@@ -279,7 +279,7 @@ impl EnvConfig {
 }
 
 /// Any environment, with seeded draws: the common interface the trainer and the CLI use.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub enum Env<D: DrawSource = draw::SeededDraws> {
     /// Capture-the-flag.
     Ctf(Box<CtfEnv<D>>),

@@ -26,7 +26,7 @@
 use super::{ActionError, ActionSpace, Env, EnvConfig, EnvError, ObsLayout, Outcome};
 
 /// A finished episode, reported by the step that ended it.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeEnd {
     /// How it ended.
     pub outcome: Outcome,
@@ -90,7 +90,7 @@ impl<'a> VecStep<'a> {
 }
 
 /// N environments of one configuration.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct VecEnv {
     envs: Vec<Env>,
     obs_dim: usize,

@@ -191,7 +191,7 @@ fn heapify(arena: &[Node], heap: &mut [usize]) {
 }
 
 /// A first-step table for every (start, target) pair of a map, computed lazily.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct FirstStepTable {
     n_cells: usize,
     // 0 = not computed yet; otherwise 1 + the index of the step cell.

@@ -83,7 +83,7 @@ pub struct EnemyView<'a> {
 }
 
 /// The red team's policy with everything it precomputes from the map.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Enemy {
     kind: EnemyKind,
     p_optimal: f64,

@@ -16,7 +16,7 @@ pub const BOARD_TXT: &str = include_str!("../../../assets/board.txt");
 pub const BOARD_WALL_TXT: &str = include_str!("../../../assets/board_wall.txt");
 
 /// What a map cell is (`CtfWorld.OBJECT_TO_IDX`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum CellKind {
     /// Code 0.
     BlueTerritory,
@@ -104,7 +104,7 @@ pub enum MapError {
 }
 
 /// A parsed map with its derived, order-sensitive lists.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CtfMap {
     width: i32,
     height: i32,

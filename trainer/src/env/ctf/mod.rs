@@ -35,7 +35,7 @@ use enemy::{AStarMode, Enemy, EnemyKind, EnemyView};
 use map::{CellKind, CtfMap, MapError};
 
 /// `CtfActions`: the index is the action number; the displacement is added to `(x, y)`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum Action {
     /// 0: `(0, 0)`.
     Stay,
@@ -266,7 +266,7 @@ pub struct CtfEvents {
 }
 
 /// The raw events of the current episode (ENVS.md §1.17), next to its outcome.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeEvents {
     /// Battles blue won.
     pub battles_won: u32,
@@ -324,7 +324,7 @@ pub struct CtfStep {
 const NO_AGENT: u8 = u8::MAX;
 
 /// The capture-the-flag environment, generic over its source of random draws.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct CtfEnv<D: DrawSource = SeededDraws> {
     config: CtfConfig,
     map: CtfMap,

@@ -6,7 +6,7 @@
 pub type Vec2 = [f64; 2];
 
 /// A solid or non-solid rectangle on the lot: a vehicle, a wall or the goal landmark.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Rect {
     /// Centre.
     pub position: Vec2,

@@ -93,7 +93,7 @@ pub struct ParkingConfigError {
 }
 
 /// The dynamic state of a vehicle: position, heading (not wrapped) and signed speed.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct VehicleState {
     /// Centre, metres.
     pub position: Vec2,
@@ -104,7 +104,7 @@ pub struct VehicleState {
 }
 
 /// A goal pose (a `Landmark` at a spot's centre).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Pose {
     /// Centre, metres.
     pub position: Vec2,
@@ -113,13 +113,13 @@ pub struct Pose {
 }
 
 /// What hit the ego vehicle first.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 enum Hit {
     Vehicle,
     Wall,
 }
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 struct Vehicle {
     state: VehicleState,
     steering: f64,
@@ -220,7 +220,7 @@ pub struct ParkingStep {
 }
 
 /// The parking environment, generic over its source of random draws.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct ParkingEnv<D: DrawSource = SeededDraws> {
     config: ParkingConfig,
     draws: D,

@@ -1,0 +1,448 @@
+//! Every hyperparameter of a training run, with the CleanRL defaults of METHOD.md §5.2 (one
+//! table for the discrete capture-the-flag scenarios, one for continuous parking), overrides
+//! from a TOML file or the command line ([`ConfigPatch`]), and validation with messages that
+//! name the bad key.
+//!
+//! The whole [`TrainConfig`] is written to `config.json` with every run and stored in every
+//! checkpoint, so a run can be reproduced from that file alone.
+
+use serde::{Deserialize, Serialize};
+
+use crate::activation::{Activation, SoftRellif};
+use crate::env::{ActionSpace, EnvConfig, Scenario};
+
+/// How a time-limit truncation enters the value targets (METHOD.md §5.4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Truncation {
+    /// Stable-Baselines3: add `γ · V(final observation)` to the reward of a truncated step,
+    /// then cut the trace (the project default; the observations carry no time).
+    Bootstrap,
+    /// CleanRL exactly: a truncation ends the trace like a termination, with no bootstrap.
+    Terminate,
+}
+
+/// Which hidden-layer nonlinearity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActivationKind {
+    /// Soft-ReLLIF (S2Act), with the parameters of [`TrainConfig::soft_rellif`].
+    SoftRellif,
+    /// ReLU (baseline).
+    Relu,
+    /// tanh (baseline; CleanRL's default).
+    Tanh,
+}
+
+impl ActivationKind {
+    /// The kebab-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ActivationKind::SoftRellif => "soft-rellif",
+            ActivationKind::Relu => "relu",
+            ActivationKind::Tanh => "tanh",
+        }
+    }
+}
+
+/// A complete training configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The scenario.
+    pub env: Scenario,
+    /// Seed of every random draw of the run (weights, actions, minibatch order, environments).
+    pub seed: u64,
+    /// Environment steps to train for (all environments together).
+    pub total_timesteps: u64,
+    /// Adam learning rate (at the start, when annealed).
+    pub learning_rate: f64,
+    /// Parallel environments.
+    pub num_envs: usize,
+    /// Steps per environment per rollout.
+    pub num_steps: usize,
+    /// Anneal the learning rate linearly to 0 over the run.
+    pub anneal_lr: bool,
+    /// Discount.
+    pub gamma: f64,
+    /// GAE λ.
+    pub gae_lambda: f64,
+    /// Minibatches per epoch.
+    pub num_minibatches: usize,
+    /// Epochs over each rollout.
+    pub update_epochs: usize,
+    /// Normalise advantages per minibatch.
+    pub norm_adv: bool,
+    /// Surrogate clipping ε.
+    pub clip_coef: f64,
+    /// Clip the value loss with the same ε.
+    pub clip_vloss: bool,
+    /// Entropy bonus coefficient.
+    pub ent_coef: f64,
+    /// Value loss coefficient.
+    pub vf_coef: f64,
+    /// Global gradient-norm clip over actor and critic.
+    pub max_grad_norm: f64,
+    /// Stop an iteration's epochs once the approximate KL exceeds this.
+    pub target_kl: Option<f64>,
+    /// Adam ε.
+    pub adam_eps: f64,
+    /// Truncation handling.
+    pub truncation: Truncation,
+    /// Running observation normalisation (continuous default).
+    pub norm_obs: bool,
+    /// Clip of normalised observations.
+    pub obs_clip: f64,
+    /// Reward scaling by the discounted return's running deviation (continuous default).
+    pub norm_reward: bool,
+    /// Clip of normalised rewards.
+    pub reward_clip: f64,
+    /// Hidden-layer nonlinearity of actor and critic.
+    pub activation: ActivationKind,
+    /// Soft-ReLLIF parameters (used when `activation = "soft-rellif"`).
+    pub soft_rellif: SoftRellif,
+    /// Hidden layer widths of both networks.
+    pub hidden: Vec<usize>,
+    /// Raw observations kept for `calibration.json` (the most recent ones of the run).
+    pub calibration_size: usize,
+    /// Write a checkpoint every this many iterations (and at the end).
+    pub checkpoint_every: u64,
+}
+
+/// Bad input: a configuration that cannot be trained.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A TOML file that does not parse or has unknown keys (toml's message names them).
+    #[error("{file}: {message}")]
+    Toml {
+        /// The file.
+        file: String,
+        /// What toml reported.
+        message: String,
+    },
+    /// No environment given.
+    #[error("no environment given: pass --env (ctf-1v1, ctf-2v2 or parking) or set `env` in the config file")]
+    NoEnv,
+    /// A value out of its range.
+    #[error("`{key}` = {value}: {reason}")]
+    Invalid {
+        /// The key.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// What is allowed.
+        reason: String,
+    },
+}
+
+/// Optional overrides of every field, from a TOML file or the command line.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs)] // the fields mirror TrainConfig's one to one
+pub struct ConfigPatch {
+    pub env: Option<Scenario>,
+    pub seed: Option<u64>,
+    pub total_timesteps: Option<u64>,
+    pub learning_rate: Option<f64>,
+    pub num_envs: Option<usize>,
+    pub num_steps: Option<usize>,
+    pub anneal_lr: Option<bool>,
+    pub gamma: Option<f64>,
+    pub gae_lambda: Option<f64>,
+    pub num_minibatches: Option<usize>,
+    pub update_epochs: Option<usize>,
+    pub norm_adv: Option<bool>,
+    pub clip_coef: Option<f64>,
+    pub clip_vloss: Option<bool>,
+    pub ent_coef: Option<f64>,
+    pub vf_coef: Option<f64>,
+    pub max_grad_norm: Option<f64>,
+    pub target_kl: Option<f64>,
+    pub adam_eps: Option<f64>,
+    pub truncation: Option<Truncation>,
+    pub norm_obs: Option<bool>,
+    pub obs_clip: Option<f64>,
+    pub norm_reward: Option<bool>,
+    pub reward_clip: Option<f64>,
+    pub activation: Option<ActivationKind>,
+    pub soft_rellif: Option<SoftRellif>,
+    pub hidden: Option<Vec<usize>>,
+    pub calibration_size: Option<usize>,
+    pub checkpoint_every: Option<u64>,
+}
+
+impl ConfigPatch {
+    /// Parses a TOML file's text; unknown keys are errors that name them.
+    pub fn from_toml(text: &str, file: &str) -> Result<ConfigPatch, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Toml { file: file.to_string(), message: e.to_string() })
+    }
+
+    /// `self` with the fields set in `other` replaced (command line over file).
+    pub fn merge(mut self, other: ConfigPatch) -> ConfigPatch {
+        macro_rules! take {
+            ($($f:ident),*) => { $( if other.$f.is_some() { self.$f = other.$f; } )* };
+        }
+        take!(
+            env,
+            seed,
+            total_timesteps,
+            learning_rate,
+            num_envs,
+            num_steps,
+            anneal_lr,
+            gamma,
+            gae_lambda,
+            num_minibatches,
+            update_epochs,
+            norm_adv,
+            clip_coef,
+            clip_vloss,
+            ent_coef,
+            vf_coef,
+            max_grad_norm,
+            target_kl,
+            adam_eps,
+            truncation,
+            norm_obs,
+            obs_clip,
+            norm_reward,
+            reward_clip,
+            activation,
+            soft_rellif,
+            hidden,
+            calibration_size,
+            checkpoint_every
+        );
+        self
+    }
+
+    /// The defaults for the patch's scenario with the patch applied, validated.
+    pub fn resolve(self) -> Result<TrainConfig, ConfigError> {
+        let env = self.env.ok_or(ConfigError::NoEnv)?;
+        let mut c = TrainConfig::defaults(env);
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
+        }
+        set!(
+            seed,
+            total_timesteps,
+            learning_rate,
+            num_envs,
+            num_steps,
+            anneal_lr,
+            gamma,
+            gae_lambda,
+            num_minibatches,
+            update_epochs,
+            norm_adv,
+            clip_coef,
+            clip_vloss,
+            ent_coef,
+            vf_coef,
+            max_grad_norm,
+            adam_eps,
+            truncation,
+            norm_obs,
+            obs_clip,
+            norm_reward,
+            reward_clip,
+            activation,
+            soft_rellif,
+            hidden,
+            calibration_size,
+            checkpoint_every
+        );
+        if self.target_kl.is_some() {
+            c.target_kl = self.target_kl;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+impl TrainConfig {
+    /// METHOD.md §5.2: CleanRL `ppo.py` for the discrete scenarios, `ppo_continuous_action.py`
+    /// for parking; soft-ReLLIF 64-64 networks, SB3-style truncation bootstrapping, seed 1.
+    pub fn defaults(env: Scenario) -> TrainConfig {
+        let continuous = matches!(env, Scenario::Parking);
+        TrainConfig {
+            env,
+            seed: 1,
+            total_timesteps: if continuous { 1_000_000 } else { 500_000 },
+            learning_rate: if continuous { 3e-4 } else { 2.5e-4 },
+            num_envs: if continuous { 1 } else { 4 },
+            num_steps: if continuous { 2048 } else { 128 },
+            anneal_lr: true,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            num_minibatches: if continuous { 32 } else { 4 },
+            update_epochs: if continuous { 10 } else { 4 },
+            norm_adv: true,
+            clip_coef: 0.2,
+            clip_vloss: true,
+            ent_coef: if continuous { 0.0 } else { 0.01 },
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            target_kl: None,
+            adam_eps: 1e-5,
+            truncation: Truncation::Bootstrap,
+            norm_obs: continuous,
+            obs_clip: 10.0,
+            norm_reward: continuous,
+            reward_clip: 10.0,
+            activation: ActivationKind::SoftRellif,
+            soft_rellif: SoftRellif::PAPER,
+            hidden: vec![64, 64],
+            calibration_size: 4096,
+            checkpoint_every: 20,
+        }
+    }
+
+    /// The environment configuration of the scenario.
+    pub fn env_config(&self) -> EnvConfig {
+        self.env.config()
+    }
+
+    /// Whether the scenario has continuous actions.
+    pub fn is_continuous(&self) -> bool {
+        matches!(self.env_action_space(), ActionSpace::Continuous(_))
+    }
+
+    fn env_action_space(&self) -> ActionSpace {
+        match self.env {
+            Scenario::Ctf1v1 => ActionSpace::Discrete(vec![5]),
+            Scenario::Ctf2v2 => ActionSpace::Discrete(vec![5, 5]),
+            Scenario::Parking => ActionSpace::Continuous(2),
+        }
+    }
+
+    /// The hidden-layer activation.
+    pub fn activation(&self) -> Activation {
+        match self.activation {
+            ActivationKind::SoftRellif => Activation::SoftRellif(self.soft_rellif),
+            ActivationKind::Relu => Activation::Relu,
+            ActivationKind::Tanh => Activation::Tanh,
+        }
+    }
+
+    /// `num_envs · num_steps`.
+    pub fn batch_size(&self) -> usize {
+        self.num_envs * self.num_steps
+    }
+
+    /// `batch_size / num_minibatches` (CleanRL's integer division; a remainder forms a last,
+    /// smaller minibatch).
+    pub fn minibatch_size(&self) -> usize {
+        self.batch_size() / self.num_minibatches
+    }
+
+    /// `total_timesteps / batch_size`.
+    pub fn num_iterations(&self) -> u64 {
+        self.total_timesteps / self.batch_size() as u64
+    }
+
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        fn bad(key: &'static str, value: impl ToString, reason: &str) -> Result<(), ConfigError> {
+            Err(ConfigError::Invalid { key, value: value.to_string(), reason: reason.to_string() })
+        }
+        let positive = [
+            ("learning_rate", self.learning_rate),
+            ("clip_coef", self.clip_coef),
+            ("max_grad_norm", self.max_grad_norm),
+            ("adam_eps", self.adam_eps),
+            ("obs_clip", self.obs_clip),
+            ("reward_clip", self.reward_clip),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(key, v, "must be a positive finite number");
+            }
+        }
+        for (key, v) in [("ent_coef", self.ent_coef), ("vf_coef", self.vf_coef)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, v, "must be a finite number >= 0");
+            }
+        }
+        for (key, v) in [("gamma", self.gamma), ("gae_lambda", self.gae_lambda)] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(key, v, "must be in [0, 1]");
+            }
+        }
+        if let Some(kl) = self.target_kl
+            && !(kl.is_finite() && kl > 0.0)
+        {
+            return bad("target_kl", kl, "must be a positive finite number");
+        }
+        for (key, v) in [
+            ("num_envs", self.num_envs),
+            ("num_steps", self.num_steps),
+            ("num_minibatches", self.num_minibatches),
+            ("update_epochs", self.update_epochs),
+        ] {
+            if v == 0 {
+                return bad(key, v, "must be at least 1");
+            }
+        }
+        if self.num_minibatches > self.batch_size() {
+            return bad(
+                "num_minibatches",
+                self.num_minibatches,
+                &format!("must not exceed the batch size num_envs * num_steps = {}", self.batch_size()),
+            );
+        }
+        if self.num_iterations() == 0 {
+            return bad(
+                "total_timesteps",
+                self.total_timesteps,
+                &format!("must be at least one batch, num_envs * num_steps = {}", self.batch_size()),
+            );
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden", format!("{:?}", self.hidden), "needs at least one layer, each at least 1 wide");
+        }
+        if self.checkpoint_every == 0 {
+            return bad("checkpoint_every", 0, "must be at least 1");
+        }
+        if let Err(reason) = self.soft_rellif.validate() {
+            return bad("soft_rellif", format!("{:?}", self.soft_rellif), &reason);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_overrides_and_unknown_keys_are_named() {
+        let p =
+            ConfigPatch::from_toml("env = \"parking\"\nlearning_rate = 1e-3\n[soft_rellif]\nv_th = 2.0\n", "a.toml")
+                .unwrap();
+        let c = p.resolve().unwrap();
+        assert_eq!((c.learning_rate, c.num_steps, c.soft_rellif.v_th, c.soft_rellif.gamma), (1e-3, 2048, 2.0, 0.003));
+        let e = ConfigPatch::from_toml("learning_rte = 1e-3\n", "a.toml").unwrap_err().to_string();
+        assert!(e.starts_with("a.toml: ") && e.contains("unknown field `learning_rte`"), "{e}");
+        let e = ConfigPatch::from_toml("[soft_rellif]\nvth = 1\n", "b.toml").unwrap_err().to_string();
+        assert!(e.contains("unknown field `vth`"), "{e}");
+    }
+
+    #[test]
+    fn validation_names_the_key() {
+        let p = ConfigPatch { env: Some(Scenario::Ctf1v1), gamma: Some(1.5), ..Default::default() };
+        assert_eq!(p.resolve().unwrap_err().to_string(), "`gamma` = 1.5: must be in [0, 1]");
+        let p = ConfigPatch { env: Some(Scenario::Ctf1v1), total_timesteps: Some(100), ..Default::default() };
+        assert!(p.resolve().unwrap_err().to_string().contains("total_timesteps"));
+        assert_eq!(ConfigPatch::default().resolve().unwrap_err(), ConfigError::NoEnv);
+    }
+
+    #[test]
+    fn defaults_follow_the_method_tables() {
+        let d = TrainConfig::defaults(Scenario::Ctf1v1);
+        assert_eq!((d.batch_size(), d.minibatch_size(), d.num_iterations()), (512, 128, 976));
+        let c = TrainConfig::defaults(Scenario::Parking);
+        assert_eq!((c.batch_size(), c.minibatch_size(), c.update_epochs, c.ent_coef), (2048, 64, 10, 0.0));
+        assert!(c.norm_obs && c.norm_reward && !d.norm_obs);
+    }
+}

@@ -1,0 +1,344 @@
+//! The actor-critic: two separate MLPs (no shared trunk, METHOD.md §4) as burn modules, their
+//! CleanRL initialisation (orthogonal, gain √2 for hidden layers, 0.01 for the actor head, 1 for
+//! the critic head, zero biases), drawn from the run's seeded generator, and a plain-Rust copy
+//! of the networks ([`NetSnapshot`]) for fast rollouts and for the ONNX export.
+//!
+//! Parameters get fixed ids in construction order (1, 2, …), so an optimiser state saved in a
+//! checkpoint finds its parameters again in a fresh process.
+
+use burn::module::{Module, Param, ParamId};
+use burn::nn::Linear;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::activation::Activation;
+
+/// An MLP: hidden dense layers (each followed by the activation) and a linear head.
+#[derive(Module, Debug)]
+pub struct Mlp {
+    /// Hidden layers, input first.
+    pub hidden: Vec<Linear>,
+    /// Output layer (no activation).
+    pub head: Linear,
+}
+
+impl Mlp {
+    /// `[batch, in] → [batch, out]`.
+    pub fn forward(&self, x: Tensor<2>, act: &Activation) -> Tensor<2> {
+        let mut h = x;
+        for layer in &self.hidden {
+            h = act.forward(layer.forward(h));
+        }
+        self.head.forward(h)
+    }
+}
+
+/// The actor (logits or Gaussian means), the critic (one value) and, for continuous actions,
+/// the state-independent log standard deviation.
+#[derive(Module, Debug)]
+pub struct ActorCritic {
+    /// The policy network.
+    pub actor: Mlp,
+    /// The value network.
+    pub critic: Mlp,
+    /// `log σ` per action dimension (continuous actions only), initialised to 0.
+    pub log_std: Option<Param<Tensor<1>>>,
+}
+
+/// The shapes of an actor-critic.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetShape {
+    /// Observation length.
+    pub obs_dim: usize,
+    /// Hidden layer widths (the paper: 64, 64).
+    pub hidden: Vec<usize>,
+    /// Actor outputs (logits, or means).
+    pub n_outputs: usize,
+    /// Whether there is a `log_std` parameter (Gaussian head).
+    pub gaussian: bool,
+}
+
+/// One named parameter tensor in PyTorch layout (`[out, in]` for weights).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NamedParam {
+    /// `actor.0.weight`, `critic.head.bias`, `log_std`, ...
+    pub name: String,
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Values, row-major.
+    pub values: Vec<f32>,
+}
+
+/// Standard normal draws (Box-Muller on the seeded generator).
+pub fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
+    loop {
+        let u1: f64 = rng.random();
+        if u1 > 0.0 {
+            let u2: f64 = rng.random();
+            return (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos();
+        }
+    }
+}
+
+/// `torch.nn.init.orthogonal_` on an `[rows, cols]` matrix: the Q factor (with R's diagonal
+/// made positive) of a Gaussian matrix, transposed when it is wide, times `gain`.
+pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    let (m, n) = if rows < cols { (cols, rows) } else { (rows, cols) };
+    // Columns of an m x n Gaussian matrix (m >= n), orthonormalised by modified Gram-Schmidt
+    // run twice, which is as accurate as Householder QR at these sizes; the result equals Q
+    // with sign(diag R) folded in, i.e. what torch returns.
+    let mut a: Vec<Vec<f64>> = vec![vec![0.0; m]; n];
+    for i in 0..m {
+        for col in a.iter_mut() {
+            col[i] = standard_normal(rng);
+        }
+    }
+    for j in 0..n {
+        for _ in 0..2 {
+            for k in 0..j {
+                let (done, rest) = a.split_at_mut(j);
+                let dot: f64 = done[k].iter().zip(&rest[0]).map(|(x, y)| x * y).sum();
+                for (x, y) in rest[0].iter_mut().zip(&done[k]) {
+                    *x -= dot * y;
+                }
+            }
+        }
+        let norm = a[j].iter().map(|x| x * x).sum::<f64>().sqrt();
+        a[j].iter_mut().for_each(|x| *x /= norm);
+    }
+    let mut out = vec![0.0; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            // Tall: element (r, c) is column c's entry r; wide: the transpose.
+            out[r * cols + c] = gain * if rows >= cols { a[c][r] } else { a[r][c] };
+        }
+    }
+    out
+}
+
+fn param_1d(id: u64, values: Vec<f32>, device: &Device) -> Param<Tensor<1>> {
+    let n = values.len();
+    Param::initialized(ParamId::from(id), Tensor::<1>::from_data(TensorData::new(values, [n]), device).require_grad())
+}
+
+/// A burn `Linear` from a PyTorch-layout `[out, in]` weight (burn stores `[in, out]`).
+fn linear(ids: &mut u64, weight: &[f32], bias: &[f32], device: &Device) -> Linear {
+    let out = bias.len();
+    let inp = weight.len() / out;
+    let mut w = vec![0.0f32; weight.len()];
+    for o in 0..out {
+        for i in 0..inp {
+            w[i * out + o] = weight[o * inp + i];
+        }
+    }
+    *ids += 2;
+    let weight = Param::initialized(
+        ParamId::from(*ids - 1),
+        Tensor::<2>::from_data(TensorData::new(w, [inp, out]), device).require_grad(),
+    );
+    Linear { weight, bias: Some(param_1d(*ids, bias.to_vec(), device)) }
+}
+
+impl NetShape {
+    /// The parameter names and shapes in construction (and id) order.
+    pub fn param_layout(&self) -> Vec<(String, Vec<usize>)> {
+        let mut v = Vec::new();
+        for (net, out) in [("actor", self.n_outputs), ("critic", 1)] {
+            let mut inp = self.obs_dim;
+            for (i, &h) in self.hidden.iter().enumerate() {
+                v.push((format!("{net}.{i}.weight"), vec![h, inp]));
+                v.push((format!("{net}.{i}.bias"), vec![h]));
+                inp = h;
+            }
+            v.push((format!("{net}.head.weight"), vec![out, inp]));
+            v.push((format!("{net}.head.bias"), vec![out]));
+        }
+        if self.gaussian {
+            v.push(("log_std".into(), vec![self.n_outputs]));
+        }
+        v
+    }
+
+    /// CleanRL's initialisation from `rng`: orthogonal weights (gain √2 hidden, 0.01 actor
+    /// head, 1 critic head), zero biases, zero `log_std`; in [`NetShape::param_layout`] order.
+    pub fn init_params(&self, rng: &mut ChaCha8Rng) -> Vec<NamedParam> {
+        self.param_layout()
+            .into_iter()
+            .map(|(name, shape)| {
+                let values = if name.ends_with(".weight") {
+                    let gain = if !name.contains(".head.") {
+                        std::f64::consts::SQRT_2
+                    } else if name.starts_with("actor") {
+                        0.01
+                    } else {
+                        1.0
+                    };
+                    orthogonal(shape[0], shape[1], gain, rng).into_iter().map(|x| x as f32).collect()
+                } else {
+                    vec![0.0; shape.iter().product()]
+                };
+                NamedParam { name, shape, values }
+            })
+            .collect()
+    }
+}
+
+impl ActorCritic {
+    /// Builds the module on `device` from parameters in [`NetShape::param_layout`] order.
+    pub fn from_params(shape: &NetShape, params: &[NamedParam], device: &Device) -> ActorCritic {
+        let mut ids = 0u64;
+        let mut it = params.iter();
+        let mut mlp = |it: &mut std::slice::Iter<NamedParam>| {
+            let mut hidden = Vec::new();
+            for _ in &shape.hidden {
+                let (w, b) = (it.next().expect("weight"), it.next().expect("bias"));
+                hidden.push(linear(&mut ids, &w.values, &b.values, device));
+            }
+            let (w, b) = (it.next().expect("weight"), it.next().expect("bias"));
+            Mlp { hidden, head: linear(&mut ids, &w.values, &b.values, device) }
+        };
+        let actor = mlp(&mut it);
+        let critic = mlp(&mut it);
+        let log_std = shape.gaussian.then(|| param_1d(ids + 1, it.next().expect("log_std").values.clone(), device));
+        ActorCritic { actor, critic, log_std }
+    }
+
+    /// The ids and ranks of every parameter, in construction order.
+    pub fn param_ids(shape: &NetShape) -> Vec<(ParamId, usize)> {
+        shape.param_layout().iter().enumerate().map(|(i, (_, s))| (ParamId::from(i as u64 + 1), s.len())).collect()
+    }
+
+    /// The parameters in [`NetShape::param_layout`] order, PyTorch layout.
+    pub fn to_params(&self, shape: &NetShape) -> Vec<NamedParam> {
+        let mut values: Vec<Vec<f32>> = Vec::new();
+        for net in [&self.actor, &self.critic] {
+            for layer in net.hidden.iter().chain(std::iter::once(&net.head)) {
+                let w = layer.weight.val();
+                let [inp, out] = w.dims();
+                let w = w.into_data().try_into_vec::<f32>().expect("f32 weights");
+                let mut t = vec![0.0f32; w.len()];
+                for i in 0..inp {
+                    for o in 0..out {
+                        t[o * inp + i] = w[i * out + o];
+                    }
+                }
+                values.push(t);
+                let b = layer.bias.as_ref().expect("layers have biases").val();
+                values.push(b.into_data().try_into_vec::<f32>().expect("f32 biases"));
+            }
+        }
+        if let Some(ls) = &self.log_std {
+            values.push(ls.val().into_data().try_into_vec::<f32>().expect("f32 log_std"));
+        }
+        shape
+            .param_layout()
+            .into_iter()
+            .zip(values)
+            .map(|((name, shape), values)| NamedParam { name, shape, values })
+            .collect()
+    }
+}
+
+/// One dense layer in PyTorch layout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseLayer {
+    /// `[out, in]`, row-major.
+    pub weight: Vec<f32>,
+    /// `[out]`.
+    pub bias: Vec<f32>,
+}
+
+impl DenseLayer {
+    /// Output width.
+    pub fn n_out(&self) -> usize {
+        self.bias.len()
+    }
+
+    /// Input width.
+    pub fn n_in(&self) -> usize {
+        self.weight.len() / self.bias.len().max(1)
+    }
+
+    fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
+        let n_in = self.n_in();
+        out.clear();
+        out.extend(self.bias.iter().zip(self.weight.chunks_exact(n_in)).map(|(b, row)| {
+            let dot: f32 = row.iter().zip(x).map(|(w, v)| w * v).sum();
+            dot + b
+        }));
+    }
+}
+
+/// A plain-Rust copy of one MLP, for rollouts (no autodiff bookkeeping per environment step)
+/// and for the export. It computes the same function as the burn module up to float rounding.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetSnapshot {
+    /// Hidden layers then the head.
+    pub layers: Vec<DenseLayer>,
+    /// Hidden-layer activation.
+    pub activation: Activation,
+}
+
+impl NetSnapshot {
+    /// The actor (`net = "actor"`) or critic from parameters in layout order.
+    pub fn from_params(params: &[NamedParam], net: &str, activation: Activation) -> NetSnapshot {
+        let mine: Vec<&NamedParam> = params.iter().filter(|p| p.name.starts_with(&format!("{net}."))).collect();
+        let layers = mine
+            .chunks_exact(2)
+            .map(|wb| DenseLayer { weight: wb[0].values.clone(), bias: wb[1].values.clone() })
+            .collect();
+        NetSnapshot { layers, activation }
+    }
+
+    /// Output width.
+    pub fn n_out(&self) -> usize {
+        self.layers.last().map_or(0, DenseLayer::n_out)
+    }
+
+    /// Evaluates one observation into `out` (`scratch` avoids allocations).
+    pub fn forward_into(&self, x: &[f32], out: &mut Vec<f32>, scratch: &mut Vec<f32>) {
+        scratch.clear();
+        scratch.extend_from_slice(x);
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            layer.forward(scratch, out);
+            if i < last {
+                out.iter_mut().for_each(|v| *v = self.activation.eval(*v));
+                std::mem::swap(scratch, out);
+            }
+        }
+    }
+
+    /// Evaluates one observation.
+    pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        let (mut out, mut scratch) = (Vec::new(), Vec::new());
+        self.forward_into(x, &mut out, &mut scratch);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn orthogonal_rows_or_columns_are_orthonormal() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for (rows, cols) in [(64, 6), (5, 64), (64, 64)] {
+            let w = orthogonal(rows, cols, 1.0, &mut rng);
+            // The smaller dimension's vectors are orthonormal.
+            let (n, len) = (rows.min(cols), rows.max(cols));
+            let get = |v: usize, k: usize| if rows >= cols { w[k * cols + v] } else { w[v * cols + k] };
+            for a in 0..n {
+                for b in 0..n {
+                    let dot: f64 = (0..len).map(|k| get(a, k) * get(b, k)).sum();
+                    let want = if a == b { 1.0 } else { 0.0 };
+                    assert!((dot - want).abs() < 1e-12, "{rows}x{cols}: <{a},{b}> = {dot}");
+                }
+            }
+        }
+    }
+}

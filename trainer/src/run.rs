@@ -1,0 +1,690 @@
+//! A training run: the CleanRL PPO loop over the vectorised environments, with the run's files
+//! in one directory — `config.json`, `metrics.csv`, `calibration.json`, `actor.onnx` and
+//! `checkpoint.json`, from which [`train`] with `resume` continues exactly (the same numbers as
+//! an uninterrupted run: the checkpoint holds the parameters, Adam's state, the generator, the
+//! environments' full state, the normalisers and the partial metrics).
+//!
+//! Progress goes to a callback after every iteration; returning `ControlFlow::Break` stops the
+//! run cleanly with a checkpoint (how a user interrupt or a test stops a run early).
+
+use std::collections::VecDeque;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::optim::AdamConfig;
+use burn::tensor::Device;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, TrainConfig, Truncation};
+use crate::env::vec::{VecEnv, VecError};
+use crate::env::{EnvConfig, EnvError, Outcome};
+use crate::export::{ExportInfo, export_actor};
+use crate::files::write_atomic;
+use crate::head::Head;
+use crate::model::{ActorCritic, NamedParam, NetShape, NetSnapshot};
+use crate::normalize::{ObsNormalizer, RewardNormalizer};
+use crate::ppo::{Learner, NumericError, Rollout, UpdateStats, gae};
+
+/// The checkpoint format's version.
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// Episodes in the "recent" window of the progress report.
+const RECENT_EPISODES: usize = 100;
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Bad input: the configuration.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Bad input: the environment could not be built.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// A file could not be read or written.
+    #[error("{path}: {reason}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's or the parser's reason.
+        reason: String,
+    },
+    /// Bad input: `--resume` without a checkpoint, a new run over an existing one, or a
+    /// checkpoint of another configuration.
+    #[error("{0}")]
+    Resume(String),
+    /// Training produced a NaN or infinity; the run stopped and kept its last checkpoint.
+    #[error("iteration {iteration}: {source}; stopped, {kept}")]
+    Numeric {
+        /// The iteration that failed.
+        iteration: u64,
+        /// What was not finite.
+        source: NumericError,
+        /// Which checkpoint is kept.
+        kept: String,
+    },
+    /// A bug: the policy produced an action the environment refused.
+    #[error("internal error: the policy's action was refused: {0}")]
+    Action(#[from] VecError),
+}
+
+/// What one iteration logged (a row of `metrics.csv`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationMetrics {
+    /// 1-based iteration.
+    pub iteration: u64,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Wall time of the run so far, seconds (summed over resumed sessions).
+    pub wall_time_s: f64,
+    /// Episodes that ended in this iteration.
+    pub episodes: u64,
+    /// Their mean return (raw rewards); `None` when none ended.
+    pub mean_return: Option<f64>,
+    /// Their mean length; `None` when none ended.
+    pub mean_length: Option<f64>,
+    /// Per possible outcome, the fraction of those episodes (`None` when none ended).
+    pub outcomes: Vec<(Outcome, Option<f64>)>,
+    /// Success fraction over the last 100 episodes of the run (`None` before the first).
+    pub recent_success: Option<f64>,
+    /// Learning rate used.
+    pub learning_rate: f64,
+    /// The update's statistics.
+    pub update: UpdateStats,
+    /// Per actor hidden layer: fraction of units with `z > 0` on this rollout's observations.
+    pub active_fraction: Vec<f64>,
+    /// Per actor hidden layer: the largest activation on this rollout's observations.
+    pub max_activation: Vec<f64>,
+    /// Environment steps per second of this iteration (rollout and update).
+    pub steps_per_s: f64,
+}
+
+/// Reported to the progress callback after each iteration.
+#[derive(Clone, Debug)]
+pub struct Progress<'a> {
+    /// Iterations of the whole run.
+    pub num_iterations: u64,
+    /// Environment steps of the whole run.
+    pub total_steps: u64,
+    /// The iteration just finished.
+    pub metrics: &'a IterationMetrics,
+}
+
+/// The result of a run.
+#[derive(Clone, Debug)]
+pub struct TrainSummary {
+    /// The run directory.
+    pub out_dir: PathBuf,
+    /// Iterations done.
+    pub iterations: u64,
+    /// Environment steps done.
+    pub env_steps: u64,
+    /// Wall time, seconds (summed over resumed sessions).
+    pub wall_time_s: f64,
+    /// Whether the callback stopped the run before its last iteration.
+    pub stopped_early: bool,
+    /// Every iteration's metrics.
+    pub metrics: Vec<IterationMetrics>,
+    /// The final parameters.
+    pub params: Vec<NamedParam>,
+}
+
+/// Options of a run that are not hyperparameters.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Continue from `out_dir/checkpoint.json`.
+    pub resume: bool,
+}
+
+/// Everything that evolves during a run, except the learner.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct RunState {
+    iteration: u64,
+    global_step: u64,
+    elapsed_s: f64,
+    rng: ChaCha8Rng,
+    envs: VecEnv,
+    obs_norm: Option<ObsNormalizer>,
+    rew_norm: Option<RewardNormalizer>,
+    next_obs: Vec<f32>,
+    next_raw: Vec<f32>,
+    next_done: Vec<bool>,
+    calibration: VecDeque<Vec<f32>>,
+    recent: VecDeque<Outcome>,
+    metrics: Vec<IterationMetrics>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    format_version: u32,
+    config: TrainConfig,
+    state: RunState,
+    params: Vec<NamedParam>,
+    /// Adam's state (burnpack bytes), hex.
+    optimizer: String,
+}
+
+/// The outcomes a scenario can produce, in report order.
+pub fn possible_outcomes(config: &EnvConfig) -> Vec<Outcome> {
+    match config {
+        EnvConfig::Ctf(c) => {
+            let mut v = vec![Outcome::FlagCapture, Outcome::LostFlag, Outcome::Defeated, Outcome::TimeUp];
+            if c.end_on_all_red_defeated {
+                v.push(Outcome::RedDefeated);
+            }
+            v
+        }
+        EnvConfig::Parking(_) => vec![Outcome::Success, Outcome::Crash, Outcome::Wall, Outcome::TimeUp],
+    }
+}
+
+/// The outcome that counts as success.
+pub fn success_outcome(config: &EnvConfig) -> Outcome {
+    match config {
+        EnvConfig::Ctf(_) => Outcome::FlagCapture,
+        EnvConfig::Parking(_) => Outcome::Success,
+    }
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |e| TrainError::Io { path: path.to_path_buf(), reason: e.to_string() }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn unhex(s: &str) -> Option<Vec<u8>> {
+    (0..s.len()).step_by(2).map(|i| s.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect()
+}
+
+/// The trainer's device: burn's `flex` CPU backend with autodiff.
+pub fn device() -> Device {
+    Device::flex().autodiff()
+}
+
+/// The network shapes and head of a configuration.
+pub fn shapes(config: &TrainConfig, envs: &VecEnv) -> (NetShape, Head) {
+    let head = Head::for_space(envs.action_space());
+    let shape = NetShape {
+        obs_dim: envs.obs_dim(),
+        hidden: config.hidden.clone(),
+        n_outputs: head.n_outputs(),
+        gaussian: matches!(head, Head::Gaussian(_)),
+    };
+    (shape, head)
+}
+
+fn new_learner(config: &TrainConfig, shape: NetShape, head: Head, params: &[NamedParam]) -> Learner {
+    let device = device();
+    let model = ActorCritic::from_params(&shape, params, &device);
+    let optim = AdamConfig::new().with_epsilon(config.adam_eps as f32).init();
+    Learner { shape, head, model, optim, device }
+}
+
+fn fresh_state(config: &TrainConfig) -> Result<(RunState, Learner), TrainError> {
+    let mut envs = VecEnv::new(&config.env_config(), config.num_envs, config.seed)?;
+    let (shape, head) = shapes(config, &envs);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let params = shape.init_params(&mut rng);
+    let learner = new_learner(config, shape, head, &params);
+    let d = envs.obs_dim();
+    let raw = envs.reset().to_vec();
+    let mut obs_norm = config.norm_obs.then(|| ObsNormalizer::new(d, config.obs_clip));
+    let mut next_obs = raw.clone();
+    if let Some(norm) = &mut obs_norm {
+        for (row, out) in raw.chunks_exact(d).zip(next_obs.chunks_exact_mut(d)) {
+            norm.update_and_normalize(row, out);
+        }
+    }
+    let state = RunState {
+        iteration: 0,
+        global_step: 0,
+        elapsed_s: 0.0,
+        rng,
+        rew_norm: config.norm_reward.then(|| RewardNormalizer::new(config.num_envs, config.gamma, config.reward_clip)),
+        obs_norm,
+        next_obs,
+        next_raw: raw,
+        next_done: vec![false; config.num_envs],
+        calibration: VecDeque::new(),
+        recent: VecDeque::new(),
+        metrics: Vec::new(),
+        envs,
+    };
+    Ok((state, learner))
+}
+
+fn load_checkpoint(config: &TrainConfig, path: &Path) -> Result<(RunState, Learner), TrainError> {
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    let ck: Checkpoint = serde_json::from_str(&text)
+        .map_err(|e| TrainError::Io { path: path.to_path_buf(), reason: format!("not a valid checkpoint: {e}") })?;
+    if ck.format_version != CHECKPOINT_VERSION {
+        return Err(TrainError::Resume(format!(
+            "{}: checkpoint format {} is not supported (this s2act writes format {CHECKPOINT_VERSION})",
+            path.display(),
+            ck.format_version
+        )));
+    }
+    if ck.config != *config {
+        let a = serde_json::to_value(&ck.config).unwrap_or_default();
+        let b = serde_json::to_value(config).unwrap_or_default();
+        let differing: Vec<String> = match (a.as_object(), b.as_object()) {
+            (Some(a), Some(b)) => a.keys().filter(|k| a.get(*k) != b.get(*k)).cloned().collect(),
+            _ => vec![],
+        };
+        return Err(TrainError::Resume(format!(
+            "{}: the checkpoint was written with a different configuration ({}); resume with the run's original options",
+            path.display(),
+            differing.join(", ")
+        )));
+    }
+    let (shape, head) = shapes(config, &ck.state.envs);
+    let mut learner = new_learner(config, shape, head, &ck.params);
+    let bytes = unhex(&ck.optimizer)
+        .ok_or_else(|| TrainError::Io { path: path.to_path_buf(), reason: "the optimizer state is not hex".into() })?;
+    learner.optim = learner
+        .optim
+        .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .map_err(|e| TrainError::Io { path: path.to_path_buf(), reason: format!("the optimizer state: {e:?}") })?;
+    Ok((ck.state, learner))
+}
+
+/// Files of a run directory.
+pub struct RunFiles {
+    /// `checkpoint.json`.
+    pub checkpoint: PathBuf,
+    /// `config.json`.
+    pub config: PathBuf,
+    /// `metrics.csv`.
+    pub metrics: PathBuf,
+    /// `calibration.json`.
+    pub calibration: PathBuf,
+    /// `actor.onnx`.
+    pub actor: PathBuf,
+}
+
+impl RunFiles {
+    /// The files under `dir`.
+    pub fn new(dir: &Path) -> RunFiles {
+        RunFiles {
+            checkpoint: dir.join("checkpoint.json"),
+            config: dir.join("config.json"),
+            metrics: dir.join("metrics.csv"),
+            calibration: dir.join("calibration.json"),
+            actor: dir.join("actor.onnx"),
+        }
+    }
+}
+
+/// Trains `config` in `out_dir` (see the module documentation for the files), calling
+/// `progress` after every iteration.
+pub fn train(
+    config: &TrainConfig,
+    out_dir: &Path,
+    options: &RunOptions,
+    progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<TrainSummary, TrainError> {
+    config.validate()?;
+    let files = RunFiles::new(out_dir);
+    let exists = files.checkpoint.exists();
+    let (mut st, mut learner) = match (options.resume, exists) {
+        (true, true) => load_checkpoint(config, &files.checkpoint)?,
+        (true, false) => {
+            return Err(TrainError::Resume(format!(
+                "nothing to resume: {} does not exist",
+                files.checkpoint.display()
+            )));
+        }
+        (false, true) => {
+            return Err(TrainError::Resume(format!(
+                "{} already holds a run; pass --resume to continue it, or choose another output directory",
+                out_dir.display()
+            )));
+        }
+        (false, false) => fresh_state(config)?,
+    };
+    let config_json = serde_json::to_string_pretty(config).expect("configurations serialise");
+    write_atomic(&files.config, format!("{config_json}\n").as_bytes()).map_err(io_err(&files.config))?;
+
+    let env_config = config.env_config();
+    let outcomes = possible_outcomes(&env_config);
+    let success = success_outcome(&env_config);
+    let num_iterations = config.num_iterations();
+    let act = config.activation();
+    let mut params = learner.model.to_params(&learner.shape);
+    let mut stopped_early = false;
+    let mut rollout = Rollout::default();
+    let mut last_checkpoint = st.iteration;
+    while st.iteration < num_iterations {
+        let t0 = Instant::now();
+        let iteration = st.iteration + 1;
+        let lr = if config.anneal_lr {
+            (1.0 - (iteration as f64 - 1.0) / num_iterations as f64) * config.learning_rate
+        } else {
+            config.learning_rate
+        };
+        let actor = NetSnapshot::from_params(&params, "actor", act);
+        let critic = NetSnapshot::from_params(&params, "critic", act);
+        let log_std: Vec<f32> =
+            params.iter().find(|p| p.name == "log_std").map(|p| p.values.clone()).unwrap_or_default();
+        let ends = collect_rollout(config, &mut st, &learner.head, &actor, &critic, &log_std, &mut rollout)?;
+        let next_value: Vec<f32> =
+            st.next_obs.chunks_exact(learner.shape.obs_dim).map(|o| critic.forward(o)[0]).collect();
+        let (adv, returns) =
+            gae(&rollout, config.num_envs, &next_value, &st.next_done, config.gamma, config.gae_lambda);
+        let kept = |it: u64| {
+            if it == 0 {
+                "no checkpoint was written yet".to_string()
+            } else {
+                format!("the last good checkpoint (iteration {it}) is kept in {}", files.checkpoint.display())
+            }
+        };
+        let update = learner
+            .update(&rollout, &adv, &returns, config, lr, &mut st.rng)
+            .map_err(|source| TrainError::Numeric { iteration, source, kept: kept(last_checkpoint) })?;
+        params = learner.model.to_params(&learner.shape);
+        if let Some(p) = params.iter().find(|p| p.values.iter().any(|v| !v.is_finite())) {
+            let bad = p.values.iter().find(|v| !v.is_finite()).copied().unwrap_or(f32::NAN);
+            return Err(TrainError::Numeric {
+                iteration,
+                source: NumericError::NonFinite { what: "a parameter", value: f64::from(bad), epoch: 0, minibatch: 0 },
+                kept: format!("parameter {}: {}", p.name, kept(last_checkpoint)),
+            });
+        }
+        st.iteration = iteration;
+        let dt = t0.elapsed().as_secs_f64();
+        st.elapsed_s += dt;
+        let (active_fraction, max_activation) = activity(&actor, &rollout.obs, learner.shape.obs_dim);
+        let row = metrics_row(&st, &ends, &outcomes, success, lr, update, dt, config, active_fraction, max_activation);
+        st.metrics.push(row);
+        let flow = progress(&Progress {
+            num_iterations,
+            total_steps: num_iterations * config.batch_size() as u64,
+            metrics: st.metrics.last().expect("just pushed"),
+        });
+        let stop = flow.is_break() && iteration < num_iterations;
+        if iteration % config.checkpoint_every == 0 || iteration == num_iterations || stop {
+            save(config, &st, &learner, &params, &files)?;
+            last_checkpoint = iteration;
+        }
+        if stop {
+            stopped_early = true;
+            break;
+        }
+    }
+    if !stopped_early {
+        save(config, &st, &learner, &params, &files)?;
+    }
+    Ok(TrainSummary {
+        out_dir: out_dir.to_path_buf(),
+        iterations: st.iteration,
+        env_steps: st.global_step,
+        wall_time_s: st.elapsed_s,
+        stopped_early,
+        metrics: st.metrics,
+        params,
+    })
+}
+
+/// Runs `num_steps` steps of every environment into `r`; returns the episodes that ended.
+fn collect_rollout(
+    config: &TrainConfig,
+    st: &mut RunState,
+    head: &Head,
+    actor: &NetSnapshot,
+    critic: &NetSnapshot,
+    log_std: &[f32],
+    r: &mut Rollout,
+) -> Result<Vec<(Outcome, f64, u32)>, TrainError> {
+    r.clear();
+    let n = config.num_envs;
+    let d = st.envs.obs_dim();
+    let ad = head.action_dim();
+    let mut actions = vec![0.0f32; n * ad];
+    let (mut out, mut scratch) = (Vec::new(), Vec::new());
+    let mut ends = Vec::new();
+    let mut final_norm = vec![0.0f32; d];
+    for _ in 0..config.num_steps {
+        st.global_step += n as u64;
+        r.obs.extend_from_slice(&st.next_obs);
+        r.dones.extend_from_slice(&st.next_done);
+        for i in 0..n {
+            let row = &st.next_obs[i * d..(i + 1) * d];
+            critic.forward_into(row, &mut out, &mut scratch);
+            r.values.push(out[0]);
+            actor.forward_into(row, &mut out, &mut scratch);
+            let logp = head.sample(&out, log_std, &mut st.rng, &mut actions[i * ad..(i + 1) * ad]);
+            r.logp.push(logp);
+            push_calibration(&mut st.calibration, &st.next_raw[i * d..(i + 1) * d], config.calibration_size);
+        }
+        r.actions.extend_from_slice(&actions);
+        let step = st.envs.step(&actions)?;
+        st.next_raw.copy_from_slice(step.obs);
+        for i in 0..n {
+            let (term, trunc) = (step.terminated[i], step.truncated[i]);
+            let mut reward = step.rewards[i];
+            if let Some(norm) = &mut st.rew_norm {
+                reward = norm.normalize(i, reward, term);
+            }
+            let raw = &st.next_raw[i * d..(i + 1) * d];
+            let final_obs = step.final_obs_of(i);
+            match &mut st.obs_norm {
+                Some(norm) => {
+                    if let Some(fo) = final_obs {
+                        norm.update_and_normalize(fo, &mut final_norm);
+                    }
+                    norm.update_and_normalize(raw, &mut st.next_obs[i * d..(i + 1) * d]);
+                }
+                None => {
+                    if let Some(fo) = final_obs {
+                        final_norm.copy_from_slice(fo);
+                    }
+                    st.next_obs[i * d..(i + 1) * d].copy_from_slice(raw);
+                }
+            }
+            if config.truncation == Truncation::Bootstrap && trunc && !term {
+                critic.forward_into(&final_norm, &mut out, &mut scratch);
+                reward = (f64::from(reward) + config.gamma * f64::from(out[0])) as f32;
+            }
+            r.rewards.push(reward);
+            st.next_done[i] = term || trunc;
+            if let Some(e) = step.episodes[i] {
+                ends.push((e.outcome, e.episode_return, e.length));
+                st.recent.push_back(e.outcome);
+                if st.recent.len() > RECENT_EPISODES {
+                    st.recent.pop_front();
+                }
+            }
+        }
+    }
+    Ok(ends)
+}
+
+fn push_calibration(ring: &mut VecDeque<Vec<f32>>, row: &[f32], cap: usize) {
+    if cap == 0 {
+        return;
+    }
+    if ring.len() == cap {
+        ring.pop_front();
+    }
+    ring.push_back(row.to_vec());
+}
+
+/// Per hidden layer of the actor, the fraction of units above threshold and the largest
+/// activation, on up to 256 of the rollout's observations.
+fn activity(actor: &NetSnapshot, obs: &[f32], d: usize) -> (Vec<f64>, Vec<f64>) {
+    let hidden = actor.layers.len() - 1;
+    let (mut active, mut max) = (vec![0u64; hidden], vec![f64::NEG_INFINITY; hidden]);
+    let (mut total, mut h, mut z) = (vec![0u64; hidden], Vec::new(), Vec::new());
+    let stride = (obs.len() / d / 256).max(1);
+    for x in obs.chunks_exact(d).step_by(stride) {
+        h.clear();
+        h.extend_from_slice(x);
+        for l in 0..hidden {
+            let layer = &actor.layers[l];
+            z.clear();
+            for (o, b) in layer.bias.iter().enumerate() {
+                let row = &layer.weight[o * layer.n_in()..(o + 1) * layer.n_in()];
+                z.push(row.iter().zip(&h).map(|(w, v)| w * v).sum::<f32>() + b);
+            }
+            active[l] += z.iter().filter(|&&v| v > 0.0).count() as u64;
+            total[l] += z.len() as u64;
+            h.clear();
+            h.extend(z.iter().map(|&v| actor.activation.eval(v)));
+            max[l] = h.iter().fold(max[l], |m, &v| m.max(f64::from(v)));
+        }
+    }
+    (active.iter().zip(&total).map(|(&a, &t)| a as f64 / t.max(1) as f64).collect(), max)
+}
+
+#[allow(clippy::too_many_arguments)] // one row of the table, assembled from its parts
+fn metrics_row(
+    st: &RunState,
+    ends: &[(Outcome, f64, u32)],
+    outcomes: &[Outcome],
+    success: Outcome,
+    lr: f64,
+    update: UpdateStats,
+    dt: f64,
+    config: &TrainConfig,
+    active_fraction: Vec<f64>,
+    max_activation: Vec<f64>,
+) -> IterationMetrics {
+    let n = ends.len() as f64;
+    let mean =
+        |f: &dyn Fn(&(Outcome, f64, u32)) -> f64| (!ends.is_empty()).then(|| ends.iter().map(f).sum::<f64>() / n);
+    let fractions = outcomes
+        .iter()
+        .map(|&o| (o, (!ends.is_empty()).then(|| ends.iter().filter(|e| e.0 == o).count() as f64 / n)))
+        .collect();
+    let recent_success = (!st.recent.is_empty())
+        .then(|| st.recent.iter().filter(|&&o| o == success).count() as f64 / st.recent.len() as f64);
+    IterationMetrics {
+        iteration: st.iteration,
+        env_steps: st.global_step,
+        wall_time_s: st.elapsed_s,
+        episodes: ends.len() as u64,
+        mean_return: mean(&|e| e.1),
+        mean_length: mean(&|e| f64::from(e.2)),
+        outcomes: fractions,
+        recent_success,
+        learning_rate: lr,
+        update,
+        active_fraction,
+        max_activation,
+        steps_per_s: config.batch_size() as f64 / dt.max(1e-9),
+    }
+}
+
+/// A CSV cell: the number, or `NaN` where it is undefined.
+fn cell(v: Option<f64>) -> String {
+    v.map_or_else(|| "NaN".to_string(), |v| v.to_string())
+}
+
+/// The CSV table of a run's metrics.
+pub fn metrics_csv(metrics: &[IterationMetrics]) -> String {
+    let Some(first) = metrics.first() else { return String::new() };
+    let mut header: Vec<String> =
+        ["iteration", "env_steps", "wall_time_s", "episodes", "mean_return", "mean_length"].map(String::from).to_vec();
+    header.extend(first.outcomes.iter().map(|(o, _)| format!("frac_{}", o.name())));
+    header.extend(
+        [
+            "recent_success",
+            "explained_variance",
+            "learning_rate",
+            "policy_loss",
+            "value_loss",
+            "entropy",
+            "old_approx_kl",
+            "approx_kl",
+            "clipfrac",
+            "grad_norm",
+            "gradient_steps",
+        ]
+        .map(String::from),
+    );
+    for l in 0..first.active_fraction.len() {
+        header.push(format!("active_fraction_{l}"));
+        header.push(format!("max_activation_{l}"));
+    }
+    header.push("steps_per_s".into());
+    let mut s = header.join(",");
+    s.push('\n');
+    for m in metrics {
+        let u = &m.update;
+        let mut cells = vec![
+            m.iteration.to_string(),
+            m.env_steps.to_string(),
+            format!("{:.3}", m.wall_time_s),
+            m.episodes.to_string(),
+            cell(m.mean_return),
+            cell(m.mean_length),
+        ];
+        cells.extend(m.outcomes.iter().map(|(_, f)| cell(*f)));
+        cells.push(cell(m.recent_success));
+        cells.push(cell(u.explained_variance));
+        cells.extend(
+            [
+                m.learning_rate,
+                u.policy_loss,
+                u.value_loss,
+                u.entropy,
+                u.old_approx_kl,
+                u.approx_kl,
+                u.clipfrac,
+                u.grad_norm,
+            ]
+            .map(|v| v.to_string()),
+        );
+        cells.push(u.gradient_steps.to_string());
+        for (a, x) in m.active_fraction.iter().zip(&m.max_activation) {
+            cells.push(a.to_string());
+            cells.push(x.to_string());
+        }
+        cells.push(format!("{:.1}", m.steps_per_s));
+        s.push_str(&cells.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+fn save(
+    config: &TrainConfig,
+    st: &RunState,
+    learner: &Learner,
+    params: &[NamedParam],
+    files: &RunFiles,
+) -> Result<(), TrainError> {
+    let act = config.activation();
+    let actor = NetSnapshot::from_params(params, "actor", act);
+    let layout = st.envs.obs_layout().expect("at least one environment");
+    let info = ExportInfo {
+        env: config.env.name(),
+        env_config_json: serde_json::to_string(&config.env_config()).expect("configurations serialise"),
+        obs_layout: &layout,
+        head: &learner.head,
+        train_config_json: serde_json::to_string(config).expect("configurations serialise"),
+        log_std: params.iter().find(|p| p.name == "log_std").map(|p| p.values.as_slice()),
+    };
+    let onnx = export_actor(&actor, st.obs_norm.as_ref(), &info);
+    write_atomic(&files.actor, &onnx).map_err(io_err(&files.actor))?;
+    write_atomic(&files.metrics, metrics_csv(&st.metrics).as_bytes()).map_err(io_err(&files.metrics))?;
+    let calib = serde_json::to_string(&st.calibration).expect("observations serialise");
+    write_atomic(&files.calibration, format!("{calib}\n").as_bytes()).map_err(io_err(&files.calibration))?;
+    let optimizer = learner.optim.into_bytes().map_err(|e| TrainError::Io {
+        path: files.checkpoint.clone(),
+        reason: format!("the optimizer state: {e:?}"),
+    })?;
+    let ck = Checkpoint {
+        format_version: CHECKPOINT_VERSION,
+        config: config.clone(),
+        state: st.clone(),
+        params: params.to_vec(),
+        optimizer: hex(&optimizer),
+    };
+    let text = serde_json::to_string(&ck).expect("checkpoints serialise");
+    write_atomic(&files.checkpoint, text.as_bytes()).map_err(io_err(&files.checkpoint))
+}
