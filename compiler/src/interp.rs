@@ -42,6 +42,13 @@ pub enum EvalError {
 /// Evaluates `graph` on `inputs` (one tensor per graph input, in order) and returns one tensor
 /// per graph output, in order.
 pub fn eval(graph: &Graph, inputs: &[Tensor]) -> Result<Vec<Tensor>, EvalError> {
+    let values = eval_values(graph, inputs)?;
+    Ok(graph.outputs.iter().map(|o| values[&Outlet::from(*o)].clone()).collect())
+}
+
+/// Evaluates `graph` on `inputs` and returns the value of every live node (for calibration,
+/// which needs each layer's activations).
+pub fn eval_values(graph: &Graph, inputs: &[Tensor]) -> Result<HashMap<Outlet, Tensor>, EvalError> {
     let order = graph.topo_order().map_err(|n| EvalError::Cycle(graph.describe(n)))?;
     let mut syms: HashMap<String, usize> = HashMap::new();
     if inputs.len() != graph.inputs.len() {
@@ -62,11 +69,10 @@ pub fn eval(graph: &Graph, inputs: &[Tensor]) -> Result<Vec<Tensor>, EvalError> 
             continue;
         }
         let operands: Vec<&Tensor> = graph.operands(id).iter().map(|o| &values[o]).collect();
-        let out = eval_op(&node.op, &operands, &syms)
-            .map_err(|reason| EvalError::Node { node: graph.describe(id), reason })?;
+        let out = eval_op(&node.op, &operands, &syms).map_err(|reason| EvalError::Node { node: graph.describe(id), reason })?;
         values.insert(id.into(), out);
     }
-    Ok(graph.outputs.iter().map(|o| values[&Outlet::from(*o)].clone()).collect())
+    Ok(values)
 }
 
 /// Evaluates a single-input graph on a batch of observation vectors and returns, per output,

@@ -6,11 +6,15 @@
 
 #![warn(clippy::print_stdout, clippy::print_stderr)]
 
-pub use pipeline::{CompileError, OptimizeOptions, import_and_optimize, optimize};
+pub use pipeline::{CompileError, CompileOptions, Compiled, OptimizeOptions, compile, import_and_optimize, optimize};
 
+pub mod emit;
 pub mod interp;
 pub mod onnx;
 pub mod optimize;
+pub mod partition;
 pub mod passes;
+pub mod place;
 pub mod pipeline;
+pub mod quantize;
 pub mod tensor_ops;

@@ -189,7 +189,8 @@ impl Checker<'_> {
             }
         }
         if g.phase >= Phase::Quantized {
-            let mut cores: BTreeMap<u32, NodeId> = BTreeMap::new();
+            // Parts sharing a core: their voltage limits must agree and their compartments fit.
+            let mut cores: BTreeMap<u32, (NodeId, (u8, u8), u64)> = BTreeMap::new();
             for n in g.node_ids() {
                 match &g[n].op {
                     Op::Input { .. } | Op::Output { .. } => {}
@@ -198,20 +199,27 @@ impl Checker<'_> {
                             self.at(n, msg);
                         }
                         if g.phase >= Phase::Placed {
-                            for p in &l.parts {
-                                if let Some(c) = p.core
-                                    && let Some(other) = cores.insert(c, n)
-                                {
-                                    self.at(n, format!("core {c} already holds a part of {other}"));
-                                }
-                            }
+                            self.check_core_sharing(n, l, &mut cores);
                         }
                     }
-                    op => self.at(
-                        n,
-                        format!("`{}` is not allowed in the {} phase (only input, lif, output)", op.name(), g.phase),
-                    ),
+                    op => self.at(n, format!("`{}` is not allowed in the {} phase (only input, lif, output)", op.name(), g.phase)),
                 }
+            }
+        }
+    }
+
+    fn check_core_sharing(&mut self, n: NodeId, l: &LifLayer, cores: &mut BTreeMap<u32, (NodeId, (u8, u8), u64)>) {
+        let vm = (l.neg_vm_limit, l.pos_vm_limit);
+        for p in &l.parts {
+            let Some(c) = p.core else { continue };
+            let entry = cores.entry(c).or_insert((n, vm, 0));
+            if entry.1 != vm {
+                let first = entry.0;
+                self.at(n, format!("core {c} also holds a part of {first}, whose voltage limits differ (LOIHI.md §3.2)"));
+            }
+            entry.2 += u64::from(p.len);
+            if entry.2 > 1024 {
+                self.at(n, format!("core {c} holds {} compartments, more than 1024", entry.2));
             }
         }
     }

@@ -32,6 +32,9 @@ enum Command {
     /// operation counts, energy and chip time per observation, or a speed summary over
     /// random observations
     Run(Box<cmd::run::Options>),
+    /// Show and compare placement programs
+    #[command(subcommand)]
+    Program(cmd::program::Command),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +43,7 @@ fn main() -> ExitCode {
         Command::Ir(c) => cmd::ir::run(c),
         Command::Env(c) => cmd::env::run(c),
         Command::Run(o) => cmd::run::run(o),
+        Command::Program(c) => cmd::program::run(c),
     };
     match result {
         Ok(status) => ExitCode::from(status),

@@ -1,45 +1,102 @@
-//! `s2act-compile`: ONNX to optimised IR (and, with the back half, to a placement program).
+//! `s2act-compile`: ONNX to a Loihi placement program (or to IR).
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
-use s2act_compiler::passes::{PassManager, PassReport, all_pass_names, optimize_pipeline};
-use s2act_ir::{Form, Graph};
+use s2act_compiler::passes::all_pass_names;
+use s2act_compiler::quantize::{InputEncoding, QuantOptions};
+use s2act_compiler::{CompileOptions, compile};
+use s2act_ir::program::{BOARD_NAMES, Board};
+use s2act_ir::{Form, PlacementTable};
 
 use crate::Status;
-use crate::io::{to_json_pretty, write_atomic};
+use crate::io::{load_observations, to_json_pretty, write_atomic};
 
 /// What `s2act-compile` writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Emit {
+    /// The placement program (JSON), which `s2act run` executes.
+    Program,
     /// The optimised graph as `.s2ir` text (full form: every weight bit).
     Ir,
+    /// The placed graph (quantised populations with their cores) as `.s2ir` text.
+    PlacedIr,
+}
+
+/// How observations enter the chip.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Encoding {
+    /// Input compartments whose spike rate is proportional to the value (all products on chip).
+    Rate,
+    /// The host computes the first layer's W x + b and writes it into its bias.
+    Bias,
 }
 
 /// Compile an ONNX policy (exported by `torch.onnx.export`, opset 13 to 21, or by `s2act
-/// train`) for the Loihi chip.
+/// train`) into a program for Loihi 1.
 ///
-/// The model is imported, simplified by an explicit pipeline of passes (constant folding,
+/// The model is imported and simplified by an explicit pipeline of passes (constant folding,
 /// Gemm/MatMul canonicalisation into dense layers, activation recognition with an e-graph,
 /// folding of constants into weights, fusion of consecutive dense layers, dead-code
-/// elimination), and verified after every pass. Unsupported operators are listed all at once.
+/// elimination), then converted to spiking LIF populations and quantised to the chip's fixed
+/// point, split into parts that fit a core, and placed on the board's cores. The graph is
+/// verified after every pass; unsupported operators are listed all at once.
 #[derive(Parser)]
 #[command(name = "s2act-compile", version, max_term_width = 100)]
 pub struct Options {
     /// The ONNX model.
     pub model: PathBuf,
-    /// Output file (default: the model's name with `.s2ir`).
+    /// Output file (default: the model's name with `.program.json` or `.s2ir`).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
     /// What to emit.
-    #[arg(long, value_enum, default_value = "ir")]
+    #[arg(long, value_enum, default_value = "program")]
     pub emit: Emit,
-    /// Print the graph after this pass to standard error (repeatable; `all` for every pass).
+    /// Target board: kapoho-bay (2 chips), loihi-1chip, nahuku-32.
+    #[arg(long, default_value = "kapoho-bay", value_parser = board_name)]
+    pub board: String,
+    /// Time steps per inference (the rate window).
+    #[arg(long, default_value_t = 64)]
+    pub timesteps: u32,
+    /// Leading steps the readout ignores (default: the number of hops to the readout).
+    #[arg(long)]
+    pub warmup: Option<u32>,
+    /// Calibration observations (a JSON array of observation vectors; `s2act train` writes
+    /// one next to the model): layer scales come from a high percentile of their activations.
+    /// Without it, scales come from bounds propagated through the weights (inputs in ±1).
+    #[arg(long, value_name = "FILE.json")]
+    pub calibration: Option<PathBuf>,
+    /// How observations enter the chip.
+    #[arg(long, value_enum, default_value = "rate")]
+    pub input_encoding: Encoding,
+    /// Spikes per step at each layer's scale point (default: 2/√timesteps, within 0.05–0.5).
+    #[arg(long)]
+    pub max_rate: Option<f64>,
+    /// Percentile of calibration activations that sets each layer's scale point.
+    #[arg(long, default_value_t = 99.9)]
+    pub percentile: f64,
+    /// Synaptic filter time constant of hidden layers, in steps, or `none`.
+    #[arg(long, default_value = "5", value_parser = tau_syn)]
+    pub tau_syn: TauSyn,
+    /// Treat observations as unsigned (one input compartment per value instead of on/off pairs;
+    /// default: decided from the calibration set).
+    #[arg(long, conflicts_with = "signed_inputs")]
+    pub unsigned_inputs: bool,
+    /// Treat observations as signed (on/off pairs).
+    #[arg(long)]
+    pub signed_inputs: bool,
+    /// Give every layer part a core of its own instead of sharing cores between small layers.
+    #[arg(long)]
+    pub no_packing: bool,
+    /// The action head: categorical:N, multi_categorical:N,M,... or continuous:D (default:
+    /// the model's `s2act.head` metadata, else from the output's name).
+    #[arg(long)]
+    pub head: Option<String>,
+    /// Print the graph after this pass to standard error (repeatable; `import` and `all` too).
     #[arg(long = "dump-after", value_name = "PASS")]
     pub dump_after: Vec<String>,
-    /// Write a JSON report (per-pass timing, node counts, notes such as the e-graph's stop
-    /// reason) to this file.
+    /// Write a JSON report (per-pass timings and notes, per-layer quantisation, placement).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
     /// Print per-pass timings to standard error.
@@ -47,57 +104,102 @@ pub struct Options {
     pub timings: bool,
 }
 
+/// A synaptic filter setting.
+#[derive(Clone, Copy, Debug)]
+pub struct TauSyn(pub Option<f64>);
+
+fn tau_syn(s: &str) -> Result<TauSyn, String> {
+    if s == "none" {
+        return Ok(TauSyn(None));
+    }
+    match s.parse::<f64>() {
+        Ok(t) if t > 0.0 && t.is_finite() => Ok(TauSyn(Some(t))),
+        _ => Err(format!("`{s}` is not a positive number of steps or `none`")),
+    }
+}
+
+fn board_name(s: &str) -> Result<String, String> {
+    if BOARD_NAMES.contains(&s) { Ok(s.to_string()) } else { Err(format!("unknown board `{s}` (expected one of {})", BOARD_NAMES.join(", "))) }
+}
+
 /// Runs `s2act-compile`.
 pub fn run(o: &Options) -> Result<Status> {
     let known = all_pass_names();
     for d in &o.dump_after {
-        if d != "all" && !known.contains(&d.as_str()) {
-            bail!("--dump-after: unknown pass `{d}`; the passes are: {}, or `all`", known.join(", "));
+        if !matches!(d.as_str(), "all" | "import") && !known.contains(&d.as_str()) {
+            bail!("--dump-after: unknown pass `{d}`; the passes are: import, {}, or `all`", known.join(", "));
         }
     }
     let bytes = std::fs::read(&o.model).with_context(|| format!("reading {}", o.model.display()))?;
-    let mut graph =
-        s2act_compiler::onnx::import_onnx(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
+    let calibration = match &o.calibration {
+        Some(path) => Some(load_observations(path, None)?.rows),
+        None => None,
+    };
+    let signed_inputs = if o.unsigned_inputs { Some(false) } else if o.signed_inputs { Some(true) } else { None };
+    let options = CompileOptions {
+        optimize: Default::default(),
+        quant: QuantOptions {
+            timesteps: o.timesteps,
+            warmup: o.warmup,
+            max_rate: o.max_rate,
+            percentile: o.percentile,
+            tau_syn: o.tau_syn.0,
+            input_encoding: match o.input_encoding {
+                Encoding::Rate => InputEncoding::Rate,
+                Encoding::Bias => InputEncoding::Bias,
+            },
+            calibration,
+            signed_inputs,
+            ..QuantOptions::default()
+        },
+        board: Board::preset(&o.board).expect("validated by clap"),
+        packing: !o.no_packing,
+        head: o.head.clone(),
+        model_name: o.model.file_name().map_or_else(|| "model.onnx".into(), |n| n.to_string_lossy().into_owned()),
+    };
     let wants = |pass: &str| o.dump_after.iter().any(|d| d == "all" || d == pass);
     if wants("import") {
+        let graph = s2act_compiler::onnx::import_onnx(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
         eprintln!("// after import\n{}", s2act_ir::print(&graph, Form::Summary));
     }
-    let reports = run_pipeline(&mut graph, |pass, g| {
+    let compiled = compile(&bytes, &options, |pass, g| {
         if wants(pass) {
             eprintln!("// after {pass}\n{}", s2act_ir::print(g, Form::Summary));
         }
     })
     .with_context(|| format!("compiling {}", o.model.display()))?;
     if o.timings {
-        for r in &reports {
-            eprintln!(
-                "{:>24} {:>8} µs  {:>4} -> {:<4} nodes  {}",
-                r.pass,
-                r.micros,
-                r.nodes_before,
-                r.nodes_after,
-                r.notes.join("; ")
-            );
+        for r in &compiled.passes {
+            eprintln!("{:>24} {:>8} µs  {:>4} -> {:<4} nodes  {}", r.pass, r.micros, r.nodes_before, r.nodes_after, r.notes.join("; "));
         }
     }
-    let out = o.output.clone().unwrap_or_else(|| o.model.with_extension("s2ir"));
+    let default_ext = if o.emit == Emit::Program { "program.json" } else { "s2ir" };
+    let out = o.output.clone().unwrap_or_else(|| o.model.with_extension(default_ext));
+    let table = PlacementTable::of(&compiled.program);
     match o.emit {
-        Emit::Ir => write_atomic(&out, s2act_ir::print(&graph, Form::Full).as_bytes())?,
+        Emit::Program => write_atomic(&out, format!("{}\n", compiled.program.to_json()).as_bytes())?,
+        Emit::Ir => write_atomic(&out, s2act_ir::print(&compiled.optimized, Form::Full).as_bytes())?,
+        Emit::PlacedIr => write_atomic(&out, s2act_ir::print(&compiled.placed, Form::Full).as_bytes())?,
     }
     if let Some(path) = &o.report {
         let report = serde_json::json!({
             "model": o.model,
+            "model_sha256": compiled.program.provenance.model_sha256,
             "output": out,
-            "passes": reports,
-            "total_micros": reports.iter().map(|r| r.micros).sum::<u64>(),
+            "passes": compiled.passes,
+            "total_micros": compiled.passes.iter().map(|r| r.micros).sum::<u64>(),
+            "quantization": compiled.quant,
+            "placement": table,
         });
         write_atomic(path, to_json_pretty(&report)?.as_bytes())?;
     }
-    eprintln!("wrote {} ({} nodes, phase {})", out.display(), graph.len(), graph.phase);
+    eprintln!(
+        "wrote {}: {} layers on {} core(s), {} steps per inference, output error of the quantised graph {:.2e} (relative)",
+        out.display(),
+        compiled.program.layers.len(),
+        table.n_cores,
+        compiled.program.timesteps,
+        compiled.quant.relative_output_error
+    );
     Ok(0)
-}
-
-fn run_pipeline(graph: &mut Graph, after: impl FnMut(&str, &Graph)) -> Result<Vec<PassReport>> {
-    let mut pm = PassManager::new(optimize_pipeline(Default::default()));
-    Ok(pm.run(graph, after)?)
 }

@@ -3,4 +3,5 @@
 pub mod compile;
 pub mod env;
 pub mod ir;
+pub mod program;
 pub mod run;

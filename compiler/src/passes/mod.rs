@@ -79,6 +79,10 @@ pub enum PassError {
         /// What is wrong.
         reason: String,
     },
+    /// Bad input: a lowering stage (quantisation, partitioning, placement) failed; the message
+    /// names the layer or limit.
+    #[error("{0}")]
+    Stage(String),
     /// Internal bug: a pass left the graph in a state the verifier rejects.
     #[error("internal error: pass `{pass}` broke the graph (please report this):\n{}", s2act_ir::render_diagnostics(.diagnostics))]
     Broken {
@@ -103,13 +107,13 @@ pub enum PassError {
 }
 
 /// Runs a list of passes.
-pub struct PassManager {
-    passes: Vec<Box<dyn Pass>>,
+pub struct PassManager<'a> {
+    passes: Vec<Box<dyn Pass + 'a>>,
 }
 
-impl PassManager {
+impl<'a> PassManager<'a> {
     /// A manager for `passes`, run in order.
-    pub fn new(passes: Vec<Box<dyn Pass>>) -> PassManager {
+    pub fn new(passes: Vec<Box<dyn Pass + 'a>>) -> PassManager<'a> {
         PassManager { passes }
     }
 
@@ -172,6 +176,7 @@ pub fn optimize_pipeline(limits: EgraphLimits) -> Vec<Box<dyn Pass>> {
 /// Every pass name the compiler knows, for `--dump-after` validation.
 pub fn all_pass_names() -> Vec<&'static str> {
     let mut names: Vec<&'static str> = optimize_pipeline(EgraphLimits::default()).iter().map(|p| p.name()).collect();
+    names.extend(crate::pipeline::BACK_HALF_PASSES);
     let mut seen = std::collections::BTreeSet::new();
     names.retain(|n| seen.insert(*n));
     names

@@ -1,0 +1,177 @@
+//! `partition`: splits each population into parts that fit one core.
+//!
+//! nengo-loihi's rule (LOIHI.md §3.5): a population is split sequentially into equal parts,
+//! as few as satisfy every per-core limit for a part alone — compartments, input and output
+//! axons, and synapse memory with the exact bits-per-axon cost of the dense 8-bit format
+//! (§3.3). A part's output axons depend on how the next layer is split, so the split is
+//! repeated until it is stable. Placement may later share cores between small parts.
+
+use s2act_ir::program::{Compression, SynapseFormat, limits};
+use s2act_ir::{Graph, LifInput, LifLayer, NodeId, Op, Part, Phase};
+use serde::Serialize;
+
+use crate::passes::{Changed, Pass, PassContext, PassError};
+
+/// The synapse format every s2act layer uses: 8-bit mixed-sign weights, dense lists.
+pub fn dense_format(wgt_exp: i8) -> SynapseFormat {
+    SynapseFormat { wgt_exp, weight_bits: 8, mixed_sign: true, compression: Compression::Dense, idx_bits: 0 }
+}
+
+/// Why a network does not fit.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PartitionError {
+    /// Bad input: one layer cannot be split to fit a core.
+    #[error("layer `{layer}` does not fit: {limit} needs {needed}, a core has {available}; try {suggestion}")]
+    LayerTooLarge {
+        /// The layer.
+        layer: String,
+        /// The limit hit.
+        limit: &'static str,
+        /// What the smallest possible part needs.
+        needed: u64,
+        /// What a core has.
+        available: u64,
+        /// What to try.
+        suggestion: &'static str,
+    },
+}
+
+/// One layer's share of the per-core budget, for a part of `m` compartments.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct PartCost {
+    /// Compartments.
+    pub compartments: u64,
+    /// Input axons (one per presynaptic neuron).
+    pub input_axons: u64,
+    /// Output axons (one per compartment and destination core).
+    pub output_axons: u64,
+    /// Synapse memory bits.
+    pub synapse_bits: u64,
+}
+
+/// Input axons a part of `layer` needs: one per presynaptic value for on-chip synapses.
+pub fn fan_in_axons(layer: &LifLayer) -> u64 {
+    match &layer.input {
+        LifInput::Synapses(_) => layer.fan_in() as u64,
+        LifInput::Observation { .. } | LifInput::HostAffine(_) => 0,
+    }
+}
+
+/// The cost of a part of `m` compartments of `layer` whose outputs go to `next_parts` cores.
+pub fn part_cost(layer: &LifLayer, m: u64, next_parts: u64) -> PartCost {
+    let axons = fan_in_axons(layer);
+    let bits = match &layer.input {
+        LifInput::Synapses(s) => axons * dense_format(s.wgt_exp).bits_per_axon(m as usize),
+        _ => 0,
+    };
+    PartCost { compartments: m, input_axons: axons, output_axons: m * next_parts, synapse_bits: bits }
+}
+
+/// The populations of a quantised graph in chain order.
+pub fn layer_nodes(graph: &Graph) -> Vec<NodeId> {
+    graph.topo_order().unwrap_or_default().into_iter().filter(|&n| matches!(graph[n].op, Op::Lif(_))).collect()
+}
+
+fn lif(graph: &Graph, n: NodeId) -> &LifLayer {
+    match &graph[n].op {
+        Op::Lif(l) => l,
+        _ => unreachable!("a lif node"),
+    }
+}
+
+fn name(graph: &Graph, n: NodeId) -> String {
+    graph[n].name.clone().unwrap_or_else(|| n.to_string())
+}
+
+/// The smallest number of equal parts of `layer` that fits each per-core limit.
+fn split(graph: &Graph, n: NodeId, next_parts: u64) -> Result<u64, PartitionError> {
+    let layer = lif(graph, n);
+    let size = layer.size as u64;
+    let too_large = |limit, needed, available, suggestion| PartitionError::LayerTooLarge {
+        layer: name(graph, n),
+        limit,
+        needed,
+        available,
+        suggestion,
+    };
+    let axons = fan_in_axons(layer);
+    if axons > limits::INPUT_AXONS as u64 {
+        return Err(too_large(
+            "its fan-in (input axons)",
+            axons,
+            limits::INPUT_AXONS as u64,
+            "a smaller previous layer; for the first layer, fewer inputs, --unsigned-inputs (no on/off pairs) or --input-encoding bias",
+        ));
+    }
+    let one = part_cost(layer, 1, next_parts);
+    if one.synapse_bits > limits::SYNAPSE_BITS {
+        return Err(too_large("synapse memory for one neuron", one.synapse_bits, limits::SYNAPSE_BITS, "a smaller previous layer or fewer weight bits"));
+    }
+    if one.output_axons > limits::OUTPUT_AXONS as u64 {
+        return Err(too_large("output axons for one neuron", one.output_axons, limits::OUTPUT_AXONS as u64, "a smaller next layer"));
+    }
+    let mut parts = size.div_ceil(limits::COMPARTMENTS as u64).max(1);
+    loop {
+        let m = size.div_ceil(parts);
+        let c = part_cost(layer, m, next_parts);
+        if c.synapse_bits <= limits::SYNAPSE_BITS && c.output_axons <= limits::OUTPUT_AXONS as u64 {
+            // Equal parts of m compartments: the last may be smaller, and fewer may suffice.
+            return Ok(size.div_ceil(m));
+        }
+        parts += 1;
+    }
+}
+
+/// Splits every population; returns the number of parts per population, in chain order.
+pub fn partition(graph: &mut Graph) -> Result<Vec<u64>, PartitionError> {
+    let nodes = layer_nodes(graph);
+    let mut parts = vec![1u64; nodes.len()];
+    // Output axons of a layer depend on the next layer's split: iterate to a fixpoint (parts
+    // only grow, and are bounded by the layer size, so this terminates).
+    loop {
+        let mut changed = false;
+        for i in (0..nodes.len()).rev() {
+            let next = if i + 1 < nodes.len() { parts[i + 1] } else { 0 };
+            let p = split(graph, nodes[i], next)?.max(parts[i]);
+            if p != parts[i] {
+                parts[i] = p;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    for (&n, &p) in nodes.iter().zip(&parts) {
+        let Op::Lif(l) = &mut graph[n].op else { unreachable!("a lif node") };
+        let size = l.size as u64;
+        let m = size.div_ceil(p);
+        l.parts = (0..p)
+            .map(|k| {
+                let start = k * m;
+                Part { start: start as u32, len: (size - start).min(m) as u32, core: None }
+            })
+            .filter(|part| part.len > 0)
+            .collect();
+    }
+    Ok(parts)
+}
+
+/// The `partition` pass (`quantized` → `partitioned`).
+pub struct Partition;
+
+impl Pass for Partition {
+    fn name(&self) -> &'static str {
+        "partition"
+    }
+
+    fn phases(&self) -> (Phase, Phase) {
+        (Phase::Quantized, Phase::Partitioned)
+    }
+
+    fn run(&mut self, graph: &mut Graph, cx: &mut PassContext) -> Result<Changed, PassError> {
+        let parts = partition(graph).map_err(|e| PassError::Stage(e.to_string()))?;
+        cx.notes.push(format!("parts per layer: {parts:?}"));
+        Ok(true)
+    }
+}

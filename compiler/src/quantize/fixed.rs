@@ -1,0 +1,134 @@
+//! Loihi fixed-point encodings: decays from time constants, thresholds, weight mantissas with a
+//! shared exponent, bias mantissa and exponent (LOIHI.md §4–§6, with s2act's choices).
+
+/// Largest threshold mantissa (17 bits, LOIHI.md §4.1).
+pub const VTH_MANT_MAX: u32 = 131_071;
+/// Largest representable bias, `4095 << 7` (LOIHI.md §4.1).
+pub const BIAS_MAX: f64 = 524_160.0;
+/// Largest weight mantissa magnitude of an 8-bit mixed-sign synapse (LOIHI.md §5).
+pub const WGT_MANT_MAX: i32 = 254;
+/// The synaptic input accumulator wraps above this (21 bits + sign, LOIHI.md §4.1).
+pub const Q_LIMIT: f64 = 2_097_152.0;
+/// The current and voltage registers wrap (u) or clip (v) above this (24-bit, LOIHI.md §4.1).
+pub const UV_LIMIT: f64 = 8_388_608.0;
+
+/// `decayV` for a membrane time constant of `tau` steps: `round(4096 (1 − e^(−1/τ)))`
+/// (METHOD.md §3.1, against 4096 as the chip divides), clamped to 0..=4095.
+pub fn decay_v_for(tau_steps: f64) -> u16 {
+    if !tau_steps.is_finite() || tau_steps <= 0.0 {
+        return 4095;
+    }
+    (4096.0 * (1.0 - (-1.0 / tau_steps).exp())).round().clamp(0.0, 4095.0) as u16
+}
+
+/// `decayU` for a synaptic time constant of `tau` steps; `None` (no filter) gives 4095, where
+/// `u = q` (LOIHI.md §4.3: the chip adds 1 to decayU).
+pub fn decay_u_for(tau_steps: Option<f64>) -> u16 {
+    match tau_steps {
+        None => 4095,
+        Some(t) if !t.is_finite() || t <= 0.0 => 4095,
+        Some(t) => ((4096.0 * (1.0 - (-1.0 / t).exp())).round() - 1.0).clamp(0.0, 4095.0) as u16,
+    }
+}
+
+/// Voltage retention per step `α = (4096 − decayV) / 4096`.
+pub fn alpha(decay_v: u16) -> f64 {
+    f64::from(4096 - u32::from(decay_v)) / 4096.0
+}
+
+/// Current retention per step `β = (4096 − decayU − 1) / 4096`.
+pub fn beta(decay_u: u16) -> f64 {
+    f64::from(4096 - u32::from(decay_u) - 1) / 4096.0
+}
+
+/// The time constant in steps implied by a retention factor (`∞` for a perfect integrator).
+pub fn tau_of(retention: f64) -> f64 {
+    if retention >= 1.0 { f64::INFINITY } else { -1.0 / retention.ln() }
+}
+
+/// nengo-loihi's `bias_to_manexp` (LOIHI.md §4.4): the chip's bias nearest `b`, saturated at
+/// ±524,160. Returns `(mantissa, exponent, saturated)`.
+pub fn bias_manexp(b: f64) -> (i32, u8, bool) {
+    let saturated = b.abs() > BIAS_MAX;
+    let b = b.clamp(-BIAS_MAX, BIAS_MAX);
+    let exp = (b.abs() / 4095.0).max(1.0).log2().ceil().clamp(0.0, 7.0) as u8;
+    let mant = (b / f64::from(1u32 << exp)).round().clamp(-4095.0, 4095.0) as i32;
+    (mant, exp, saturated)
+}
+
+/// The integer value of a bias mantissa and exponent.
+pub fn bias_value(mant: i32, exp: u8) -> f64 {
+    f64::from(mant) * f64::from(1u32 << exp)
+}
+
+/// Rounds half away from zero (LOIHI.md §5: s2act rounds to nearest, ties away from zero).
+fn round_away(x: f64) -> f64 {
+    x.round()
+}
+
+/// Encodes real-valued effective weights (`W_eff`, in the chip's `q` units) into 8-bit
+/// mixed-sign mantissas with one exponent for the group: the smallest `wgt_exp` in −1..=7
+/// whose range holds the largest weight, mantissas rounded to the nearest multiple of the
+/// precision step (2, LOIHI.md §5). Returns `(mantissas, wgt_exp)`; weights beyond
+/// `254 · 2^13` saturate (the caller keeps them in range).
+pub fn weight_mantissas(w_eff: &[f64]) -> (Vec<i32>, i8) {
+    let max = w_eff.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    // −1 is the smallest exponent at which no bit is dropped with 8-bit mixed sign (§5).
+    let mut exp = -1i8;
+    while exp < 7 && max > f64::from(WGT_MANT_MAX) * 2f64.powi(6 + i32::from(exp)) {
+        exp += 1;
+    }
+    let unit = 2f64.powi(6 + i32::from(exp));
+    let step = 2.0;
+    let mant = w_eff
+        .iter()
+        .map(|&w| {
+            let m = round_away(w / unit / step) * step;
+            m.clamp(-f64::from(WGT_MANT_MAX), f64::from(WGT_MANT_MAX)) as i32
+        })
+        .collect();
+    (mant, exp)
+}
+
+/// The effective weight `mant · 2^(6 + exp)`.
+pub fn weight_value(mant: i32, exp: i8) -> f64 {
+    f64::from(mant) * 2f64.powi(6 + i32::from(exp))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decays_follow_method_examples() {
+        // METHOD.md §3.1: τ_s = 20 gives decayV = 200; §3.2: τ_u = 5 gives decayU = 741.
+        assert_eq!(decay_v_for(20.0), 200);
+        assert_eq!(decay_u_for(Some(5.0)), 741);
+        assert_eq!(decay_u_for(None), 4095);
+        assert!((tau_of(alpha(200)) - 19.976).abs() < 1e-3);
+        assert_eq!(beta(4095), 0.0);
+    }
+
+    #[test]
+    fn bias_encoding_matches_nengo() {
+        assert_eq!(bias_manexp(1000.4), (1000, 0, false));
+        assert_eq!(bias_manexp(-4095.0), (-4095, 0, false));
+        let (m, e, _) = bias_manexp(10_000.0);
+        assert_eq!((m, e), (2500, 2));
+        assert_eq!(bias_manexp(1e7), (4095, 7, true));
+    }
+
+    #[test]
+    fn weight_mantissas_are_even_and_use_the_range() {
+        let (m, e) = weight_mantissas(&[16_256.0, -8_000.0, 31.0, 33.0, 0.0]);
+        assert_eq!(e, 0);
+        assert_eq!(m, vec![254, -126, 0, 0, 0]);
+        assert!(m.iter().all(|x| x % 2 == 0));
+        let (m, e) = weight_mantissas(&[100.0, -50.0]);
+        assert_eq!(e, -1);
+        assert_eq!(m, vec![4, -2]);
+        let (m, e) = weight_mantissas(&[1_000_000.0]);
+        assert_eq!(e, 6);
+        assert_eq!(weight_value(m[0], e), 999_424.0);
+    }
+}

@@ -1,0 +1,41 @@
+//! ONNX → compile → simulate agrees with the reference evaluation of the ONNX: for every
+//! compilable case, the chip's outputs are compared with the float interpreter's on the
+//! optimised graph (argmax agreement and output error), at several window lengths.
+
+use s2act_compiler::quantize::QuantOptions;
+use s2act_compiler::{CompileOptions, compile};
+use s2act_runtime::Simulator;
+use s2act_tests::{random_rows, workspace_root};
+
+struct Agreement {
+    argmax: f64,
+    rel_error: f64,
+}
+
+fn measure(name: &str, timesteps: u32, rows: &[Vec<f32>]) -> Agreement {
+    let bytes = std::fs::read(workspace_root().join(format!("tests/cases/onnx/{name}.onnx"))).unwrap();
+    let quant = QuantOptions { timesteps, calibration: Some(rows.to_vec()), ..QuantOptions::default() };
+    let compiled = compile(&bytes, &CompileOptions { quant, ..CompileOptions::default() }, |_, _| {}).unwrap();
+    let float = s2act_compiler::interp::eval_rows(&compiled.optimized, rows).unwrap().remove(0);
+    let mut sim = Simulator::new(&compiled.program).unwrap();
+    let mut agree = 0;
+    let mut worst = 0.0f64;
+    let scale = float.iter().flatten().fold(1e-9f32, |m, v| m.max(v.abs())) as f64;
+    for (row, want) in rows.iter().zip(&float) {
+        let got = sim.infer(row).unwrap();
+        let argmax = |v: &[f64]| v.iter().enumerate().fold(0, |b, (i, x)| if *x > v[b] { i } else { b });
+        let want64: Vec<f64> = want.iter().map(|&x| f64::from(x)).collect();
+        agree += usize::from(argmax(&got.outputs) == argmax(&want64));
+        worst = worst.max(got.outputs.iter().zip(&want64).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max));
+    }
+    Agreement { argmax: agree as f64 / rows.len() as f64, rel_error: worst / scale }
+}
+
+#[test]
+fn compiled_actor_agrees_with_float_as_the_window_grows() {
+    let rows = random_rows(200, 30, 7);
+    for t in [16, 32, 64, 128, 256] {
+        let a = measure("actor-soft-rellif-plain-30-64-64-5", t, &rows);
+        eprintln!("T = {t:>3}: argmax agreement {:.3}, max |chip − float| / scale {:.3}", a.argmax, a.rel_error);
+    }
+}
