@@ -306,7 +306,15 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
     let warmup = o.warmup.unwrap_or((b.layers.len() as u32).saturating_sub(1)).min(o.timesteps - 1);
     let q = b.build_graph(graph, warmup)?;
     let layer_reports = b.reports;
-    let check_rows = calibration.clone().unwrap_or_else(|| scale::box_rows(chain.obs_dim, x_max, signed, 256));
+    // The error check evaluates both graphs; its sample count shrinks with the network so that
+    // compiling stays fast (about 250 k multiply-adds per graph: 30 samples for a 64-64
+    // actor, 8 for a million-weight network).
+    let n_weights: usize = chain.layers.iter().map(|l| l.dense.weight.len()).sum();
+    let n_check = (250_000 / n_weights.max(1)).clamp(8, 256);
+    let check_rows: Vec<Vec<f32>> = match &calibration {
+        Some(rows) => rows.iter().step_by(rows.len().div_ceil(n_check).max(1)).cloned().collect(),
+        None => scale::box_rows(chain.obs_dim, x_max, signed, n_check),
+    };
     let (max_err, rel_err) = output_error(graph, &q, &check_rows)?;
     let report = QuantReport {
         scale_source: if o.calibration.is_some() { "calibration" } else { "weights" },
