@@ -118,9 +118,14 @@ pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> 
     out
 }
 
+/// Parameters require gradients only on an autodiff device (burn refuses it elsewhere).
+fn trainable<const D: usize>(t: Tensor<D>) -> Tensor<D> {
+    if t.is_autodiff() { t.require_grad() } else { t }
+}
+
 fn param_1d(id: u64, values: Vec<f32>, device: &Device) -> Param<Tensor<1>> {
     let n = values.len();
-    Param::initialized(ParamId::from(id), Tensor::<1>::from_data(TensorData::new(values, [n]), device).require_grad())
+    Param::initialized(ParamId::from(id), trainable(Tensor::<1>::from_data(TensorData::new(values, [n]), device)))
 }
 
 /// A burn `Linear` from a PyTorch-layout `[out, in]` weight (burn stores `[in, out]`).
@@ -136,7 +141,7 @@ fn linear(ids: &mut u64, weight: &[f32], bias: &[f32], device: &Device) -> Linea
     *ids += 2;
     let weight = Param::initialized(
         ParamId::from(*ids - 1),
-        Tensor::<2>::from_data(TensorData::new(w, [inp, out]), device).require_grad(),
+        trainable(Tensor::<2>::from_data(TensorData::new(w, [inp, out]), device)),
     );
     Linear { weight, bias: Some(param_1d(*ids, bias.to_vec(), device)) }
 }
@@ -239,6 +244,16 @@ impl ActorCritic {
             .map(|((name, shape), values)| NamedParam { name, shape, values })
             .collect()
     }
+}
+
+/// The trainer's own forward of the actor: the burn module on the `flex` CPU device, one
+/// output row per observation row (used to check exported models against).
+pub fn actor_forward(shape: &NetShape, params: &[NamedParam], act: Activation, rows: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    let device = Device::flex();
+    let model = ActorCritic::from_params(shape, params, &device);
+    let x = Tensor::<2>::from_data(TensorData::new(rows.concat(), [rows.len(), shape.obs_dim]), &device);
+    let out = model.actor.forward(x, &act).into_data().try_into_vec::<f32>().expect("f32 outputs");
+    out.chunks(shape.n_outputs.max(1)).map(<[f32]>::to_vec).collect()
 }
 
 /// One dense layer in PyTorch layout.

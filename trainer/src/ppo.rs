@@ -3,7 +3,7 @@
 //! global gradient-norm clipping over actor and critic, one Adam step per minibatch, a fresh
 //! permutation of the batch every epoch, and CleanRL's debug metrics.
 
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -151,6 +151,14 @@ struct Minibatch {
 }
 
 impl Learner {
+    /// The networks from `params` on the trainer's device, with a fresh Adam (`adam_eps`).
+    pub fn new(config: &TrainConfig, shape: NetShape, head: Head, params: &[crate::model::NamedParam]) -> Learner {
+        let device = crate::run::device();
+        let model = ActorCritic::from_params(&shape, params, &device);
+        let optim = AdamConfig::new().with_epsilon(config.adam_eps as f32).init();
+        Learner { shape, head, model, optim, device }
+    }
+
     /// Computes the global L2 norm of all gradients and scales them to at most `max_norm`
     /// (torch's `clip_grad_norm_`: factor `max_norm / (norm + 1e-6)` when below 1).
     fn clip_global(&self, grads: &mut GradientsParams, max_norm: f64) -> f64 {

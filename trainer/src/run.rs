@@ -12,7 +12,6 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::optim::AdamConfig;
 use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -24,7 +23,7 @@ use crate::env::{EnvConfig, EnvError, Outcome};
 use crate::export::{ExportInfo, export_actor};
 use crate::files::write_atomic;
 use crate::head::Head;
-use crate::model::{ActorCritic, NamedParam, NetShape, NetSnapshot};
+use crate::model::{NamedParam, NetShape, NetSnapshot};
 use crate::normalize::{ObsNormalizer, RewardNormalizer};
 use crate::ppo::{Learner, NumericError, Rollout, UpdateStats, gae};
 
@@ -217,19 +216,12 @@ pub fn shapes(config: &TrainConfig, envs: &VecEnv) -> (NetShape, Head) {
     (shape, head)
 }
 
-fn new_learner(config: &TrainConfig, shape: NetShape, head: Head, params: &[NamedParam]) -> Learner {
-    let device = device();
-    let model = ActorCritic::from_params(&shape, params, &device);
-    let optim = AdamConfig::new().with_epsilon(config.adam_eps as f32).init();
-    Learner { shape, head, model, optim, device }
-}
-
 fn fresh_state(config: &TrainConfig) -> Result<(RunState, Learner), TrainError> {
     let mut envs = VecEnv::new(&config.env_config(), config.num_envs, config.seed)?;
     let (shape, head) = shapes(config, &envs);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let params = shape.init_params(&mut rng);
-    let learner = new_learner(config, shape, head, &params);
+    let learner = Learner::new(config, shape, head, &params);
     let d = envs.obs_dim();
     let raw = envs.reset().to_vec();
     let mut obs_norm = config.norm_obs.then(|| ObsNormalizer::new(d, config.obs_clip));
@@ -282,7 +274,7 @@ fn load_checkpoint(config: &TrainConfig, path: &Path) -> Result<(RunState, Learn
         )));
     }
     let (shape, head) = shapes(config, &ck.state.envs);
-    let mut learner = new_learner(config, shape, head, &ck.params);
+    let mut learner = Learner::new(config, shape, head, &ck.params);
     let bytes = unhex(&ck.optimizer)
         .ok_or_else(|| TrainError::Io { path: path.to_path_buf(), reason: "the optimizer state is not hex".into() })?;
     learner.optim = learner

@@ -35,6 +35,12 @@ enum Command {
     /// Show and compare placement programs
     #[command(subcommand)]
     Program(cmd::program::Command),
+    /// Train a soft-ReLLIF (or ReLU / tanh) actor-critic with PPO: writes actor.onnx,
+    /// metrics.csv, curve.png, config.json, calibration.json and a checkpoint to --out
+    Train(Box<cmd::train::Options>),
+    /// Evaluate a trained actor over many episodes: outcome fractions, mean return and
+    /// length, speed and mean inference time
+    Eval(cmd::eval::Options),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +49,8 @@ fn main() -> ExitCode {
         Command::Ir(c) => cmd::ir::run(c),
         Command::Env(c) => cmd::env::run(c),
         Command::Run(o) => cmd::run::run(o),
+        Command::Train(o) => cmd::train::run(o),
+        Command::Eval(o) => cmd::eval::run(o),
         Command::Program(c) => cmd::program::run(c),
     };
     match result {

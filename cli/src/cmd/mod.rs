@@ -2,6 +2,8 @@
 
 pub mod compile;
 pub mod env;
+pub mod eval;
 pub mod ir;
 pub mod program;
 pub mod run;
+pub mod train;
