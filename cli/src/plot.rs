@@ -106,7 +106,10 @@ pub fn line_chart(path: &Path, chart: &LineChart, series: &[Series]) -> Result<(
     finish_png(&tmp, path)
 }
 
-fn draw_series<'a, 'b: 'a, X, Y>(c: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>, series: &[Series]) -> Result<()>
+fn draw_series<'a, 'b: 'a, X, Y>(
+    c: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>,
+    series: &[Series],
+) -> Result<()>
 where
     X: Ranged<ValueType = f64>,
     Y: Ranged<ValueType = f64>,

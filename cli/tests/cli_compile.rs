@@ -34,7 +34,15 @@ fn text(b: &[u8]) -> String {
 fn compile_emits_optimised_ir_and_a_report() {
     let out = tmp("actor.s2ir");
     let report = tmp("report.json");
-    let o = compile(&[&onnx("actor-soft-rellif-plain-30-64-64-5"), "-o", out.to_str().unwrap(), "--emit", "ir", "--report", report.to_str().unwrap()]);
+    let o = compile(&[
+        &onnx("actor-soft-rellif-plain-30-64-64-5"),
+        "-o",
+        out.to_str().unwrap(),
+        "--emit",
+        "ir",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let graph = s2act_ir::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(graph.phase, s2act_ir::Phase::Optimized);
@@ -77,7 +85,11 @@ fn unsupported_operators_are_all_listed_and_nothing_is_written() {
 
 #[test]
 fn compile_refuses_files_that_are_not_onnx() {
-    let o = compile(&[&root().join("tests/cases/ir/mlp-relu.s2ir").to_string_lossy(), "-o", tmp("x.s2ir").to_str().unwrap()]);
+    let o = compile(&[
+        &root().join("tests/cases/ir/mlp-relu.s2ir").to_string_lossy(),
+        "-o",
+        tmp("x.s2ir").to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o.stderr).contains("not an ONNX model: the file is text"), "{}", text(&o.stderr));
     let o = compile(&["/nonexistent/model.onnx"]);
@@ -89,7 +101,10 @@ fn compile_refuses_files_that_are_not_onnx() {
 fn ir_eval_runs_onnx_and_ir_files_alike() {
     let obs = tmp("obs.json");
     std::fs::write(&obs, "[[0.1, -0.2, 0.3, -0.4], [1, 0, 0, 1]]").unwrap();
-    let onnx_out = run(env!("CARGO_BIN_EXE_s2act"), &["ir", "eval", &onnx("matmul-add-relu"), "--input", obs.to_str().unwrap(), "--json"]);
+    let onnx_out = run(
+        env!("CARGO_BIN_EXE_s2act"),
+        &["ir", "eval", &onnx("matmul-add-relu"), "--input", obs.to_str().unwrap(), "--json"],
+    );
     assert!(onnx_out.status.success(), "{}", text(&onnx_out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&onnx_out.stdout).unwrap();
     assert_eq!(v.as_array().unwrap().len(), 2);
@@ -97,11 +112,15 @@ fn ir_eval_runs_onnx_and_ir_files_alike() {
 
     let ir = tmp("mm.s2ir");
     assert!(compile(&[&onnx("matmul-add-relu"), "-o", ir.to_str().unwrap(), "--emit", "ir"]).status.success());
-    let ir_out = run(env!("CARGO_BIN_EXE_s2act"), &["ir", "eval", ir.to_str().unwrap(), "--input", obs.to_str().unwrap(), "--json"]);
+    let ir_out = run(
+        env!("CARGO_BIN_EXE_s2act"),
+        &["ir", "eval", ir.to_str().unwrap(), "--input", obs.to_str().unwrap(), "--json"],
+    );
     assert_eq!(serde_json::from_slice::<serde_json::Value>(&ir_out.stdout).unwrap(), v);
 
     std::fs::write(&obs, "[0.1, \"x\", 0.3, 0.4]").unwrap();
-    let bad = run(env!("CARGO_BIN_EXE_s2act"), &["ir", "eval", &onnx("matmul-add-relu"), "--input", obs.to_str().unwrap()]);
+    let bad =
+        run(env!("CARGO_BIN_EXE_s2act"), &["ir", "eval", &onnx("matmul-add-relu"), "--input", obs.to_str().unwrap()]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(text(&bad.stderr).contains("value 1: expected a finite number"), "{}", text(&bad.stderr));
 }
@@ -125,10 +144,16 @@ fn compile_emits_a_valid_program_by_default_and_program_show_diff_read_it() {
     assert_eq!(same.status.code(), Some(0));
     let other = tmp("actor64.program.json");
     assert!(compile(&[&onnx("actor-relu-6-64-64-5"), "-o", other.to_str().unwrap()]).status.success());
-    let d = run(env!("CARGO_BIN_EXE_s2act"), &["program", "diff", out.to_str().unwrap(), other.to_str().unwrap(), "--json"]);
+    let d = run(
+        env!("CARGO_BIN_EXE_s2act"),
+        &["program", "diff", out.to_str().unwrap(), other.to_str().unwrap(), "--json"],
+    );
     assert_eq!(d.status.code(), Some(1));
     let v: serde_json::Value = serde_json::from_slice(&d.stdout).unwrap();
-    assert!(v["program"].as_array().unwrap().iter().any(|l| l.as_str().unwrap().starts_with("timesteps: 32 -> 64")), "{v}");
+    assert!(
+        v["program"].as_array().unwrap().iter().any(|l| l.as_str().unwrap().starts_with("timesteps: 32 -> 64")),
+        "{v}"
+    );
 }
 
 #[test]

@@ -43,7 +43,12 @@ fn back_half(g: &Graph, board: &Board) {
     let (mut q, _) = quantize(g, &QuantOptions::default()).unwrap();
     partition(&mut q).unwrap();
     place(&mut q, &PlaceOptions { board: board.clone(), packing: true }).unwrap();
-    let provenance = Provenance { model_sha256: String::new(), model_name: "bench".into(), compiler: "bench".into(), options: Default::default() };
+    let provenance = Provenance {
+        model_sha256: String::new(),
+        model_name: "bench".into(),
+        compiler: "bench".into(),
+        options: Default::default(),
+    };
     std::hint::black_box(emit_program(&q, board, provenance, None).unwrap());
 }
 

@@ -37,7 +37,8 @@ fn mlp(sizes: &[usize]) -> Vec<u8> {
 }
 
 fn bench(c: &mut Criterion) {
-    let actor_path = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/cases/onnx/actor-soft-rellif-plain-30-64-64-5.onnx");
+    let actor_path =
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/cases/onnx/actor-soft-rellif-plain-30-64-64-5.onnx");
     let actor = std::fs::read(actor_path).expect("the actor case file");
     let big = mlp(&[1024, 1024, 1024, 10]);
     let opts = OptimizeOptions::default();

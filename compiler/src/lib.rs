@@ -14,7 +14,7 @@ pub mod onnx;
 pub mod optimize;
 pub mod partition;
 pub mod passes;
-pub mod place;
 pub mod pipeline;
+pub mod place;
 pub mod quantize;
 pub mod tensor_ops;

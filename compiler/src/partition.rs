@@ -105,10 +105,20 @@ fn split(graph: &Graph, n: NodeId, next_parts: u64) -> Result<u64, PartitionErro
     }
     let one = part_cost(layer, 1, next_parts);
     if one.synapse_bits > limits::SYNAPSE_BITS {
-        return Err(too_large("synapse memory for one neuron", one.synapse_bits, limits::SYNAPSE_BITS, "a smaller previous layer or fewer weight bits"));
+        return Err(too_large(
+            "synapse memory for one neuron",
+            one.synapse_bits,
+            limits::SYNAPSE_BITS,
+            "a smaller previous layer or fewer weight bits",
+        ));
     }
     if one.output_axons > limits::OUTPUT_AXONS as u64 {
-        return Err(too_large("output axons for one neuron", one.output_axons, limits::OUTPUT_AXONS as u64, "a smaller next layer"));
+        return Err(too_large(
+            "output axons for one neuron",
+            one.output_axons,
+            limits::OUTPUT_AXONS as u64,
+            "a smaller next layer",
+        ));
     }
     let mut parts = size.div_ceil(limits::COMPARTMENTS as u64).max(1);
     loop {

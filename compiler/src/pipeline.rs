@@ -111,7 +111,11 @@ pub const BACK_HALF_PASSES: [&str; 3] = ["quantize", "partition", "place"];
 
 /// Compiles ONNX bytes into a placement program, calling `after(pass, graph)` after every
 /// pass.
-pub fn compile(bytes: &[u8], o: &CompileOptions, mut after: impl FnMut(&str, &Graph)) -> Result<Compiled, CompileError> {
+pub fn compile(
+    bytes: &[u8],
+    o: &CompileOptions,
+    mut after: impl FnMut(&str, &Graph),
+) -> Result<Compiled, CompileError> {
     let mut graph = import_onnx(bytes)?;
     let mut passes = optimize(&mut graph, &o.optimize, &mut after)?;
     let optimized = graph.clone();

@@ -19,7 +19,9 @@ use crate::passes::{Changed, Pass, PassContext, PassError};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlaceError {
     /// Bad input: the network needs more cores than the board has.
-    #[error("the network needs {needed} cores but the board `{board}` has {available}; try a larger board (--board {suggestion}) or smaller layers")]
+    #[error(
+        "the network needs {needed} cores but the board `{board}` has {available}; try a larger board (--board {suggestion}) or smaller layers"
+    )]
     OutOfCores {
         /// Cores needed.
         needed: u32,
@@ -119,7 +121,12 @@ pub fn place(graph: &mut Graph, o: &PlaceOptions) -> Result<u32, PlaceError> {
             .filter(|(n, _)| *n >= needed)
             .min()
             .map_or("(none is large enough)", |(_, b)| b);
-        return Err(PlaceError::OutOfCores { needed, available: o.board.n_cores(), board: o.board.name.clone(), suggestion });
+        return Err(PlaceError::OutOfCores {
+            needed,
+            available: o.board.n_cores(),
+            board: o.board.name.clone(),
+            suggestion,
+        });
     }
     for (&n, cores) in nodes.iter().zip(&assignment) {
         let Op::Lif(l) = &mut graph[n].op else { unreachable!("a lif node") };

@@ -84,13 +84,18 @@ impl PlacementTable {
                 let range = u32::from(part.first_compartment)..u32::from(part.first_compartment) + u32::from(part.len);
                 let feeds = |a: &crate::program::InputAxon| match &a.synapses {
                     SynapseList::Dense { base, .. } => range.contains(&u32::from(*base)),
-                    SynapseList::Sparse { targets, .. } => targets.first().is_some_and(|t| range.contains(&u32::from(*t))),
+                    SynapseList::Sparse { targets, .. } => {
+                        targets.first().is_some_and(|t| range.contains(&u32::from(*t)))
+                    }
                 };
                 let mut bits = 0;
                 let mut inputs = 0;
                 for a in core.input_axons.iter().filter(|a| feeds(a)) {
                     inputs += 1;
-                    bits += core.synapse_formats.get(usize::from(a.format)).map_or(0, |f| f.bits_per_axon(a.synapses.len()));
+                    bits += core
+                        .synapse_formats
+                        .get(usize::from(a.format))
+                        .map_or(0, |f| f.bits_per_axon(a.synapses.len()));
                 }
                 let outputs = core.output_axons.iter().filter(|o| range.contains(&u32::from(o.source))).count() as u32;
                 let loc = p.board.locate(part.core);
@@ -111,8 +116,12 @@ impl PlacementTable {
             .cores
             .iter()
             .map(|c| {
-                let (cx, bits, i, o) =
-                    (c.compartments.len() as u32, Program::synapse_bits(c), c.input_axons.len() as u32, c.output_axons.len() as u32);
+                let (cx, bits, i, o) = (
+                    c.compartments.len() as u32,
+                    Program::synapse_bits(c),
+                    c.input_axons.len() as u32,
+                    c.output_axons.len() as u32,
+                );
                 let max_utilisation = [
                     pct(f64::from(cx), limits::COMPARTMENTS as f64),
                     pct(bits as f64, limits::SYNAPSE_BITS as f64),
@@ -121,7 +130,14 @@ impl PlacementTable {
                 ]
                 .into_iter()
                 .fold(0.0, f64::max);
-                CoreUse { core: c.id, compartments: cx, synapse_bits: bits, input_axons: i, output_axons: o, max_utilisation }
+                CoreUse {
+                    core: c.id,
+                    compartments: cx,
+                    synapse_bits: bits,
+                    input_axons: i,
+                    output_axons: o,
+                    max_utilisation,
+                }
             })
             .collect();
         let mut chips: Vec<u32> = p.cores.iter().map(|c| c.location.chip).collect();
@@ -152,11 +168,27 @@ impl fmt::Display for PlacementTable {
     /// The table as aligned text, one row per (layer, core), then per-core totals.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let mut out = String::new();
-        writeln!(out, "board {}, {} core(s) on {} chip(s), {} time steps per inference", self.board, self.n_cores, self.n_chips, self.timesteps)?;
+        writeln!(
+            out,
+            "board {}, {} core(s) on {} chip(s), {} time steps per inference",
+            self.board, self.n_cores, self.n_chips, self.timesteps
+        )?;
         writeln!(
             out,
             "{:<24} {:<8} {:>5} {:>4} {:>7} {:>6} {:>6} {:>11} {:>6} {:>8} {:>6} {:>8} {:>6}",
-            "layer", "role", "core", "chip", "tile", "cx", "cx%", "syn bits", "syn%", "in axons", "in%", "out axons", "out%"
+            "layer",
+            "role",
+            "core",
+            "chip",
+            "tile",
+            "cx",
+            "cx%",
+            "syn bits",
+            "syn%",
+            "in axons",
+            "in%",
+            "out axons",
+            "out%"
         )?;
         for r in &self.rows {
             writeln!(
@@ -178,12 +210,29 @@ impl fmt::Display for PlacementTable {
             )?;
         }
         let (cx, bits, i, o) = self.cores.iter().fold((0u64, 0u64, 0u64, 0u64), |a, c| {
-            (a.0 + u64::from(c.compartments), a.1 + c.synapse_bits, a.2 + u64::from(c.input_axons), a.3 + u64::from(c.output_axons))
+            (
+                a.0 + u64::from(c.compartments),
+                a.1 + c.synapse_bits,
+                a.2 + u64::from(c.input_axons),
+                a.3 + u64::from(c.output_axons),
+            )
         });
-        writeln!(out, "total: {cx} compartments, {} synapses ({bits} bits), {i} input axons, {o} output axons", self.synapses)?;
-        writeln!(out, "links: {} output axons cross tiles, {} cross chips", self.links_between_tiles, self.links_between_chips)?;
+        writeln!(
+            out,
+            "total: {cx} compartments, {} synapses ({bits} bits), {i} input axons, {o} output axons",
+            self.synapses
+        )?;
+        writeln!(
+            out,
+            "links: {} output axons cross tiles, {} cross chips",
+            self.links_between_tiles, self.links_between_chips
+        )?;
         for c in &self.cores {
-            writeln!(out, "core {:>4}: {:>4} cx, {:>8} bits, {:>4} in, {:>4} out, busiest limit {:.1}%", c.core, c.compartments, c.synapse_bits, c.input_axons, c.output_axons, c.max_utilisation)?;
+            writeln!(
+                out,
+                "core {:>4}: {:>4} cx, {:>8} bits, {:>4} in, {:>4} out, busiest limit {:.1}%",
+                c.core, c.compartments, c.synapse_bits, c.input_axons, c.output_axons, c.max_utilisation
+            )?;
         }
         f.write_str(&out)
     }

@@ -38,11 +38,13 @@ fn main() {
         shape.extend(ty.shape.iter().skip(1).map(|d| d.fixed().unwrap()));
         let x = s2act_ir::Tensor::from_f32(shape, test.concat());
         let flat = s2act_compiler::interp::eval(&graph, &[x]).unwrap().remove(0).to_f64_vec();
-        let float: Vec<Vec<f32>> = flat.chunks(flat.len() / test.len()).map(|r| r.iter().map(|&v| v as f32).collect()).collect();
+        let float: Vec<Vec<f32>> =
+            flat.chunks(flat.len() / test.len()).map(|r| r.iter().map(|&v| v as f32).collect()).collect();
         let scale = float.iter().flatten().fold(1e-9f64, |m, v| m.max(f64::from(v.abs())));
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         for t in WINDOWS {
-            let quant = QuantOptions { timesteps: t, calibration: Some(calibration.clone()), ..QuantOptions::default() };
+            let quant =
+                QuantOptions { timesteps: t, calibration: Some(calibration.clone()), ..QuantOptions::default() };
             let compiled = match compile(&bytes, &CompileOptions { quant, ..CompileOptions::default() }, |_, _| {}) {
                 Ok(c) => c,
                 Err(e) => {

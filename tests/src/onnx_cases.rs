@@ -316,40 +316,64 @@ pub fn error_cases() -> Vec<(&'static str, Vec<u8>)> {
             m.input("obs", DType::F32, &[Dim::Fixed(4)]).output("obs", DType::F32, &[Dim::Fixed(4)]);
             m.to_bytes()
         }),
-        ("missing-initializer", simple(&|m| {
-            m.named_node("/fc1/Gemm", "Gemm", &["obs", "fc1.weight"], &["y"], &[("transB", NodeAttr::Int(1))]);
-            m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
-        })),
-        ("shape-mismatch", simple(&|m| {
-            gemm(m, &[3, 5]);
-            m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
-        })),
-        ("graph-output-mismatch", simple(&|m| {
-            gemm(m, &[3, 4]);
-            m.output("y", DType::F32, &[batch(), Dim::Fixed(7)]);
-        })),
-        ("bad-attribute", simple(&|m| {
-            m.named_node("/Flatten", "Flatten", &["obs"], &["y"], &[("axis", NodeAttr::Int(7))]);
-            m.output("y", DType::F32, &[batch(), Dim::Fixed(4)]);
-        })),
-        ("bad-initializer", simple(&|m| {
-            let mut t = s2act_compiler::onnx::tensor_f32("w", &[3, 4], &[0.0; 12]);
-            t.raw_data.truncate(20);
-            m.init_raw(t);
-            m.named_node("/fc/Gemm", "Gemm", &["obs", "w"], &["y"], &[("transB", NodeAttr::Int(1))]);
-            m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
-        })),
-        ("cycle", simple(&|m| {
-            m.named_node("/a", "Add", &["obs", "c"], &["a"], &[]);
-            m.named_node("/b", "Relu", &["a"], &["b"], &[]);
-            m.named_node("/c", "Tanh", &["b"], &["c"], &[]);
-            m.output("c", DType::F32, &[batch(), Dim::Fixed(4)]);
-        })),
-        ("duplicate-output", simple(&|m| {
-            m.named_node("/a", "Relu", &["obs"], &["y"], &[]);
-            m.named_node("/b", "Tanh", &["obs"], &["y"], &[]);
-            m.output("y", DType::F32, &[batch(), Dim::Fixed(4)]);
-        })),
-        ("unsupported-operators", all_cases().into_iter().find(|c| c.name == "unsupported-operators").expect("case exists").bytes),
+        (
+            "missing-initializer",
+            simple(&|m| {
+                m.named_node("/fc1/Gemm", "Gemm", &["obs", "fc1.weight"], &["y"], &[("transB", NodeAttr::Int(1))]);
+                m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
+            }),
+        ),
+        (
+            "shape-mismatch",
+            simple(&|m| {
+                gemm(m, &[3, 5]);
+                m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
+            }),
+        ),
+        (
+            "graph-output-mismatch",
+            simple(&|m| {
+                gemm(m, &[3, 4]);
+                m.output("y", DType::F32, &[batch(), Dim::Fixed(7)]);
+            }),
+        ),
+        (
+            "bad-attribute",
+            simple(&|m| {
+                m.named_node("/Flatten", "Flatten", &["obs"], &["y"], &[("axis", NodeAttr::Int(7))]);
+                m.output("y", DType::F32, &[batch(), Dim::Fixed(4)]);
+            }),
+        ),
+        (
+            "bad-initializer",
+            simple(&|m| {
+                let mut t = s2act_compiler::onnx::tensor_f32("w", &[3, 4], &[0.0; 12]);
+                t.raw_data.truncate(20);
+                m.init_raw(t);
+                m.named_node("/fc/Gemm", "Gemm", &["obs", "w"], &["y"], &[("transB", NodeAttr::Int(1))]);
+                m.output("y", DType::F32, &[batch(), Dim::Fixed(3)]);
+            }),
+        ),
+        (
+            "cycle",
+            simple(&|m| {
+                m.named_node("/a", "Add", &["obs", "c"], &["a"], &[]);
+                m.named_node("/b", "Relu", &["a"], &["b"], &[]);
+                m.named_node("/c", "Tanh", &["b"], &["c"], &[]);
+                m.output("c", DType::F32, &[batch(), Dim::Fixed(4)]);
+            }),
+        ),
+        (
+            "duplicate-output",
+            simple(&|m| {
+                m.named_node("/a", "Relu", &["obs"], &["y"], &[]);
+                m.named_node("/b", "Tanh", &["obs"], &["y"], &[]);
+                m.output("y", DType::F32, &[batch(), Dim::Fixed(4)]);
+            }),
+        ),
+        (
+            "unsupported-operators",
+            all_cases().into_iter().find(|c| c.name == "unsupported-operators").expect("case exists").bytes,
+        ),
     ]
 }

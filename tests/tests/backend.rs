@@ -15,7 +15,8 @@ fn compile_case(bytes: &[u8], calibration: bool) -> Result<s2act_compiler::Compi
     let probe = s2act_compiler::import_and_optimize(bytes, &Default::default())?.0;
     let ty = &probe[probe.inputs[0]].outputs[0];
     let width: usize = ty.shape.iter().skip(1).map(|d| d.fixed().unwrap()).product();
-    let quant = QuantOptions { calibration: calibration.then(|| random_rows(300, width, 99)), ..QuantOptions::default() };
+    let quant =
+        QuantOptions { calibration: calibration.then(|| random_rows(300, width, 99)), ..QuantOptions::default() };
     compile(bytes, &CompileOptions { quant, ..CompileOptions::default() }, |_, _| {})
 }
 
@@ -38,7 +39,10 @@ fn render(c: &s2act_compiler::Compiled) -> String {
             l.bounds.v_overflow_possible
         ));
     }
-    out.push_str(&format!("dequantised vs optimised: max |Δ| {:.3e} ({:.3e} relative) over {} inputs\n", c.quant.max_output_error, c.quant.relative_output_error, c.quant.check_inputs));
+    out.push_str(&format!(
+        "dequantised vs optimised: max |Δ| {:.3e} ({:.3e} relative) over {} inputs\n",
+        c.quant.max_output_error, c.quant.relative_output_error, c.quant.check_inputs
+    ));
     out.push_str("== placement\n");
     out.push_str(&PlacementTable::of(&c.program).to_string());
     out
@@ -67,7 +71,11 @@ fn backend_optimised_ir_cases() {
         let graph = s2act_ir::parse(&std::fs::read_to_string(path).unwrap()).unwrap();
         let (q, report) = s2act_compiler::quantize::quantize(&graph, &QuantOptions::default()).unwrap();
         s2act_ir::verify(&q).unwrap();
-        insta::assert_snapshot!(format!("{}relative error {:.3e}\n", print(&q, Form::Summary), report.relative_output_error));
+        insta::assert_snapshot!(format!(
+            "{}relative error {:.3e}\n",
+            print(&q, Form::Summary),
+            report.relative_output_error
+        ));
     });
 }
 

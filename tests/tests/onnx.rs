@@ -17,8 +17,14 @@ fn onnx_case_files_match_their_generator() {
     let dir = workspace_root().join("tests/cases/onnx");
     for case in all_cases() {
         let path = dir.join(format!("{}.onnx", case.name));
-        let committed = std::fs::read(&path).unwrap_or_else(|_| panic!("{} is missing: run `cargo run -p s2act-tests --bin make-onnx-cases`", path.display()));
-        assert!(committed == case.bytes, "{} is stale: run `cargo run -p s2act-tests --bin make-onnx-cases`", path.display());
+        let committed = std::fs::read(&path).unwrap_or_else(|_| {
+            panic!("{} is missing: run `cargo run -p s2act-tests --bin make-onnx-cases`", path.display())
+        });
+        assert!(
+            committed == case.bytes,
+            "{} is stale: run `cargo run -p s2act-tests --bin make-onnx-cases`",
+            path.display()
+        );
     }
 }
 
@@ -68,7 +74,12 @@ fn optimised_graphs_compute_what_the_imported_ones_do() {
         }
         let width = imported[imported.inputs[0]].outputs[0].shape.iter().skip(1).map(|d| d.fixed().unwrap()).product();
         let rows = random_rows(64, width, 11);
-        let shape = imported[imported.inputs[0]].outputs[0].shape.iter().skip(1).map(|d| d.fixed().unwrap()).collect::<Vec<_>>();
+        let shape = imported[imported.inputs[0]].outputs[0]
+            .shape
+            .iter()
+            .skip(1)
+            .map(|d| d.fixed().unwrap())
+            .collect::<Vec<_>>();
         let (a, b) = if shape.len() == 1 {
             (run(&imported, &rows), run(&optimised, &rows))
         } else {

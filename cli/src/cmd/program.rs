@@ -64,7 +64,14 @@ fn show(o: &ShowOptions) -> Result<Status> {
     if o.json {
         print!("{}", to_json_pretty(&table)?);
     } else {
-        println!("{}: {} ({}), head {:?}, warm-up {}", o.program.display(), p.provenance.model_name, p.provenance.compiler, p.head, p.warmup);
+        println!(
+            "{}: {} ({}), head {:?}, warm-up {}",
+            o.program.display(),
+            p.provenance.model_name,
+            p.provenance.compiler,
+            p.head,
+            p.warmup
+        );
         print!("{table}");
     }
     Ok(0)
@@ -103,14 +110,22 @@ fn compare(a: &Program, b: &Program) -> ProgramDiff {
     field("model", a.provenance.model_sha256.clone(), b.provenance.model_sha256.clone());
     field("compiler", a.provenance.compiler.clone(), b.provenance.compiler.clone());
     for (k, v) in &a.provenance.options {
-        field(&format!("option {k}"), v.clone(), b.provenance.options.get(k).cloned().unwrap_or_else(|| "(none)".into()));
+        field(
+            &format!("option {k}"),
+            v.clone(),
+            b.provenance.options.get(k).cloned().unwrap_or_else(|| "(none)".into()),
+        );
     }
     for la in &a.layers {
         match b.layers.iter().find(|l| l.name == la.name) {
             None => d.layers.push(format!("- {} ({} neurons)", la.name, la.size)),
-            Some(lb) if lb.size != la.size => d.layers.push(format!("~ {}: {} -> {} neurons", la.name, la.size, lb.size)),
+            Some(lb) if lb.size != la.size => {
+                d.layers.push(format!("~ {}: {} -> {} neurons", la.name, la.size, lb.size))
+            }
             Some(lb) if lb.parts != la.parts => {
-                let cores = |l: &s2act_ir::program::Layer| l.parts.iter().map(|p| p.core.to_string()).collect::<Vec<_>>().join(",");
+                let cores = |l: &s2act_ir::program::Layer| {
+                    l.parts.iter().map(|p| p.core.to_string()).collect::<Vec<_>>().join(",")
+                };
                 d.layers.push(format!("~ {}: on cores [{}] -> [{}]", la.name, cores(la), cores(lb)));
             }
             Some(_) => {}
@@ -125,11 +140,15 @@ fn compare(a: &Program, b: &Program) -> ProgramDiff {
             (Some(_), None) => d.cores.push(format!("- core {id}")),
             (None, Some(_)) => d.cores.push(format!("+ core {id}")),
             (Some(x), Some(y)) => {
-                let shape = |c: &s2act_ir::program::Core| (c.compartments.len(), c.input_axons.len(), c.output_axons.len());
+                let shape =
+                    |c: &s2act_ir::program::Core| (c.compartments.len(), c.input_axons.len(), c.output_axons.len());
                 if shape(x) != shape(y) {
                     d.cores.push(format!("~ core {id}: (compartments, in, out) {:?} -> {:?}", shape(x), shape(y)));
                 } else {
-                    if x.vth_profiles != y.vth_profiles || x.cx_profiles != y.cx_profiles || x.synapse_formats != y.synapse_formats {
+                    if x.vth_profiles != y.vth_profiles
+                        || x.cx_profiles != y.cx_profiles
+                        || x.synapse_formats != y.synapse_formats
+                    {
                         d.cores.push(format!("~ core {id}: profiles changed"));
                     }
                     if x.compartments != y.compartments {

@@ -659,9 +659,8 @@ impl Converter<'_> {
 
     fn add_graph_output(&mut self, out: &ValueInfoProto) -> Result<(), ImportError> {
         let err = |reason: String| ImportError::BadValue { what: "graph output", name: out.name.clone(), reason };
-        let o = self
-            .materialise(&out.name)
-            .ok_or_else(|| err("not produced by any node, input or initializer".into()))?;
+        let o =
+            self.materialise(&out.name).ok_or_else(|| err("not produced by any node, input or initializer".into()))?;
         let ty = self.graph.outlet_type(o).expect("exists").clone();
         if let Ok(declared) = value_type(out)
             && !compatible(&declared, &ty)

@@ -81,7 +81,13 @@ pub fn write_linear(m: &mut ModelBuilder, prefix: &str, x: &str, weight: &[f32],
 }
 
 /// Writes the activation on `x` under node names `/{prefix}/...` and returns its output name.
-pub fn write_soft_rellif(m: &mut ModelBuilder, prefix: &str, x: &str, a: SoftRellifExport, pool: &mut ScalarPool) -> String {
+pub fn write_soft_rellif(
+    m: &mut ModelBuilder,
+    prefix: &str,
+    x: &str,
+    a: SoftRellifExport,
+    pool: &mut ScalarPool,
+) -> String {
     match a.form {
         SoftRellifForm::Plain => plain(m, prefix, x, a, pool),
         SoftRellifForm::TwoBranch => two_branch(m, prefix, x, a, pool),
@@ -141,7 +147,14 @@ fn plain_denominator(m: &mut ModelBuilder, n: &Names, x: &str, a: SoftRellifExpo
 }
 
 /// `τ_ref + τ_m · q`.
-fn scaled_sum(m: &mut ModelBuilder, n: &Names, q: &str, a: SoftRellifExport, pool: &mut ScalarPool, tag: &str) -> String {
+fn scaled_sum(
+    m: &mut ModelBuilder,
+    n: &Names,
+    q: &str,
+    a: SoftRellifExport,
+    pool: &mut ScalarPool,
+    tag: &str,
+) -> String {
     let tm = pool.get(m, a.tau_m);
     let d = n.node(m, "Mul", &[q, &tm], &format!("Mul_1{tag}"));
     if a.tau_ref == 0.0 {

@@ -136,7 +136,9 @@ pub fn import_onnx(bytes: &[u8]) -> Result<Graph, ImportError> {
         })
     })?;
     if model.ir_version == 0 && model.graph.is_none() {
-        return Err(ImportError::NotOnnx("the bytes decode as protobuf but hold no ONNX model (no IR version, no graph)".into()));
+        return Err(ImportError::NotOnnx(
+            "the bytes decode as protobuf but hold no ONNX model (no IR version, no graph)".into(),
+        ));
     }
     import_model(&model)
 }

@@ -61,12 +61,7 @@ fn raw(bytes: &[u8], dt: DataType, n: usize) -> TensorResult<TensorData> {
         other => return Err(format!("ONNX data type {other:?} is not supported by s2act")),
     };
     if bytes.len() != n.checked_mul(width).ok_or("is too large")? {
-        return Err(format!(
-            "{} bytes of raw data, but its shape needs {} ({} × {width})",
-            bytes.len(),
-            n * width,
-            n
-        ));
+        return Err(format!("{} bytes of raw data, but its shape needs {} ({} × {width})", bytes.len(), n * width, n));
     }
     let chunks = || bytes.chunks_exact(width);
     let arr = |c: &[u8]| -> [u8; 8] {

@@ -54,19 +54,19 @@ pub fn read_chain(g: &Graph) -> Result<Chain, QuantizeError> {
     let Op::Input { name: input_name } = &g[*input].op else { unreachable!("graph inputs are input nodes") };
     let Op::Output { name: output_name } = &g[*output].op else { unreachable!("graph outputs are output nodes") };
     let ty = &g[*input].outputs[0];
-    let obs_dim = ty
-        .shape
-        .iter()
-        .skip(1)
-        .map(|d| d.fixed())
-        .product::<Option<usize>>()
-        .ok_or_else(|| QuantizeError::Structure(format!("input `{input_name}` has type {ty}; s2act needs [batch, fixed sizes...]")))?;
+    let obs_dim = ty.shape.iter().skip(1).map(|d| d.fixed()).product::<Option<usize>>().ok_or_else(|| {
+        QuantizeError::Structure(format!("input `{input_name}` has type {ty}; s2act needs [batch, fixed sizes...]"))
+    })?;
     let mut cur = *input;
     let mut layers: Vec<FloatLayer> = Vec::new();
     loop {
         let users = g.users(cur);
         let [next] = users.as_slice() else {
-            return Err(node_err(g, cur, format!("its value is read by {} nodes; s2act compiles a chain of layers", users.len())));
+            return Err(node_err(
+                g,
+                cur,
+                format!("its value is read by {} nodes; s2act compiles a chain of layers", users.len()),
+            ));
         };
         let next = *next;
         match &g[next].op {
@@ -77,7 +77,11 @@ pub fn read_chain(g: &Graph) -> Result<Chain, QuantizeError> {
             }
             Op::Dense(d) => {
                 if layers.last().is_some_and(|l| l.act.is_none()) {
-                    return Err(node_err(g, next, "two dense layers follow each other without an activation (run the optimisation pipeline first)"));
+                    return Err(node_err(
+                        g,
+                        next,
+                        "two dense layers follow each other without an activation (run the optimisation pipeline first)",
+                    ));
                 }
                 let name = g[next].name.clone().unwrap_or_else(|| next.to_string());
                 layers.push(FloatLayer { name, dense_node: next, dense: d.clone(), act_node: None, act: None });
@@ -95,10 +99,14 @@ pub fn read_chain(g: &Graph) -> Result<Chain, QuantizeError> {
                 cur = next;
             }
             op => {
-                return Err(node_err(g, next, format!(
-                    "`{}` has no spiking equivalent on Loihi; s2act maps dense layers with relu or soft_rellif activations",
-                    op.name()
-                )));
+                return Err(node_err(
+                    g,
+                    next,
+                    format!(
+                        "`{}` has no spiking equivalent on Loihi; s2act maps dense layers with relu or soft_rellif activations",
+                        op.name()
+                    ),
+                ));
             }
         }
     }
@@ -109,6 +117,13 @@ pub fn read_chain(g: &Graph) -> Result<Chain, QuantizeError> {
             l.act_node.expect("has an activation"),
             "the network must end with a linear dense layer, which the chip reads with accumulators (voltage probes)",
         )),
-        Some(_) => Ok(Chain { input: *input, input_name: input_name.clone(), obs_dim, layers, output: *output, output_name: output_name.clone() }),
+        Some(_) => Ok(Chain {
+            input: *input,
+            input_name: input_name.clone(),
+            obs_dim,
+            layers,
+            output: *output,
+            output_name: output_name.clone(),
+        }),
     }
 }

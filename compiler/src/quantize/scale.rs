@@ -22,7 +22,10 @@ pub fn check_rows(rows: &[Vec<f32>], width: usize) -> Result<Vec<Vec<f32>>, Quan
     }
     for (i, r) in rows.iter().enumerate() {
         if r.len() != width {
-            return Err(QuantizeError::Options(format!("calibration observation {i} has {} values, the model expects {width}", r.len())));
+            return Err(QuantizeError::Options(format!(
+                "calibration observation {i} has {} values, the model expects {width}",
+                r.len()
+            )));
         }
         if let Some(j) = r.iter().position(|x| !x.is_finite()) {
             return Err(QuantizeError::Options(format!("calibration observation {i}, value {j} is {}", r[j])));
