@@ -28,8 +28,7 @@ fn actor_quantises_with_calibration() {
     let options = QuantOptions { calibration: Some(rows(500, 30)), ..QuantOptions::default() };
     let (q, report) = quantize(&g, &options).unwrap();
     s2act_ir::verify(&q).unwrap();
-    eprintln!("{}", serde_json::to_string_pretty(&report).unwrap());
-    assert!(report.relative_output_error < 0.05, "{}", report.relative_output_error);
+    assert!(report.relative_output_error < 0.05, "{}", serde_json::to_string_pretty(&report).unwrap());
 }
 
 #[test]
@@ -38,6 +37,12 @@ fn bias_encoding_and_no_calibration_also_quantise() {
     for encoding in [InputEncoding::Rate, InputEncoding::Bias] {
         let (q, report) = quantize(&g, &QuantOptions { input_encoding: encoding, ..QuantOptions::default() }).unwrap();
         s2act_ir::verify(&q).unwrap();
-        eprintln!("{encoding:?}: error {:.3e} ({:.3e} relative)", report.max_output_error, report.relative_output_error);
+        // Without calibration the scales come from the weights alone; the error stays bounded.
+        assert!(
+            report.relative_output_error.is_finite() && report.relative_output_error < 0.25,
+            "{encoding:?}: error {:.3e} ({:.3e} relative)",
+            report.max_output_error,
+            report.relative_output_error
+        );
     }
 }

@@ -2,6 +2,8 @@
 //! compilable case, the chip's outputs are compared with the float interpreter's on the
 //! optimised graph (argmax agreement and output error), at several window lengths.
 
+#![allow(clippy::print_stderr)] // the agreement at each window length is reported for the record
+
 use s2act_compiler::quantize::QuantOptions;
 use s2act_compiler::{CompileOptions, compile};
 use s2act_runtime::Simulator;

@@ -7,6 +7,8 @@
 //! Relative error is measured against the output's scale: `max |ours − ort| ≤ 1e-5 ·
 //! max(1, max |ort|)` over a batch of 64 observations uniform in [−1, 1].
 
+#![allow(clippy::print_stderr)] // each case's largest difference is reported for the record
+
 use std::path::PathBuf;
 
 use s2act_ir::{Dim, Tensor};
@@ -37,7 +39,11 @@ fn python_generated_cases_are_up_to_date() {
         let fresh = std::fs::read(out.join(format!("{name}.onnx"))).unwrap();
         let committed = std::fs::read(case_dir().join(format!("{name}.onnx")))
             .unwrap_or_else(|_| panic!("{name}.onnx is not committed: copy it from {}", out.display()));
-        assert!(fresh == committed, "{name}.onnx differs from what make_cases.py writes now: copy it from {}", out.display());
+        assert!(
+            fresh == committed,
+            "{name}.onnx differs from what make_cases.py writes now: copy it from {}",
+            out.display()
+        );
     }
 }
 
@@ -83,12 +89,26 @@ fn optimised_ir_matches_onnxruntime_on_every_case() {
     for ((path, mine), reply) in ours.iter().zip(replies) {
         let v: serde_json::Value = serde_json::from_str(reply).unwrap();
         let outputs = v["outputs"].as_object().unwrap();
-        let reference: Vec<f64> =
-            outputs.values().next().unwrap().as_array().unwrap().iter().flat_map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap())).collect();
+        let reference: Vec<f64> = outputs
+            .values()
+            .next()
+            .unwrap()
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .collect();
         assert_eq!(reference.len(), mine.len(), "{}", path.display());
         let scale = reference.iter().fold(1.0f64, |m, x| m.max(x.abs()));
         let worst = reference.iter().zip(mine).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(worst <= 1e-5 * scale, "{}: optimised IR differs from onnxruntime by {worst:e} (scale {scale})", path.display());
-        eprintln!("{}: max |ours - onnxruntime| = {worst:.2e} (output scale {scale:.3})", path.file_name().unwrap().to_string_lossy());
+        assert!(
+            worst <= 1e-5 * scale,
+            "{}: optimised IR differs from onnxruntime by {worst:e} (scale {scale})",
+            path.display()
+        );
+        eprintln!(
+            "{}: max |ours - onnxruntime| = {worst:.2e} (output scale {scale:.3})",
+            path.file_name().unwrap().to_string_lossy()
+        );
     }
 }

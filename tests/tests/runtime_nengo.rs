@@ -23,6 +23,8 @@
 //! `SpikeInput.add_spikes(k + 1)` is the simulator's injection before step k (nengo delays
 //! input spikes by one step, the simulator delivers host spikes one step later).
 
+#![allow(clippy::print_stderr)] // each network's spike count and register wraps are reported for the record
+
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use s2act_ir::program::{Board, CompartmentRef, CxProfile, Program};
@@ -38,11 +40,14 @@ struct Case {
     bias: Vec<Vec<i32>>,
     inject: Vec<(u32, u32, u32)>,
     /// Per core: spike counts, final v, final u.
-    ours: Vec<(Vec<u32>, Vec<i32>, Vec<i32>)>,
+    ours: Vec<CoreState>,
     overflows: Overflows,
 }
 
-fn state(sim: &Simulator, program: &Program) -> (Vec<Vec<i32>>, Vec<(Vec<u32>, Vec<i32>, Vec<i32>)>) {
+/// One core's spike counts, final `v` and final `u`, by compartment.
+type CoreState = (Vec<u32>, Vec<i32>, Vec<i32>);
+
+fn state(sim: &Simulator, program: &Program) -> (Vec<Vec<i32>>, Vec<CoreState>) {
     let mut bias = Vec::new();
     let mut ours = Vec::new();
     for core in &program.cores {
@@ -65,8 +70,8 @@ fn random_case(seed: u64) -> Case {
         n_inputs: rng.random_range(2..=8),
         hidden: (0..n_layers).map(|_| rng.random_range(4..=48)).collect(),
         n_outputs: if seed % 3 == 2 { rng.random_range(1..=4) } else { 0 },
-        rate_input: seed % 2 == 0,
-        stress: seed % 3 != 0,
+        rate_input: seed.is_multiple_of(2),
+        stress: !seed.is_multiple_of(3),
         timesteps: STEPS,
         board: Board::preset("kapoho-bay").unwrap(),
     };
