@@ -8,8 +8,9 @@
 use std::collections::BTreeMap;
 
 use s2act_ir::program::{
-    Board, Compartment, CompartmentRef, Core, CxProfile, Decode, FORMAT_VERSION, Head, InputAxon, InputEncoding, InputPort,
-    Layer, LayerPart, OutputAxon, OutputProbe, Program, Provenance, RateTarget, SynapseFormat, SynapseList,
+    Board, Compartment, CompartmentRef, Core, CxProfile, Decode, FORMAT_VERSION, Head, InputAxon, InputEncoding,
+    InputPort, Layer, LayerPart, ObsClip, OutputAxon, OutputProbe, Program, Provenance, RateTarget, SynapseFormat,
+    SynapseList,
 };
 use s2act_ir::{Graph, LifInput, LifLayer, LifRole, NodeId, Op};
 
@@ -21,7 +22,7 @@ pub enum EmitError {
     /// Internal bug: the graph is not placed or lacks what emission needs.
     #[error("internal error: cannot emit a program: {0}")]
     NotPlaced(String),
-    /// Bad input: the head named in the model's metadata or options is malformed.
+    /// Bad input: the head or another s2act entry of the model's metadata is malformed.
     #[error("{0}")]
     Head(String),
 }
@@ -35,18 +36,24 @@ struct Placed {
     parts: Vec<(u32, u16, u32, u32)>,
 }
 
-/// Parses a head description: `categorical:5`, `multi_categorical:5,5`, `continuous:2`.
+/// Parses a head description: `categorical:5`, `multi_categorical:5,5`, `continuous:2`, or
+/// the trainer's metadata form `categorical[5]`, `categorical[5,5]`, `gaussian[2]`.
 pub fn parse_head(s: &str) -> Result<Head, EmitError> {
-    let (kind, sizes) = s.split_once(':').ok_or_else(|| EmitError::Head(format!("head `{s}`: expected KIND:SIZES, e.g. categorical:5")))?;
+    let bad =
+        || EmitError::Head(format!("head `{s}`: expected categorical:N, multi_categorical:N,M,... or continuous:D"));
+    let (kind, sizes) = match s.split_once(':') {
+        Some(kv) => kv,
+        None => s.strip_suffix(']').and_then(|t| t.split_once('[')).ok_or_else(bad)?,
+    };
     let sizes: Vec<u32> = sizes
         .split(',')
         .map(|x| x.trim().parse::<u32>().map_err(|_| EmitError::Head(format!("head `{s}`: `{x}` is not a size"))))
         .collect::<Result<_, _>>()?;
     match (kind, sizes.as_slice()) {
         ("categorical", [n]) => Ok(Head::Categorical { n: *n }),
-        ("multi_categorical", v) if !v.is_empty() => Ok(Head::MultiCategorical { sizes: v.to_vec() }),
+        ("categorical" | "multi_categorical", v) if !v.is_empty() => Ok(Head::MultiCategorical { sizes: v.to_vec() }),
         ("continuous" | "gaussian", [d]) => Ok(Head::Continuous { dim: *d }),
-        _ => Err(EmitError::Head(format!("head `{s}`: expected categorical:N, multi_categorical:N,M,... or continuous:D"))),
+        _ => Err(bad()),
     }
 }
 
@@ -60,7 +67,12 @@ fn head(graph: &Graph, n_out: u32, output_name: &str, override_head: Option<&str
 }
 
 /// Emits the program for a placed graph.
-pub fn emit_program(graph: &Graph, board: &Board, provenance: Provenance, override_head: Option<&str>) -> Result<Program, EmitError> {
+pub fn emit_program(
+    graph: &Graph,
+    board: &Board,
+    provenance: Provenance,
+    override_head: Option<&str>,
+) -> Result<Program, EmitError> {
     let nodes = layer_nodes(graph);
     let lifs: Vec<&LifLayer> = nodes
         .iter()
@@ -70,7 +82,8 @@ pub fn emit_program(graph: &Graph, board: &Board, provenance: Provenance, overri
         })
         .collect::<Result<_, _>>()?;
     let meta = |k: &str| graph.metadata.get(k).and_then(|v| v.parse::<u32>().ok());
-    let timesteps = meta("s2act.timesteps").ok_or_else(|| EmitError::NotPlaced("the graph has no s2act.timesteps".into()))?;
+    let timesteps =
+        meta("s2act.timesteps").ok_or_else(|| EmitError::NotPlaced("the graph has no s2act.timesteps".into()))?;
     let warmup = meta("s2act.warmup").unwrap_or(0);
     // Compartment offsets per core, in layer order.
     let mut next_cx: BTreeMap<u32, u16> = BTreeMap::new();
@@ -79,7 +92,8 @@ pub fn emit_program(graph: &Graph, board: &Board, provenance: Provenance, overri
         let mut at = vec![CompartmentRef { core: 0, compartment: 0 }; l.size];
         let mut parts = Vec::new();
         for p in &l.parts {
-            let core = p.core.ok_or_else(|| EmitError::NotPlaced(format!("a part of {} has no core", graph.describe(n))))?;
+            let core =
+                p.core.ok_or_else(|| EmitError::NotPlaced(format!("a part of {} has no core", graph.describe(n))))?;
             let first = *next_cx.entry(core).or_insert(0);
             next_cx.insert(core, first + p.len as u16);
             for k in 0..p.len {
@@ -170,7 +184,10 @@ fn add_compartments(cores: &mut BTreeMap<u32, Core>, l: &LifLayer, p: &Placed) {
         c.neg_vm_limit = l.neg_vm_limit;
         c.pos_vm_limit = l.pos_vm_limit;
         let vth = index_of(&mut c.vth_profiles, l.vth_mant);
-        let cx = index_of(&mut c.cx_profiles, CxProfile { decay_u: l.decay_u, decay_v: l.decay_v, refract_delay: l.refract_delay });
+        let cx = index_of(
+            &mut c.cx_profiles,
+            CxProfile { decay_u: l.decay_u, decay_v: l.decay_v, refract_delay: l.refract_delay },
+        );
         for j in start..start + len {
             let (m, e) = if static_bias { (bias_mant[j as usize], bias_exp[j as usize] as u8) } else { (0, 0) };
             c.compartments.push(Compartment { bias_mant: m, bias_exp: e, vth_profile: vth, cx_profile: cx });
@@ -202,7 +219,16 @@ fn layer_entry(graph: &Graph, l: &LifLayer, p: &Placed) -> Layer {
         name,
         role: l.role.name().to_string(),
         size: l.size as u32,
-        parts: p.parts.iter().map(|&(core, first, start, len)| LayerPart { core, first_compartment: first, len: len as u16, offset: start }).collect(),
+        parts: p
+            .parts
+            .iter()
+            .map(|&(core, first, start, len)| LayerPart {
+                core,
+                first_compartment: first,
+                len: len as u16,
+                offset: start,
+            })
+            .collect(),
     }
 }
 
@@ -214,7 +240,11 @@ fn input_port(graph: &Graph, lifs: &[&LifLayer], placed: &[Placed]) -> Result<In
         LifInput::Observation { on_off } => {
             let per = if *on_off { 2 } else { 1 };
             let targets = (0..first.size)
-                .map(|j| RateTarget { index: (j / per) as u32, sign: if j % per == 0 { 1 } else { -1 }, target: placed[0].at[j] })
+                .map(|j| RateTarget {
+                    index: (j / per) as u32,
+                    sign: if j % per == 0 { 1 } else { -1 },
+                    target: placed[0].at[j],
+                })
                 .collect();
             InputEncoding::Rate { scale: first.b_scale, targets }
         }
@@ -230,5 +260,27 @@ fn input_port(graph: &Graph, lifs: &[&LifLayer], placed: &[Placed]) -> Result<In
         LifInput::HostAffine(h) => h.weight.shape()[1] as u32,
         _ => first.fan_in() as u32,
     };
-    Ok(InputPort { name: name.clone(), size, encoding })
+    Ok(InputPort { name: name.clone(), size, encoding, clip: observation_clip(graph, size)? })
+}
+
+/// The observation clip the trainer recorded (`s2act.obs_clip_low`/`_high`, JSON arrays).
+fn observation_clip(graph: &Graph, size: u32) -> Result<Option<ObsClip>, EmitError> {
+    let read = |key: &str| -> Result<Option<Vec<f32>>, EmitError> {
+        graph
+            .metadata
+            .get(key)
+            .map(|v| {
+                serde_json::from_str::<Vec<f32>>(v).map_err(|e| EmitError::Head(format!("model metadata {key}: {e}")))
+            })
+            .transpose()
+    };
+    match (read("s2act.obs_clip_low")?, read("s2act.obs_clip_high")?) {
+        (Some(low), Some(high)) if low.len() == size as usize && high.len() == size as usize => {
+            Ok(Some(ObsClip { low, high }))
+        }
+        (Some(_), Some(_)) => {
+            Err(EmitError::Head(format!("model metadata: the observation clip does not have {size} values")))
+        }
+        _ => Ok(None),
+    }
 }

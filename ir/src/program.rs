@@ -397,6 +397,19 @@ pub struct InputPort {
     pub size: u32,
     /// The encoding.
     pub encoding: InputEncoding,
+    /// Bounds the host clamps each value to before encoding (the trained policy's observation
+    /// clip, METHOD.md §3.5), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip: Option<ObsClip>,
+}
+
+/// Per-value observation bounds, applied on the host.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObsClip {
+    /// Lower bounds, one per value.
+    pub low: Vec<f32>,
+    /// Upper bounds, one per value.
+    pub high: Vec<f32>,
 }
 
 /// Input encodings (LOIHI.md §7.1).
@@ -617,9 +630,10 @@ impl Validator<'_> {
                 limits::SYNAPSE_BITS
             ));
         }
-        if c.neg_vm_limit > 31 || c.pos_vm_limit > 7 {
+        // v is a 24-bit register: vmin = −(2^neg − 1) must fit it, so neg ≤ 23 (LOIHI.md §4.1).
+        if c.neg_vm_limit > 23 || c.pos_vm_limit > 7 {
             self.bad(format!(
-                "{at}: voltage limits neg {} / pos {} are outside 0..=31 / 0..=7",
+                "{at}: voltage limits neg {} / pos {} are outside 0..=23 / 0..=7",
                 c.neg_vm_limit, c.pos_vm_limit
             ));
         }
@@ -730,6 +744,21 @@ impl Validator<'_> {
 
     fn layers(&mut self) {
         let mut names = std::collections::BTreeSet::new();
+        let mut owner: std::collections::HashMap<CompartmentRef, &str> = std::collections::HashMap::new();
+        for l in &self.p.layers {
+            for part in &l.parts {
+                for k in 0..part.len {
+                    let r = CompartmentRef { core: part.core, compartment: part.first_compartment.saturating_add(k) };
+                    if let Some(first) = owner.insert(r, &l.name) {
+                        self.bad(format!(
+                            "layer `{}` and layer `{first}` both claim compartment {} of core {}",
+                            l.name, r.compartment, r.core
+                        ));
+                        break;
+                    }
+                }
+            }
+        }
         for l in &self.p.layers {
             if !names.insert(l.name.as_str()) {
                 self.bad(format!("layer name `{}` is used twice", l.name));
@@ -762,6 +791,13 @@ impl Validator<'_> {
             self.bad("the program has no input port".into());
         }
         for port in &p.inputs {
+            if let Some(c) = &port.clip {
+                let n = port.size as usize;
+                let ordered = c.low.iter().zip(&c.high).all(|(l, h)| l.is_finite() && h.is_finite() && l <= h);
+                if c.low.len() != n || c.high.len() != n || !ordered {
+                    self.bad(format!("input `{}`: the clip needs {n} finite bounds with low ≤ high", port.name));
+                }
+            }
             match &port.encoding {
                 InputEncoding::Rate { scale, targets } => {
                     if !(scale.is_finite() && *scale > 0.0) {
@@ -787,6 +823,12 @@ impl Validator<'_> {
                             port.name,
                             targets.len(),
                             port.size
+                        ));
+                    }
+                    if let Some(i) = weight.iter().chain(bias.iter()).position(|x| !x.is_finite()) {
+                        self.bad(format!(
+                            "input `{}`: host weight or bias value {i} is not a finite number",
+                            port.name
                         ));
                     }
                     for &t in targets {

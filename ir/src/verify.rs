@@ -202,7 +202,10 @@ impl Checker<'_> {
                             self.check_core_sharing(n, l, &mut cores);
                         }
                     }
-                    op => self.at(n, format!("`{}` is not allowed in the {} phase (only input, lif, output)", op.name(), g.phase)),
+                    op => self.at(
+                        n,
+                        format!("`{}` is not allowed in the {} phase (only input, lif, output)", op.name(), g.phase),
+                    ),
                 }
             }
         }
@@ -215,7 +218,10 @@ impl Checker<'_> {
             let entry = cores.entry(c).or_insert((n, vm, 0));
             if entry.1 != vm {
                 let first = entry.0;
-                self.at(n, format!("core {c} also holds a part of {first}, whose voltage limits differ (LOIHI.md §3.2)"));
+                self.at(
+                    n,
+                    format!("core {c} also holds a part of {first}, whose voltage limits differ (LOIHI.md §3.2)"),
+                );
             }
             entry.2 += u64::from(p.len);
             if entry.2 > 1024 {
@@ -247,7 +253,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
     range("decay_v", i64::from(l.decay_v), 0, 4095);
     range("vth_mant", i64::from(l.vth_mant), 1, 131_071);
     range("refract_delay", i64::from(l.refract_delay), 1, 63);
-    range("neg_vm_limit", i64::from(l.neg_vm_limit), 0, 31);
+    range("neg_vm_limit", i64::from(l.neg_vm_limit), 0, 23);
     range("pos_vm_limit", i64::from(l.pos_vm_limit), 0, 7);
     check_int_vector(&mut p, "bias_mant", &l.bias_mant, l.size, -4096, 4095);
     check_int_vector(&mut p, "bias_exp", &l.bias_exp, l.size, 0, 7);

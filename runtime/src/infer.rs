@@ -86,6 +86,10 @@ pub(crate) struct Io {
     outputs: Vec<(f64, Slot)>,
     writes: Vec<(Slot, BiasWrite)>,
     baseline: Vec<i32>,
+    /// Per observation value, the host's clamp bounds (±∞ when the port has no clip).
+    clip: Vec<(f32, f32)>,
+    /// The clamped observation (scratch, so encoding does not allocate).
+    clamped: Vec<f32>,
 }
 
 impl Io {
@@ -95,7 +99,12 @@ impl Io {
         };
         let mut offset = 0;
         let mut ports = Vec::new();
+        let mut clip = Vec::new();
         for port in &program.inputs {
+            match &port.clip {
+                Some(c) => clip.extend(c.low.iter().copied().zip(c.high.iter().copied())),
+                None => clip.extend(std::iter::repeat_n((f32::NEG_INFINITY, f32::INFINITY), port.size as usize)),
+            }
             ports.push(match &port.encoding {
                 InputEncoding::Rate { scale, targets } => Port::Rate {
                     name: port.name.clone(),
@@ -133,7 +142,15 @@ impl Io {
                 Port::Affine { targets, .. } => targets.len(),
             })
             .sum();
-        Io { ports, n_inputs: offset, baseline: vec![0; outputs.len()], outputs, writes: Vec::with_capacity(n_writes) }
+        Io {
+            ports,
+            n_inputs: offset,
+            baseline: vec![0; outputs.len()],
+            outputs,
+            writes: Vec::with_capacity(n_writes),
+            clamped: Vec::with_capacity(clip.len()),
+            clip,
+        }
     }
 
     /// Computes every bias write for `observation` into the scratch list, checking everything
@@ -145,6 +162,10 @@ impl Io {
         if let Some((index, &value)) = observation.iter().enumerate().find(|(_, x)| !x.is_finite()) {
             return Err(SimError::NonFiniteObservation { index, value });
         }
+        // The trained policy's observation clip is applied on the host (METHOD.md §3.5).
+        self.clamped.clear();
+        self.clamped.extend(observation.iter().zip(&self.clip).map(|(x, (lo, hi))| x.clamp(*lo, *hi)));
+        let observation = &self.clamped;
         self.writes.clear();
         for port in &self.ports {
             match port {

@@ -169,9 +169,10 @@ fn non_finite_program_weights_are_an_error_not_a_panic() {
     if let s2act_ir::program::InputEncoding::HostAffine { weight, .. } = &mut program.inputs[0].encoding {
         weight[0] = f32::NAN;
     }
-    let mut sim = Simulator::new(&program).unwrap();
-    let err = sim.infer(&[1.0, 1.0]).unwrap_err();
-    assert!(matches!(err, SimError::NonFiniteBias { target: 0, .. }), "{err}");
+    // Refused when the program is loaded, before any inference, naming the port and value.
+    let err = Simulator::new(&program).unwrap_err();
+    assert!(matches!(err, SimError::Program(_)), "{err}");
+    assert!(err.to_string().contains("host weight or bias value 0 is not a finite number"), "{err}");
 }
 
 #[test]
