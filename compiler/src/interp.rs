@@ -69,7 +69,8 @@ pub fn eval_values(graph: &Graph, inputs: &[Tensor]) -> Result<HashMap<Outlet, T
             continue;
         }
         let operands: Vec<&Tensor> = graph.operands(id).iter().map(|o| &values[o]).collect();
-        let out = eval_op(&node.op, &operands, &syms).map_err(|reason| EvalError::Node { node: graph.describe(id), reason })?;
+        let out = eval_op(&node.op, &operands, &syms)
+            .map_err(|reason| EvalError::Node { node: graph.describe(id), reason })?;
         values.insert(id.into(), out);
     }
     Ok(values)
@@ -395,11 +396,11 @@ fn matmul(a: &Tensor, b: &Tensor) -> Result<Tensor, String> {
     if sa.len() == 1 { y.reshaped(vec![n]) } else { Ok(y) }
 }
 
-/// `bias_to_manexp` of nengo-loihi (LOIHI.md §4.4): the integer bias the chip can represent.
+/// The integer bias the chip represents for `b` (mantissa, exponent), as the quantiser and
+/// the simulator's host writes compute it.
 pub fn quantized_bias(b: f64) -> (i32, u8) {
-    let exp = (b.abs() / 4095.0).max(1.0).log2().ceil().clamp(0.0, 7.0) as u8;
-    let mant = (b / f64::from(1u32 << exp)).round().clamp(-4096.0, 4095.0) as i32;
-    (mant, exp)
+    let (m, e, _) = crate::quantize::fixed::bias_manexp(b);
+    (m, e)
 }
 
 /// A population with its integers dequantised, through its rate model.

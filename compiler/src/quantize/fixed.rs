@@ -47,12 +47,15 @@ pub fn tau_of(retention: f64) -> f64 {
 }
 
 /// nengo-loihi's `bias_to_manexp` (LOIHI.md §4.4): the chip's bias nearest `b`, saturated at
-/// ±524,160. Returns `(mantissa, exponent, saturated)`.
+/// ±524,160. Returns `(mantissa, exponent, saturated)`. Like the simulator's host writes, `b`
+/// is first rounded to an integer (ties away from zero), then the smallest exponent whose range
+/// holds it is chosen and the mantissa rounded half to even, so a bias the compiler stores and
+/// one the host writes at run time are the same integers.
 pub fn bias_manexp(b: f64) -> (i32, u8, bool) {
     let saturated = b.abs() > BIAS_MAX;
-    let b = b.clamp(-BIAS_MAX, BIAS_MAX);
-    let exp = (b.abs() / 4095.0).max(1.0).log2().ceil().clamp(0.0, 7.0) as u8;
-    let mant = (b / f64::from(1u32 << exp)).round().clamp(-4095.0, 4095.0) as i32;
+    let b = b.clamp(-BIAS_MAX, BIAS_MAX).round();
+    let exp = (0u8..=7).find(|&e| b.abs() <= 4095.0 * f64::from(1u32 << e)).unwrap_or(7);
+    let mant = (b / f64::from(1u32 << exp)).round_ties_even().clamp(-4095.0, 4095.0) as i32;
     (mant, exp, saturated)
 }
 
