@@ -73,6 +73,14 @@ pub struct Options {
     /// Spikes per step at each layer's scale point (default: 2/√timesteps, within 0.05–0.5).
     #[arg(long)]
     pub max_rate: Option<f64>,
+    /// Spikes per step of an input compartment at the largest observation (rate encoding;
+    /// default: --max-rate).
+    #[arg(long)]
+    pub input_rate: Option<f64>,
+    /// Synaptic filter of the first hidden layer under rate encoding, in steps (default:
+    /// --tau-syn).
+    #[arg(long)]
+    pub input_tau_syn: Option<f64>,
     /// Percentile of calibration activations that sets each layer's scale point.
     #[arg(long, default_value_t = 99.9)]
     pub percentile: f64,
@@ -119,7 +127,11 @@ fn tau_syn(s: &str) -> Result<TauSyn, String> {
 }
 
 fn board_name(s: &str) -> Result<String, String> {
-    if BOARD_NAMES.contains(&s) { Ok(s.to_string()) } else { Err(format!("unknown board `{s}` (expected one of {})", BOARD_NAMES.join(", "))) }
+    if BOARD_NAMES.contains(&s) {
+        Ok(s.to_string())
+    } else {
+        Err(format!("unknown board `{s}` (expected one of {})", BOARD_NAMES.join(", ")))
+    }
 }
 
 /// Runs `s2act-compile`.
@@ -135,7 +147,13 @@ pub fn run(o: &Options) -> Result<Status> {
         Some(path) => Some(load_observations(path, None)?.rows),
         None => None,
     };
-    let signed_inputs = if o.unsigned_inputs { Some(false) } else if o.signed_inputs { Some(true) } else { None };
+    let signed_inputs = if o.unsigned_inputs {
+        Some(false)
+    } else if o.signed_inputs {
+        Some(true)
+    } else {
+        None
+    };
     let options = CompileOptions {
         optimize: Default::default(),
         quant: QuantOptions {
@@ -150,6 +168,8 @@ pub fn run(o: &Options) -> Result<Status> {
             },
             calibration,
             signed_inputs,
+            input_rate: o.input_rate,
+            input_tau_syn: o.input_tau_syn,
             ..QuantOptions::default()
         },
         board: Board::preset(&o.board).expect("validated by clap"),
@@ -159,7 +179,8 @@ pub fn run(o: &Options) -> Result<Status> {
     };
     let wants = |pass: &str| o.dump_after.iter().any(|d| d == "all" || d == pass);
     if wants("import") {
-        let graph = s2act_compiler::onnx::import_onnx(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
+        let graph =
+            s2act_compiler::onnx::import_onnx(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
         eprintln!("// after import\n{}", s2act_ir::print(&graph, Form::Summary));
     }
     let compiled = compile(&bytes, &options, |pass, g| {
@@ -170,7 +191,14 @@ pub fn run(o: &Options) -> Result<Status> {
     .with_context(|| format!("compiling {}", o.model.display()))?;
     if o.timings {
         for r in &compiled.passes {
-            eprintln!("{:>24} {:>8} µs  {:>4} -> {:<4} nodes  {}", r.pass, r.micros, r.nodes_before, r.nodes_after, r.notes.join("; "));
+            eprintln!(
+                "{:>24} {:>8} µs  {:>4} -> {:<4} nodes  {}",
+                r.pass,
+                r.micros,
+                r.nodes_before,
+                r.nodes_after,
+                r.notes.join("; ")
+            );
         }
     }
     let default_ext = if o.emit == Emit::Program { "program.json" } else { "s2ir" };

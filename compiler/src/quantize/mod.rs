@@ -30,10 +30,10 @@ pub mod chain;
 pub mod fixed;
 mod scale;
 
-use serde::Serialize;
 use s2act_ir::{
     Graph, HostAffine, LifInput, LifLayer, LifRole, Node, Op, Phase, RateModel, Synapses, Tensor, TensorType,
 };
+use serde::Serialize;
 
 use crate::interp;
 use crate::passes::{Changed, Pass, PassContext, PassError};
@@ -75,6 +75,12 @@ pub struct QuantOptions {
     pub signed_inputs: Option<bool>,
     /// Largest |observation| assumed when there is no calibration set.
     pub input_bound: f64,
+    /// Spikes per step of an input compartment at the largest observation (rate encoding);
+    /// `None` uses the layers' rate.
+    pub input_rate: Option<f64>,
+    /// Synaptic filter of the first hidden layer under rate encoding, in steps (smooths the
+    /// input compartments' periodic spike trains); `None` uses `tau_syn`.
+    pub input_tau_syn: Option<f64>,
 }
 
 impl Default for QuantOptions {
@@ -89,6 +95,8 @@ impl Default for QuantOptions {
             calibration: None,
             signed_inputs: None,
             input_bound: 1.0,
+            input_rate: None,
+            input_tau_syn: None,
         }
     }
 }
@@ -279,10 +287,13 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
         Some(rows) => rows.iter().flatten().fold(0.0f64, |m, &x| m.max(f64::from(x).abs())).max(1e-6),
         None => o.input_bound,
     };
-    let mut b = Builder { o, chain: &chain, rows: calibration.as_deref(), x_max, reports: Vec::new(), layers: Vec::new() };
+    let mut b =
+        Builder { o, chain: &chain, rows: calibration.as_deref(), x_max, reports: Vec::new(), layers: Vec::new() };
     // Scale points: from calibration percentiles, or bounds propagated through the weights.
     let points = match &activity {
-        Some(a) => a.iter().map(|act| scale::percentile(act.samples.iter().flatten().map(|v| v.abs()), o.percentile)).collect(),
+        Some(a) => {
+            a.iter().map(|act| scale::percentile(act.samples.iter().flatten().map(|v| v.abs()), o.percentile)).collect()
+        }
         None => scale::bound_points(&chain, x_max),
     };
     let points: Vec<f64> = points.into_iter().map(|p: f64| if p > 1e-9 { p } else { 1.0 }).collect();
@@ -363,7 +374,8 @@ fn activations(graph: &Graph, chain: &Chain, rows: &[Vec<f32>]) -> Result<Vec<Ac
     let mut shape = vec![rows.len()];
     shape.extend(input_ty.shape.iter().skip(1).map(|d| d.fixed().expect("checked fixed")));
     let x = Tensor::from_f32(shape, rows.concat());
-    let values = interp::eval_values(graph, &[x]).map_err(|e| QuantizeError::Structure(format!("evaluating the calibration set: {e}")))?;
+    let values = interp::eval_values(graph, &[x])
+        .map_err(|e| QuantizeError::Structure(format!("evaluating the calibration set: {e}")))?;
     Ok(chain
         .layers
         .iter()
@@ -395,7 +407,8 @@ impl Builder<'_> {
         let n = self.chain.obs_dim * if signed { 2 } else { 1 };
         // The largest value gets the largest exact bias mantissa, and fires `max_rate`.
         let b_scale = 4095.0 / x_max;
-        let vth_mant = ((4095.0 / self.o.rate()) / 64.0).round().clamp(1.0, f64::from(VTH_MANT_MAX)) as u32;
+        let rate = self.o.input_rate.unwrap_or_else(|| self.o.rate());
+        let vth_mant = ((4095.0 / rate) / 64.0).round().clamp(1.0, f64::from(VTH_MANT_MAX)) as u32;
         let vth = f64::from(vth_mant) * 64.0;
         let gain = b_scale / vth;
         let layer = LifLayer {
@@ -437,7 +450,14 @@ impl Builder<'_> {
             biases_saturated: 0,
             above_scale: 0.0,
             saturated: 0.0,
-            bounds: RegisterBounds { q_max: 0.0, u_max: 0.0, v_max: vth + 4095.0, q_overflow_possible: false, u_overflow_possible: false, v_overflow_possible: false },
+            bounds: RegisterBounds {
+                q_max: 0.0,
+                u_max: 0.0,
+                v_max: vth + 4095.0,
+                q_overflow_possible: false,
+                u_overflow_possible: false,
+                v_overflow_possible: false,
+            },
             limited_by: "mantissa",
         });
         self.layers.push((layer, Some("encoder".into())));
@@ -463,11 +483,23 @@ impl Builder<'_> {
     }
 
     /// A hidden layer; returns its gain.
-    fn hidden(&mut self, layer: &FloatLayer, l: usize, gain_prev: f64, on_off: bool, a_max: f64, samples: Option<&Vec<Vec<f64>>>) -> Result<f64, QuantizeError> {
+    fn hidden(
+        &mut self,
+        layer: &FloatLayer,
+        l: usize,
+        gain_prev: f64,
+        on_off: bool,
+        a_max: f64,
+        samples: Option<&Vec<Vec<f64>>>,
+    ) -> Result<f64, QuantizeError> {
         let o = self.o;
         let rate = layer.act.expect("hidden layers have activations");
         let host = gain_prev.is_nan();
-        let (w, fan_in) = if host { (layer.dense.weight.to_f64_vec(), layer.dense.in_features()) } else { Self::input_weights(layer, on_off) };
+        let (w, fan_in) = if host {
+            (layer.dense.weight.to_f64_vec(), layer.dense.in_features())
+        } else {
+            Self::input_weights(layer, on_off)
+        };
         let out = layer.dense.out_features();
         let bias = layer.dense.bias.as_ref().map_or_else(|| vec![0.0; out], Tensor::to_f64_vec);
         // Leak and gain: LIF for soft-ReLLIF (the curve's own time constant), IF for ReLU.
@@ -481,14 +513,17 @@ impl Builder<'_> {
             }
             _ => (0, f64::INFINITY, o.rate() / a_max, 1.0, 1),
         };
-        let decay_u = if host { 4095 } else { decay_u_for(o.tau_syn) };
+        let tau_syn =
+            if l == 0 && o.input_encoding == InputEncoding::Rate { o.input_tau_syn.or(o.tau_syn) } else { o.tau_syn };
+        let decay_u = if host { 4095 } else { decay_u_for(tau_syn) };
         let one_minus_beta = 1.0 - beta(decay_u);
         // Current per step per unit of the trained current I: k = (1 − α) vth / V_th for a
         // LIF, gain · vth for an IF (whose rate is c / vth).
         let k_per_vth = if decay_v == 0 { gain } else { (1.0 - alpha(decay_v)) / v_th };
         let w_per_vth = if host { 0.0 } else { one_minus_beta * k_per_vth / gain_prev };
         let w_max = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let row_sum_max = (0..out).map(|j| w[j * fan_in..(j + 1) * fan_in].iter().map(|x| x.abs()).sum::<f64>()).fold(0.0, f64::max);
+        let row_sum_max =
+            (0..out).map(|j| w[j * fan_in..(j + 1) * fan_in].iter().map(|x| x.abs()).sum::<f64>()).fold(0.0, f64::max);
         let b_max = bias.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         // The threshold: as large as the mantissa range, the 17-bit register, the 21-bit
         // synaptic input and the bias range allow.
@@ -504,13 +539,17 @@ impl Builder<'_> {
         } else if b_max > 0.0 {
             limits.push(("bias", BIAS_MAX / (k_per_vth * b_max)));
         }
-        let (limited_by, vth_target) = limits.iter().copied().fold(("threshold", f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+        let (limited_by, vth_target) =
+            limits.iter().copied().fold(("threshold", f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
         let vth_mant = (vth_target / 64.0).floor().clamp(1.0, f64::from(VTH_MANT_MAX)) as u32;
         let vth = f64::from(vth_mant) * 64.0;
         let k = k_per_vth * vth;
         let w_scale = if host { 1.0 } else { one_minus_beta * k / gain_prev };
         let (input, stats) = if host {
-            let h = HostAffine { weight: layer.dense.weight.clone(), bias: layer.dense.bias.clone().unwrap_or_else(|| Tensor::from_f32(vec![out], vec![0.0; out])) };
+            let h = HostAffine {
+                weight: layer.dense.weight.clone(),
+                bias: layer.dense.bias.clone().unwrap_or_else(|| Tensor::from_f32(vec![out], vec![0.0; out])),
+            };
             (LifInput::HostAffine(h), WeightStats::default())
         } else {
             let (syn, stats) = synapses(&w, w_scale, out, fan_in);
@@ -591,7 +630,8 @@ impl Builder<'_> {
         let out = layer.dense.out_features();
         let bias = layer.dense.bias.as_ref().map_or_else(|| vec![0.0; out], Tensor::to_f64_vec);
         let w_max = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let row_sum_max = (0..out).map(|j| w[j * fan_in..(j + 1) * fan_in].iter().map(|x| x.abs()).sum::<f64>()).fold(0.0, f64::max);
+        let row_sum_max =
+            (0..out).map(|j| w[j * fan_in..(j + 1) * fan_in].iter().map(|x| x.abs()).sum::<f64>()).fold(0.0, f64::max);
         let b_max = bias.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         let window = f64::from(o.timesteps);
         // The accumulated voltage of the largest output, with a 25 % margin, stays below the
@@ -605,7 +645,8 @@ impl Builder<'_> {
         if b_max > 0.0 {
             limits.push(("bias", BIAS_MAX / b_max));
         }
-        let (limited_by, s) = limits.iter().copied().fold(("readout window", f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+        let (limited_by, s) =
+            limits.iter().copied().fold(("readout window", f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
         let w_scale = s / gain_prev;
         let (syn, stats) = synapses(&w, w_scale, out, fan_in);
         let (bias_mant, bias_exp, bias_err, saturated_biases) = biases(&bias, s);
@@ -671,7 +712,10 @@ impl Builder<'_> {
         g.metadata = source.metadata.clone();
         g.metadata.insert("s2act.timesteps".into(), self.o.timesteps.to_string());
         g.metadata.insert("s2act.warmup".into(), warmup.to_string());
-        let obs = TensorType { dtype: s2act_ir::DType::F32, shape: vec![s2act_ir::Dim::Sym("N".into()), s2act_ir::Dim::Fixed(self.chain.obs_dim)] };
+        let obs = TensorType {
+            dtype: s2act_ir::DType::F32,
+            shape: vec![s2act_ir::Dim::Sym("N".into()), s2act_ir::Dim::Fixed(self.chain.obs_dim)],
+        };
         let mut cur = g.add_input(self.chain.input_name.clone(), obs);
         for (lif, name) in &self.layers {
             let ty = TensorType::f32([s2act_ir::Dim::Sym("N".into()), s2act_ir::Dim::Fixed(lif.size)]);
@@ -680,7 +724,12 @@ impl Builder<'_> {
             cur = g.add(node, &[cur]).into();
         }
         g.add_output(self.chain.output_name.clone(), cur);
-        s2act_ir::verify(&g).map_err(|d| QuantizeError::Structure(format!("internal error: the quantised graph does not verify:\n{}", s2act_ir::render_diagnostics(&d))))?;
+        s2act_ir::verify(&g).map_err(|d| {
+            QuantizeError::Structure(format!(
+                "internal error: the quantised graph does not verify:\n{}",
+                s2act_ir::render_diagnostics(&d)
+            ))
+        })?;
         Ok(g)
     }
 }
@@ -741,7 +790,10 @@ fn output_error(optimized: &Graph, quantized: &Graph, rows: &[Vec<f32>]) -> Resu
         let mut shape = vec![rows.len()];
         shape.extend(input_ty.shape.iter().skip(1).map(|d| d.fixed().expect("fixed")));
         let x = Tensor::from_f32(shape, rows.concat());
-        Ok(interp::eval(g, &[x]).map_err(|e| QuantizeError::Structure(format!("internal error: {e}")))?.remove(0).to_f64_vec())
+        Ok(interp::eval(g, &[x])
+            .map_err(|e| QuantizeError::Structure(format!("internal error: {e}")))?
+            .remove(0)
+            .to_f64_vec())
     };
     let (a, b) = (run(optimized)?, run(quantized)?);
     let scale = a.iter().fold(1.0f64, |m, x| m.max(x.abs()));
