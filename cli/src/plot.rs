@@ -137,6 +137,96 @@ where
     Ok(())
 }
 
+/// One bar of a stacked bar chart: its label and one value per category (percentages).
+pub struct StackedBar {
+    /// Label under the bar.
+    pub label: String,
+    /// The segments, bottom to top, in the chart's category order; `None` where the value
+    /// is unknown (the segment is left out, the bar stays short).
+    pub parts: Vec<Option<f64>>,
+}
+
+/// A group of bars drawn in its own panel, titled.
+pub struct BarGroup {
+    /// Panel title.
+    pub title: String,
+    /// Category names of this group's segments (legend), bottom to top.
+    pub categories: Vec<String>,
+    /// The bars.
+    pub bars: Vec<StackedBar>,
+}
+
+/// Draws stacked bars of percentages (0–100), one panel per group side by side, into a PNG
+/// at `path` (written atomically). The band above 100 % holds the legend.
+pub fn stacked_bars(path: &Path, title: &str, groups: &[BarGroup]) -> Result<()> {
+    ensure_font();
+    let (w, h) = ((560 * groups.len().max(1)).max(700) as u32, 640u32);
+    let tmp = png_temp_path(path)?;
+    {
+        let root = BitMapBackend::new(&tmp, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let root = root.titled(title, ("sans-serif", 22)).map_err(plot_err)?;
+        for (panel, group) in root.split_evenly((1, groups.len().max(1))).iter().zip(groups) {
+            let n = group.bars.len().max(1) as i32;
+            let mut chart = ChartBuilder::on(panel)
+                .caption(&group.title, ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(70)
+                .y_label_area_size(52)
+                .build_cartesian_2d((0..n - 1).into_segmented(), 0f64..135f64)
+                .map_err(plot_err)?;
+            let labels: Vec<&str> = group.bars.iter().map(|b| b.label.as_str()).collect();
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .y_desc("% of episodes")
+                .y_labels(8)
+                .y_label_formatter(&|y| if *y <= 100.0 { format!("{y:.0}") } else { String::new() })
+                .x_labels(labels.len())
+                .x_label_formatter(&|v| match v {
+                    SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
+                        labels.get(*i as usize).copied().unwrap_or("").to_string()
+                    }
+                    SegmentValue::Last => String::new(),
+                })
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(plot_err)?;
+            let mut base = vec![0.0f64; group.bars.len()];
+            for (c, name) in group.categories.iter().enumerate() {
+                let color = palette(c);
+                let mut rects = Vec::new();
+                for (i, bar) in group.bars.iter().enumerate() {
+                    if let Some(v) = bar.parts.get(c).copied().flatten().filter(|v| *v > 0.0) {
+                        let x = i as i32;
+                        let (y0, y1) = (base[i], (base[i] + v).min(100.0));
+                        let (left, right) = (SegmentValue::Exact(x), SegmentValue::Exact(x + 1));
+                        let mut rect = Rectangle::new([(left, y0), (right, y1)], color.filled());
+                        rect.set_margin(0, 0, 10, 10);
+                        rects.push(rect);
+                        base[i] = y1;
+                    }
+                }
+                chart
+                    .draw_series(rects)
+                    .map_err(plot_err)?
+                    .label(name.clone())
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK.mix(0.4))
+                .label_font(("sans-serif", 12))
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(plot_err)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    finish_png(&tmp, path)
+}
+
 /// One layer's rows of a spike raster.
 pub struct RasterLayer {
     /// Legend label.
@@ -237,6 +327,24 @@ mod tests {
             RasterLayer { name: "h2".into(), size: 4, spikes: vec![(3, 1), (9, 2)] },
         ];
         spike_raster(&path, "raster", 40, &layers).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn stacked_bars_write_a_png() {
+        let dir = std::env::temp_dir().join(format!("s2act-bars-{}", std::process::id()));
+        let path = dir.join("bars.png");
+        let group = |t: &str| BarGroup {
+            title: t.into(),
+            categories: vec!["win".into(), "loss".into()],
+            bars: vec![
+                StackedBar { label: "a".into(), parts: vec![Some(70.0), Some(30.0)] },
+                StackedBar { label: "b".into(), parts: vec![Some(40.0), None] },
+            ],
+        };
+        stacked_bars(&path, "outcomes", &[group("one"), group("two")]).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         std::fs::remove_dir_all(&dir).unwrap();

@@ -298,6 +298,17 @@ impl TrainConfig {
         }
     }
 
+    /// The tuned configuration of the reported results (`trainer/configs/<scenario>.toml`,
+    /// compiled in, over [`TrainConfig::defaults`]), as a patch to merge options into.
+    pub fn reported(env: Scenario) -> ConfigPatch {
+        let (text, file) = match env {
+            Scenario::Ctf1v1 => (include_str!("../configs/ctf-1v1.toml"), "trainer/configs/ctf-1v1.toml"),
+            Scenario::Ctf2v2 => (include_str!("../configs/ctf-2v2.toml"), "trainer/configs/ctf-2v2.toml"),
+            Scenario::Parking => (include_str!("../configs/parking.toml"), "trainer/configs/parking.toml"),
+        };
+        ConfigPatch::from_toml(text, file).expect("the compiled-in configurations parse (tested)")
+    }
+
     /// The environment configuration of the scenario.
     pub fn env_config(&self) -> EnvConfig {
         self.env.config()
@@ -444,5 +455,17 @@ mod tests {
         let c = TrainConfig::defaults(Scenario::Parking);
         assert_eq!((c.batch_size(), c.minibatch_size(), c.update_epochs, c.ent_coef), (2048, 64, 10, 0.0));
         assert!(c.norm_obs && c.norm_reward && !d.norm_obs);
+    }
+
+    #[test]
+    fn the_reported_configurations_parse_and_name_their_scenario() {
+        for env in Scenario::ALL {
+            let c = TrainConfig::reported(env).resolve().unwrap();
+            assert_eq!(c.env, env);
+        }
+        let c = TrainConfig::reported(Scenario::Ctf1v1).resolve().unwrap();
+        assert_eq!(c.total_timesteps, 1_000_000);
+        let c = TrainConfig::reported(Scenario::Parking).resolve().unwrap();
+        assert_eq!((c.gamma, c.num_envs, c.num_steps), (0.95, 8, 256));
     }
 }

@@ -41,6 +41,10 @@ enum Command {
     /// Evaluate a trained actor over many episodes: outcome fractions, mean return and
     /// length, speed and mean inference time
     Eval(cmd::eval::Options),
+    /// The whole pipeline for the paper's Table I: train each scenario with 3 seeds, compile
+    /// the actors, evaluate float and on-chip policies over 1000 episodes, sweep T, and write
+    /// report/ (report.md, report.json, plots); --quick is a few-minute version
+    Reproduce(Box<cmd::reproduce::Options>),
 }
 
 fn main() -> ExitCode {
@@ -51,6 +55,7 @@ fn main() -> ExitCode {
         Command::Run(o) => cmd::run::run(o),
         Command::Train(o) => cmd::train::run(o),
         Command::Eval(o) => cmd::eval::run(o),
+        Command::Reproduce(o) => cmd::reproduce::run(o),
         Command::Program(c) => cmd::program::run(c),
     };
     match result {

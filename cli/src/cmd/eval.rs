@@ -1,9 +1,10 @@
 //! `s2act eval`: runs a trained actor for many episodes and reports the outcome fractions (the
 //! JSON keys of `s2act env stats`) and the mean inference time.
 //!
-//! Decisions come from a [`Policy`]: today the float ONNX model evaluated by the compiler's
-//! reference interpreter ([`FloatModel`]), greedily (argmax per head, or the Gaussian mean) or
-//! by sampling. A policy run on the chip simulator fits the same trait.
+//! Decisions come from a [`Policy`]: the float ONNX model evaluated by the compiler's reference
+//! interpreter ([`FloatModel`]), greedily (argmax per head, or the Gaussian mean) or by
+//! sampling; or a placement program run on the bit-accurate chip simulator ([`ChipProgram`]),
+//! every decision one inference window, with its energy, chip time and simulator wall time.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,6 +12,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use s2act_trainer::env::vec::env_seed;
@@ -26,9 +28,20 @@ use crate::io::to_json_pretty;
 #[derive(Args)]
 pub struct Options {
     /// The actor: an ONNX file written by `s2act train` (input `[batch, obs_dim]`, output the
-    /// logits or the action means).
-    #[arg(long)]
-    pub model: PathBuf,
+    /// logits or the action means), evaluated in float.
+    #[arg(long, required_unless_present = "program", conflicts_with = "program")]
+    pub model: Option<PathBuf>,
+    /// A placement program written by `s2act-compile`: every decision runs on the chip
+    /// simulator (greedy actions).
+    #[arg(long, value_name = "PROGRAM.json")]
+    pub program: Option<PathBuf>,
+    /// Energy profile of the chip report (with --program).
+    #[arg(long, default_value = "sana-fe", value_parser = parse_profile)]
+    pub profile: s2act_runtime::Profile,
+    /// Throttle every chip step to this period in seconds (static energy is charged for the
+    /// period); default: each step lasts its modelled chip time.
+    #[arg(long, value_name = "SECONDS")]
+    pub step_period: Option<f64>,
     /// The environment: ctf-1v1, ctf-2v2 or parking (must be the one the model was trained
     /// on, when the model records it).
     #[arg(long = "env", value_parser = parse_scenario)]
@@ -52,6 +65,13 @@ pub struct Options {
     /// `env stats`), plus `mean_inference_ms` (per observation) and `mean_batch_ms`.
     #[arg(long)]
     pub json: bool,
+}
+
+fn parse_profile(s: &str) -> Result<s2act_runtime::Profile, String> {
+    s2act_runtime::Profile::ALL
+        .into_iter()
+        .find(|p| p.name() == s)
+        .ok_or_else(|| format!("unknown profile `{s}` (expected davies2018 or sana-fe)"))
 }
 
 fn parse_scenario(s: &str) -> Result<Scenario, String> {
@@ -191,6 +211,172 @@ impl Policy for FloatModel {
     }
 }
 
+/// Chip costs per inference, averaged over every decision of an evaluation.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ChipStats {
+    /// The energy profile.
+    pub profile: String,
+    /// The step duration assumption, in words.
+    pub step_timing: String,
+    /// Time steps per inference.
+    pub timesteps: u32,
+    /// Mean energy per inference, joules.
+    pub energy_j: EnergyMean,
+    /// Mean estimated chip time per inference, seconds.
+    pub chip_time_s: f64,
+    /// Mean simulator wall time per inference, seconds (this machine).
+    pub wall_time_s: f64,
+    /// Mean spikes per inference.
+    pub spikes: f64,
+    /// Mean synaptic operations per inference.
+    pub synaptic_ops: f64,
+    /// Overflow or saturation events over the whole evaluation.
+    pub overflow_events: u64,
+    /// Inferences run.
+    pub inferences: u64,
+}
+
+/// Mean energy per inference.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EnergyMean {
+    /// Dynamic energy.
+    pub dynamic: f64,
+    /// Static energy over the inference's duration.
+    pub r#static: f64,
+    /// Their sum.
+    pub total: f64,
+}
+
+/// A placement program on the chip simulator.
+pub struct ChipProgram {
+    sim: s2act_runtime::Simulator,
+    energy: s2act_runtime::EnergyModel,
+    head: Head,
+    path: PathBuf,
+    stats: ChipStats,
+    sums: [f64; 6],
+    seconds: f64,
+    observations: u64,
+    calls: u64,
+}
+
+impl ChipProgram {
+    /// Loads `path` for `env`, checking the program's input and output sizes against it.
+    pub fn load(
+        path: &Path,
+        env: &Env,
+        profile: s2act_runtime::Profile,
+        step_period: Option<f64>,
+    ) -> Result<ChipProgram> {
+        let program = crate::cmd::program::load_program(path)?;
+        ChipProgram::new(&program, path, env, profile, step_period)
+    }
+
+    /// `program` (read from `path`, which names it in messages) for `env`, checking its input
+    /// and output sizes against the environment.
+    pub fn new(
+        program: &s2act_ir::program::Program,
+        path: &Path,
+        env: &Env,
+        profile: s2act_runtime::Profile,
+        step_period: Option<f64>,
+    ) -> Result<ChipProgram> {
+        let head = Head::for_space(&env.action_space());
+        if program.n_inputs() != env.obs_dim() {
+            bail!(
+                "{}: the program reads {} observation values, the environment gives {}",
+                path.display(),
+                program.n_inputs(),
+                env.obs_dim()
+            );
+        }
+        if program.n_outputs() != head.n_outputs() {
+            bail!(
+                "{}: the program gives {} outputs, the environment needs {}",
+                path.display(),
+                program.n_outputs(),
+                head.n_outputs()
+            );
+        }
+        let sim = s2act_runtime::Simulator::new(program).with_context(|| format!("loading {}", path.display()))?;
+        let mut energy = s2act_runtime::EnergyModel::new(profile);
+        if let Some(p) = step_period {
+            if !(p > 0.0 && p.is_finite()) {
+                bail!("--step-period {p} must be a positive number of seconds");
+            }
+            energy = energy.throttled(p);
+        }
+        let stats =
+            ChipStats { profile: profile.name().to_string(), timesteps: program.timesteps, ..ChipStats::default() };
+        Ok(ChipProgram {
+            sim,
+            energy,
+            head,
+            path: path.to_path_buf(),
+            stats,
+            sums: [0.0; 6],
+            seconds: 0.0,
+            observations: 0,
+            calls: 0,
+        })
+    }
+
+    /// The chip costs so far, averaged per inference.
+    pub fn chip_stats(&self) -> ChipStats {
+        let n = self.stats.inferences.max(1) as f64;
+        let [dynamic, stat, chip, wall, spikes, synops] = self.sums.map(|x| x / n);
+        ChipStats {
+            energy_j: EnergyMean { dynamic, r#static: stat, total: dynamic + stat },
+            chip_time_s: chip,
+            wall_time_s: wall,
+            spikes,
+            synaptic_ops: synops,
+            ..self.stats.clone()
+        }
+    }
+}
+
+impl Policy for ChipProgram {
+    fn act(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<()> {
+        let start = Instant::now();
+        for (o, action) in obs.iter().zip(actions.iter_mut()) {
+            let t0 = Instant::now();
+            let inference =
+                self.sim.infer(o).with_context(|| format!("{}: simulating an inference", self.path.display()))?;
+            let wall = t0.elapsed().as_secs_f64();
+            let e = inference.energy(&self.energy);
+            let out: Vec<f32> = inference.outputs.iter().map(|&v| v as f32).collect();
+            self.head.greedy(&out, action);
+            let c = &inference.counters.total;
+            for (s, v) in self.sums.iter_mut().zip([
+                e.energy_j.dynamic,
+                e.energy_j.static_,
+                e.chip_time_s,
+                wall,
+                c.spikes as f64,
+                c.synops as f64,
+            ]) {
+                *s += v;
+            }
+            self.stats.overflow_events += c.overflows.total();
+            self.stats.inferences += 1;
+            self.stats.step_timing.clone_from(&e.step_timing_text);
+        }
+        self.seconds += start.elapsed().as_secs_f64();
+        self.observations += obs.len() as u64;
+        self.calls += 1;
+        Ok(())
+    }
+
+    fn inference_time(&self) -> (f64, u64, u64) {
+        (self.seconds, self.observations, self.calls)
+    }
+
+    fn describe(&self) -> String {
+        format!("program {} on the chip simulator, greedy actions", self.path.display())
+    }
+}
+
 /// The statistics `eval` prints.
 #[derive(Serialize)]
 pub struct EvalStats {
@@ -210,15 +396,20 @@ pub struct EvalStats {
     pub mean_batch_ms: f64,
     /// How actions were chosen.
     pub policy: String,
+    /// Chip costs per inference (with --program).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chip: Option<ChipStats>,
 }
 
-/// Runs `episodes` episodes of `config` with `policy`, `parallel` at a time.
+/// Runs `episodes` episodes of `config` with `policy`, `parallel` at a time, advancing
+/// `progress` by one per finished episode.
 pub fn evaluate(
     config: &EnvConfig,
     policy: &mut dyn Policy,
     episodes: u64,
     parallel: u64,
     seed: u64,
+    progress: &ProgressBar,
 ) -> Result<EvalStats> {
     let n = parallel.min(episodes) as usize;
     let mut envs: Vec<Env> = (0..n).map(|i| config.build(env_seed(seed, i))).collect::<Result<_, _>>()?;
@@ -250,6 +441,7 @@ pub fn evaluate(
                 total_steps += running[i].1;
                 running[i] = (0.0, 0);
                 done += 1;
+                progress.inc(1);
                 quota[i] -= 1;
                 if quota[i] > 0 {
                     envs[i].reset(&mut obs[i]);
@@ -271,17 +463,41 @@ pub fn evaluate(
         mean_inference_ms: 1e3 * secs / n_obs.max(1) as f64,
         mean_batch_ms: 1e3 * secs / calls.max(1) as f64,
         policy: policy.describe(),
+        chip: None,
     })
+}
+
+/// A progress bar over `episodes` episodes (drawn only on a terminal).
+pub fn episode_bar(episodes: u64) -> ProgressBar {
+    let bar = ProgressBar::new(episodes);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {per_sec}  ETA {eta}  {msg}")
+            .expect("a valid template"),
+    );
+    bar
 }
 
 /// Runs `s2act eval`.
 pub fn run(o: &Options) -> Result<Status> {
     let config = o.env.config();
     let probe = config.build(o.seed)?;
-    // Sampled actions draw from their own stream, separate from the environments'.
-    let sample_seed = o.sample.then(|| env_seed(o.seed, usize::MAX));
-    let mut policy = FloatModel::load(&o.model, o.env, &probe, sample_seed)?;
-    let stats = evaluate(&config, &mut policy, o.episodes, o.parallel, o.seed)?;
+    let bar = episode_bar(o.episodes);
+    let stats = match (&o.model, &o.program) {
+        (_, Some(program)) => {
+            let mut policy = ChipProgram::load(program, &probe, o.profile, o.step_period)?;
+            let mut stats = evaluate(&config, &mut policy, o.episodes, o.parallel, o.seed, &bar)?;
+            stats.chip = Some(policy.chip_stats());
+            stats
+        }
+        (Some(model), None) => {
+            // Sampled actions draw from their own stream, separate from the environments'.
+            let sample_seed = o.sample.then(|| env_seed(o.seed, usize::MAX));
+            let mut policy = FloatModel::load(model, o.env, &probe, sample_seed)?;
+            evaluate(&config, &mut policy, o.episodes, o.parallel, o.seed, &bar)?
+        }
+        (None, None) => bail!("give --model or --program"),
+    };
+    bar.finish_and_clear();
     if o.json {
         print!("{}", to_json_pretty(&stats)?);
     } else {
@@ -296,6 +512,20 @@ pub fn run(o: &Options) -> Result<Status> {
             "  inference     {:.4} ms per observation ({:.4} ms per batch)",
             stats.mean_inference_ms, stats.mean_batch_ms
         );
+        if let Some(c) = &stats.chip {
+            println!(
+                "  chip ({}, {}): {:.3e} J dynamic + {:.3e} J static per inference; chip time {:.3} ms; simulator {:.4} ms; {:.0} spikes, {:.0} synaptic ops; {} overflow events",
+                c.profile,
+                c.step_timing,
+                c.energy_j.dynamic,
+                c.energy_j.r#static,
+                1e3 * c.chip_time_s,
+                1e3 * c.wall_time_s,
+                c.spikes,
+                c.synaptic_ops,
+                c.overflow_events
+            );
+        }
     }
     Ok(0)
 }

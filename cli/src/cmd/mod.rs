@@ -5,5 +5,6 @@ pub mod env;
 pub mod eval;
 pub mod ir;
 pub mod program;
+pub mod reproduce;
 pub mod run;
 pub mod train;
