@@ -38,8 +38,9 @@ enum Command {
     /// Train a soft-ReLLIF (or ReLU / tanh) actor-critic with PPO: writes actor.onnx,
     /// metrics.csv, curve.png, config.json, calibration.json and a checkpoint to --out
     Train(Box<cmd::train::Options>),
-    /// Evaluate a trained actor over many episodes: outcome fractions, mean return and
-    /// length, speed and mean inference time
+    /// Evaluate a policy over many episodes, in float (--model actor.onnx) or on the chip
+    /// simulator (--program): outcome fractions, mean return and length, speed, and per
+    /// inference the energy, chip time and simulator wall time
     Eval(cmd::eval::Options),
     /// The whole pipeline for the paper's Table I: train each scenario with 3 seeds, compile
     /// the actors, evaluate float and on-chip policies over 1000 episodes, sweep T, and write
