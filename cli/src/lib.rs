@@ -5,6 +5,7 @@
 
 #![allow(clippy::print_stdout, clippy::print_stderr)] // a command-line tool prints by design
 
+pub mod args;
 pub mod cmd;
 pub mod io;
 pub mod plot;

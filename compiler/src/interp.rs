@@ -167,7 +167,7 @@ pub(crate) fn eval_op(op: &Op, x: &[&Tensor], syms: &HashMap<String, usize>) -> 
             let target: Vec<usize> = shape.iter().map(|d| resolve(d, syms)).collect::<Result<_, _>>()?;
             let out_shape = broadcast(x[0].shape(), &target)?;
             let map = index_map(x[0].shape(), &out_shape);
-            Tensor::new(out_shape, gather(x[0].data(), &map))?
+            Tensor::new(out_shape, crate::tensor_ops::select(x[0].data(), &map))?
         }
         Op::Cast { to } => cast_tensor(x[0], *to),
         Op::Unsupported(u) => return Err(format!("the unsupported operator `{}` cannot be evaluated", u.op_type)),
@@ -236,24 +236,6 @@ fn index_map(input: &[usize], out: &[usize]) -> Vec<usize> {
         }
     }
     map
-}
-
-fn gather(data: &TensorData, map: &[usize]) -> TensorData {
-    macro_rules! sel {
-        ($v:expr, $k:ident) => {
-            TensorData::$k(map.iter().map(|&i| $v[i]).collect())
-        };
-    }
-    match data {
-        TensorData::F32(v) => sel!(v, F32),
-        TensorData::F64(v) => sel!(v, F64),
-        TensorData::I8(v) => sel!(v, I8),
-        TensorData::I16(v) => sel!(v, I16),
-        TensorData::I32(v) => sel!(v, I32),
-        TensorData::I64(v) => sel!(v, I64),
-        TensorData::U8(v) => sel!(v, U8),
-        TensorData::Bool(v) => sel!(v, Bool),
-    }
 }
 
 fn binary(a: &Tensor, b: &Tensor, f: impl Fn(f64, f64) -> f64, fi: impl Fn(i64, i64) -> i64) -> Result<Tensor, String> {

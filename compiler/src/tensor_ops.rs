@@ -36,3 +36,23 @@ pub fn transpose(t: &[f64], rows: usize, cols: usize) -> Vec<f64> {
     }
     out
 }
+
+/// The elements of `data` at `positions`, in that order (the gathers of `Gather`, `Expand`
+/// and friends; every position must be in range).
+pub fn select(data: &TensorData, positions: &[usize]) -> TensorData {
+    macro_rules! sel {
+        ($v:expr, $k:ident) => {
+            TensorData::$k(positions.iter().map(|&p| $v[p]).collect())
+        };
+    }
+    match data {
+        TensorData::F32(v) => sel!(v, F32),
+        TensorData::F64(v) => sel!(v, F64),
+        TensorData::I8(v) => sel!(v, I8),
+        TensorData::I16(v) => sel!(v, I16),
+        TensorData::I32(v) => sel!(v, I32),
+        TensorData::I64(v) => sel!(v, I64),
+        TensorData::U8(v) => sel!(v, U8),
+        TensorData::Bool(v) => sel!(v, Bool),
+    }
+}

@@ -7,10 +7,11 @@ use clap::{Parser, ValueEnum};
 use s2act_compiler::passes::all_pass_names;
 use s2act_compiler::quantize::{InputEncoding, QuantOptions};
 use s2act_compiler::{CompileOptions, compile};
-use s2act_ir::program::{BOARD_NAMES, Board};
+use s2act_ir::program::Board;
 use s2act_ir::{Form, PlacementTable};
 
 use crate::Status;
+use crate::args::board_name;
 use crate::io::{load_observations, to_json_pretty, write_atomic};
 
 /// What `s2act-compile` writes.
@@ -123,14 +124,6 @@ fn tau_syn(s: &str) -> Result<TauSyn, String> {
     match s.parse::<f64>() {
         Ok(t) if t > 0.0 && t.is_finite() => Ok(TauSyn(Some(t))),
         _ => Err(format!("`{s}` is not a positive number of steps or `none`")),
-    }
-}
-
-fn board_name(s: &str) -> Result<String, String> {
-    if BOARD_NAMES.contains(&s) {
-        Ok(s.to_string())
-    } else {
-        Err(format!("unknown board `{s}` (expected one of {})", BOARD_NAMES.join(", ")))
     }
 }
 

@@ -10,10 +10,11 @@ use s2act_trainer::env::ctf::enemy::EnemyKind;
 use s2act_trainer::env::policy::{Heuristic, RandomPolicy};
 use s2act_trainer::env::render::{Frame, GifWriter, ctf_frame, parking_frame};
 use s2act_trainer::env::vec::env_seed;
-use s2act_trainer::env::{ActionSpace, Env, EnvConfig, Outcome, Scenario};
+use s2act_trainer::env::{ActionSpace, Env, EnvConfig, Scenario};
 use serde::Serialize;
 
 use crate::Status;
+use crate::args::parse_scenario;
 use crate::io::{load_graph, to_json_pretty, write_atomic};
 
 /// The `env` subcommands.
@@ -96,10 +97,6 @@ pub struct RenderOptions {
     /// Time per frame in milliseconds.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u16).range(10..=60000))]
     pub frame_ms: u16,
-}
-
-fn parse_scenario(s: &str) -> Result<Scenario, String> {
-    s.parse().map_err(|e: s2act_trainer::env::EnvError| e.to_string())
 }
 
 fn parse_enemy(s: &str) -> Result<EnemyKind, String> {
@@ -229,19 +226,6 @@ struct Stats {
     steps_per_s: f64,
 }
 
-fn possible_outcomes(config: &EnvConfig) -> Vec<Outcome> {
-    match config {
-        EnvConfig::Ctf(c) => {
-            let mut v = vec![Outcome::FlagCapture, Outcome::LostFlag, Outcome::Defeated, Outcome::TimeUp];
-            if c.end_on_all_red_defeated {
-                v.push(Outcome::RedDefeated);
-            }
-            v
-        }
-        EnvConfig::Parking(_) => vec![Outcome::Success, Outcome::Crash, Outcome::Wall, Outcome::TimeUp],
-    }
-}
-
 fn stats(o: &StatsOptions) -> Result<Status> {
     let config = build_config(&o.env)?;
     let mut env = config.build(o.env.seed)?;
@@ -268,7 +252,7 @@ fn stats(o: &StatsOptions) -> Result<Status> {
     let elapsed = start.elapsed().as_secs_f64();
     let n = o.episodes as f64;
     let mut outcomes = std::collections::BTreeMap::new();
-    for outcome in possible_outcomes(&config) {
+    for outcome in s2act_trainer::run::possible_outcomes(&config) {
         outcomes.insert(outcome.name(), *counts.get(&outcome).unwrap_or(&0) as f64 / n);
     }
     let stats = Stats {

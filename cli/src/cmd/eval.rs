@@ -22,6 +22,7 @@ use s2act_trainer::run::possible_outcomes;
 use serde::Serialize;
 
 use crate::Status;
+use crate::args::{parse_period, parse_profile, parse_scenario};
 use crate::io::to_json_pretty;
 
 /// Options of `s2act eval`.
@@ -40,7 +41,7 @@ pub struct Options {
     pub profile: s2act_runtime::Profile,
     /// Throttle every chip step to this period in seconds (static energy is charged for the
     /// period); default: each step lasts its modelled chip time.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = parse_period)]
     pub step_period: Option<f64>,
     /// The environment: ctf-1v1, ctf-2v2 or parking (must be the one the model was trained
     /// on, when the model records it).
@@ -65,17 +66,6 @@ pub struct Options {
     /// `env stats`), plus `mean_inference_ms` (per observation) and `mean_batch_ms`.
     #[arg(long)]
     pub json: bool,
-}
-
-fn parse_profile(s: &str) -> Result<s2act_runtime::Profile, String> {
-    s2act_runtime::Profile::ALL
-        .into_iter()
-        .find(|p| p.name() == s)
-        .ok_or_else(|| format!("unknown profile `{s}` (expected davies2018 or sana-fe)"))
-}
-
-fn parse_scenario(s: &str) -> Result<Scenario, String> {
-    s.parse().map_err(|e: s2act_trainer::env::EnvError| e.to_string())
 }
 
 /// Chooses actions for a batch of observations.

@@ -29,13 +29,14 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use s2act_compiler::quantize::{InputEncoding, QuantOptions};
 use s2act_compiler::{CompileOptions, compile};
-use s2act_ir::program::{BOARD_NAMES, Board};
+use s2act_ir::program::Board;
 use s2act_trainer::config::{ConfigPatch, TrainConfig};
 use s2act_trainer::env::Scenario;
 use s2act_trainer::run::{IterationMetrics, Progress, RunOptions, possible_outcomes, success_outcome, train};
 use serde::Serialize;
 
 use crate::Status;
+use crate::args::{board_name, parse_profile, parse_scenario};
 use crate::cmd::eval::{ChipProgram, ChipStats, EvalStats, FloatModel, episode_bar, evaluate};
 use crate::io::{load_observations, to_json_pretty, write_atomic};
 use crate::plot::{BarGroup, LineChart, Series, StackedBar, line_chart, stacked_bars};
@@ -88,25 +89,6 @@ pub struct Options {
     /// Print report.json on stdout instead of the tables.
     #[arg(long)]
     pub json: bool,
-}
-
-fn parse_scenario(s: &str) -> Result<Scenario, String> {
-    s.parse().map_err(|e: s2act_trainer::env::EnvError| e.to_string())
-}
-
-fn parse_profile(s: &str) -> Result<s2act_runtime::Profile, String> {
-    s2act_runtime::Profile::ALL
-        .into_iter()
-        .find(|p| p.name() == s)
-        .ok_or_else(|| format!("unknown profile `{s}` (expected davies2018 or sana-fe)"))
-}
-
-fn board_name(s: &str) -> Result<String, String> {
-    if BOARD_NAMES.contains(&s) {
-        Ok(s.to_string())
-    } else {
-        Err(format!("unknown board `{s}` (expected one of {})", BOARD_NAMES.join(", ")))
-    }
 }
 
 /// The settings after `--quick` and the defaults are applied.

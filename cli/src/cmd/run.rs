@@ -14,6 +14,7 @@ use s2act_runtime::{EnergyModel, EnergyReport, Inference, Profile, SimOptions, S
 use serde_json::{Value, json};
 
 use crate::Status;
+use crate::args::{parse_period, parse_profile};
 use crate::io::{to_json_pretty, write_atomic};
 use crate::plot::{RasterLayer, spike_raster};
 
@@ -75,17 +76,6 @@ pub struct Options {
     /// it runs `tests/interop/nengo/time_emulator.py` in the `nengo` interop environment).
     #[arg(long, requires = "random")]
     pub compare_nengo: bool,
-}
-
-fn parse_profile(s: &str) -> Result<Profile, String> {
-    Profile::parse(s).ok_or_else(|| format!("unknown profile `{s}` (expected davies2018 or sana-fe)"))
-}
-
-fn parse_period(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(p) if p.is_finite() && p > 0.0 => Ok(p),
-        _ => Err(format!("`{s}` is not a positive number of seconds")),
-    }
 }
 
 /// Runs `s2act run`.

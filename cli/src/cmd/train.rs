@@ -16,8 +16,9 @@ use s2act_trainer::run::{IterationMetrics, Progress, RunOptions, TrainSummary, t
 use serde::Serialize;
 
 use crate::Status;
+use crate::args::parse_scenario;
 use crate::io::to_json_pretty;
-use crate::plot::{ensure_font, finish_png, palette, plot_err, png_temp_path};
+use crate::plot::{draw_legend, ensure_font, finish_png, palette, plot_err, png_temp_path};
 
 /// Options of `s2act train`. Every hyperparameter defaults to METHOD.md §5.2's table for the
 /// scenario (CleanRL `ppo.py` for capture-the-flag, `ppo_continuous_action.py` for parking);
@@ -164,10 +165,6 @@ pub enum TruncationArg {
     Bootstrap,
     /// Treat a truncation as a termination (CleanRL).
     Terminate,
-}
-
-fn parse_scenario(s: &str) -> Result<Scenario, String> {
-    s.parse().map_err(|e: s2act_trainer::env::EnvError| e.to_string())
 }
 
 /// The configuration from the file (if any) and the options.
@@ -350,14 +347,7 @@ pub fn write_curve(path: &Path, config: &TrainConfig, metrics: &[IterationMetric
                 .map_err(plot_err)?
                 .label(name)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.4))
-                .label_font(("sans-serif", 14))
-                .position(SeriesLabelPosition::LowerRight)
-                .draw()
-                .map_err(plot_err)?;
+            draw_legend(&mut chart, SeriesLabelPosition::LowerRight, 14)?;
         }
         root.present().map_err(plot_err)?;
     }

@@ -789,7 +789,7 @@ fn gather_const(t: &Tensor, axis: i64, idx: &[i64], idx_shape: &[usize]) -> Resu
     let mut shape = t.shape()[..axis].to_vec();
     shape.extend_from_slice(idx_shape);
     shape.extend_from_slice(&t.shape()[axis + 1..]);
-    Tensor::new(shape, pick(t.data(), &positions))
+    Tensor::new(shape, crate::tensor_ops::select(t.data(), &positions))
 }
 
 fn concat_const(ts: &[Tensor], axis: i64) -> Result<Tensor, String> {
@@ -831,24 +831,6 @@ fn concat_const(ts: &[Tensor], axis: i64) -> Result<Tensor, String> {
         }
     };
     Tensor::new(shape, data)
-}
-
-fn pick(data: &TensorData, positions: &[usize]) -> TensorData {
-    macro_rules! sel {
-        ($v:expr, $k:ident) => {
-            TensorData::$k(positions.iter().map(|&p| $v[p]).collect())
-        };
-    }
-    match data {
-        TensorData::F32(v) => sel!(v, F32),
-        TensorData::F64(v) => sel!(v, F64),
-        TensorData::I8(v) => sel!(v, I8),
-        TensorData::I16(v) => sel!(v, I16),
-        TensorData::I32(v) => sel!(v, I32),
-        TensorData::I64(v) => sel!(v, I64),
-        TensorData::U8(v) => sel!(v, U8),
-        TensorData::Bool(v) => sel!(v, Bool),
-    }
 }
 
 /// An ONNX attribute as an IR attribute value (for unsupported operators).
