@@ -335,13 +335,21 @@ impl IndexMut<NodeId> for Graph {
 /// rest of a snapshot; on a cycle the back edge is ignored, so broken graphs still print.
 pub fn canonical_order(g: &Graph) -> Vec<NodeId> {
     let bound = g.raw_node_bound();
-    let mut state = vec![0u8; bound]; // 0 = new, 1 = on stack, 2 = done
+    // 0 = new, 1 = on stack, 2 = done, 3 = a graph output, kept for the end.
+    let mut state = vec![0u8; bound];
     let mut order = Vec::with_capacity(g.len());
     let is_output = |n: NodeId| matches!(g[n].op, Op::Output { .. });
     for &n in &g.inputs {
         if g.contains(n) && state[n.index()] == 0 {
             state[n.index()] = 2;
             order.push(n);
+        }
+    }
+    // A broken graph may read an output node; the walk must not place it among the live
+    // nodes, or the printed order of the outputs (which is their order in the graph) changes.
+    for &out in &g.outputs {
+        if g.contains(out) && state[out.index()] == 0 {
+            state[out.index()] = 3;
         }
     }
     for &out in &g.outputs {
@@ -359,7 +367,7 @@ pub fn canonical_order(g: &Graph) -> Vec<NodeId> {
         }
     }
     for &out in &g.outputs {
-        if g.contains(out) && state[out.index()] != 2 {
+        if g.contains(out) && state[out.index()] == 3 {
             state[out.index()] = 2;
             order.push(out);
         }

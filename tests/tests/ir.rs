@@ -48,6 +48,23 @@ fn ir_error_cases_are_reported_at_their_location() {
     });
 }
 
+/// Graphs that parse but do not verify must still print and parse back unchanged: `ir show`
+/// is how users look at a broken graph (found by the `parse_ir` fuzzer: an output node read
+/// by another node was printed among the live nodes, reordering the graph's outputs).
+#[test]
+fn ir_error_cases_that_parse_round_trip_through_text() {
+    let mut parsed = 0;
+    insta::glob!("../cases/ir-errors", "*.s2ir", |path| {
+        let Ok(graph) = parse(&read_case(path)) else { return };
+        parsed += 1;
+        let text = print(&graph, Form::Full);
+        let back = parse(&text).unwrap_or_else(|e| panic!("{}: reparse: {e}\n{text}", path.display()));
+        assert_eq!(back, graph, "{}: parse(print(g)) != g\n{text}", path.display());
+        assert_eq!(print(&back, Form::Full), text, "{}: printing is not idempotent", path.display());
+    });
+    assert!(parsed >= 5, "only {parsed} error cases parse; the structural ones should");
+}
+
 #[test]
 fn ir_diff_of_case_pairs() {
     insta::glob!("../cases/ir-diff", "*.a.s2ir", |path| {
