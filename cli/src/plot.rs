@@ -8,6 +8,7 @@ use std::sync::Once;
 use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 static FONT: Once = Once::new();
 
@@ -83,32 +84,72 @@ pub fn line_chart(path: &Path, chart: &LineChart, series: &[Series]) -> Result<(
         let mut builder = ChartBuilder::on(&root);
         builder.caption(chart.title, ("sans-serif", 22)).margin(12).x_label_area_size(42).y_label_area_size(64);
         if chart.log_x {
-            let mut c = builder.build_cartesian_2d((x0.max(1e-9)..x1).log_scale(), y0..y1).map_err(plot_err)?;
+            // A sweep has few x values: label exactly those (log scale's own decade ticks
+            // crowd together and name values that were never measured).
+            let mut ticks: Vec<f64> = series.iter().flat_map(|s| s.points.iter().map(|p| p.0)).collect();
+            ticks.sort_by(f64::total_cmp);
+            ticks.dedup();
+            let x = (x0.max(1e-9)..x1).log_scale().with_key_points(ticks);
+            let mut c = builder.build_cartesian_2d(x, y0..y1).map_err(plot_err)?;
             c.configure_mesh()
                 .x_desc(chart.x_label)
                 .y_desc(chart.y_label)
+                .x_label_formatter(&|x| tick_label(*x))
+                .y_label_formatter(&|y| tick_label(*y))
                 .label_style(("sans-serif", 14))
                 .draw()
                 .map_err(plot_err)?;
-            draw_series(&mut c, series)?;
+            draw_series(&mut c, series, legend_corner(series, (x0, x1, y0, y1), chart.log_x))?;
         } else {
             let mut c = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(plot_err)?;
             c.configure_mesh()
                 .x_desc(chart.x_label)
                 .y_desc(chart.y_label)
+                .x_label_formatter(&|x| tick_label(*x))
+                .y_label_formatter(&|y| tick_label(*y))
                 .label_style(("sans-serif", 14))
                 .draw()
                 .map_err(plot_err)?;
-            draw_series(&mut c, series)?;
+            draw_series(&mut c, series, legend_corner(series, (x0, x1, y0, y1), chart.log_x))?;
         }
         root.present().map_err(plot_err)?;
     }
     finish_png(&tmp, path)
 }
 
+/// The corner of the plot with the fewest data points near it, where the legend hides
+/// the least (curves that rise to the right keep the lower right free, and so on).
+fn legend_corner(series: &[Series], (x0, x1, y0, y1): (f64, f64, f64, f64), log_x: bool) -> SeriesLabelPosition {
+    let fx = |x: f64| {
+        if log_x {
+            (x.max(1e-9).ln() - x0.max(1e-9).ln()) / (x1.ln() - x0.max(1e-9).ln())
+        } else {
+            (x - x0) / (x1 - x0)
+        }
+    };
+    let mut counts = [0usize; 4];
+    for &(x, y) in series.iter().flat_map(|s| &s.points) {
+        let (u, v) = (fx(x), (y - y0) / (y1 - y0));
+        let right = u > 0.55;
+        let left = u < 0.45;
+        let (top, bottom) = (v > 0.65, v < 0.35);
+        for (i, hit) in [left && top, right && top, left && bottom, right && bottom].into_iter().enumerate() {
+            counts[i] += usize::from(hit);
+        }
+    }
+    // Ties go to the lower right, the usual place (`min_by_key` keeps the first minimum).
+    match (0..4).rev().min_by_key(|&i| counts[i]) {
+        Some(0) => SeriesLabelPosition::UpperLeft,
+        Some(1) => SeriesLabelPosition::UpperRight,
+        Some(2) => SeriesLabelPosition::LowerLeft,
+        _ => SeriesLabelPosition::LowerRight,
+    }
+}
+
 fn draw_series<'a, 'b: 'a, X, Y>(
     c: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>,
     series: &[Series],
+    legend: SeriesLabelPosition,
 ) -> Result<()>
 where
     X: Ranged<ValueType = f64>,
@@ -126,9 +167,30 @@ where
             .map_err(plot_err)?
             .label(s.name.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+        // Sparse series (sweeps) are measurements at a few points: mark them, so the lines
+        // read as interpolation between measurements.
+        if s.points.len() <= 32 {
+            c.draw_series(s.points.iter().map(|&p| Circle::new(p, 4, color.filled()))).map_err(plot_err)?;
+        }
     }
-    draw_legend(c, SeriesLabelPosition::LowerRight, 14)?;
+    draw_legend(c, legend, 14)?;
     Ok(())
+}
+
+/// An axis tick label: whole numbers without a decimal point, thousands as `k` and
+/// millions as `M` (environment steps), otherwise up to four significant digits.
+pub fn tick_label(v: f64) -> String {
+    let trim = |s: String| if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s };
+    let a = v.abs();
+    if a >= 1e6 {
+        format!("{}M", trim(format!("{:.2}", v / 1e6)))
+    } else if a >= 1e4 {
+        format!("{}k", trim(format!("{:.1}", v / 1e3)))
+    } else if a == 0.0 || a >= 1e-3 {
+        trim(format!("{v:.4}"))
+    } else {
+        format!("{v:.1e}")
+    }
 }
 
 /// One bar of a stacked bar chart: its label and one value per category (percentages).
@@ -151,7 +213,7 @@ pub struct BarGroup {
 }
 
 /// Draws stacked bars of percentages (0–100), one panel per group side by side, into a PNG
-/// at `path` (written atomically). The band above 100 % holds the legend.
+/// at `path` (written atomically), each panel with its title and legend above its axes.
 pub fn stacked_bars(path: &Path, title: &str, groups: &[BarGroup]) -> Result<()> {
     ensure_font();
     let (w, h) = ((560 * groups.len().max(1)).max(700) as u32, 640u32);
@@ -162,20 +224,34 @@ pub fn stacked_bars(path: &Path, title: &str, groups: &[BarGroup]) -> Result<()>
         let root = root.titled(title, ("sans-serif", 22)).map_err(plot_err)?;
         for (panel, group) in root.split_evenly((1, groups.len().max(1))).iter().zip(groups) {
             let n = group.bars.len().max(1) as i32;
-            let mut chart = ChartBuilder::on(panel)
-                .caption(&group.title, ("sans-serif", 18))
+            // Title and legend sit above the axes, so the axes span exactly 0–100 %.
+            let (head, body) = panel.split_vertically(64);
+            let (hw, _) = head.dim_in_pixel();
+            head.draw(&Text::new(
+                group.title.clone(),
+                (hw as i32 / 2, 8),
+                ("sans-serif", 18).into_font().into_text_style(&head).pos(Pos::new(HPos::Center, VPos::Top)),
+            ))
+            .map_err(plot_err)?;
+            let slot = (hw as i32 - 80) / group.categories.len().max(1) as i32;
+            for (c, name) in group.categories.iter().enumerate() {
+                let x = 60 + c as i32 * slot;
+                head.draw(&Rectangle::new([(x, 40), (x + 12, 52)], palette(c).filled())).map_err(plot_err)?;
+                head.draw(&Text::new(name.clone(), (x + 17, 39), ("sans-serif", 13))).map_err(plot_err)?;
+            }
+            let mut chart = ChartBuilder::on(&body)
                 .margin(10)
-                .x_label_area_size(70)
+                .x_label_area_size(40)
                 .y_label_area_size(52)
-                .build_cartesian_2d((0..n - 1).into_segmented(), 0f64..135f64)
+                .build_cartesian_2d((0..n - 1).into_segmented(), 0f64..100f64)
                 .map_err(plot_err)?;
             let labels: Vec<&str> = group.bars.iter().map(|b| b.label.as_str()).collect();
             chart
                 .configure_mesh()
                 .disable_x_mesh()
                 .y_desc("% of episodes")
-                .y_labels(8)
-                .y_label_formatter(&|y| if *y <= 100.0 { format!("{y:.0}") } else { String::new() })
+                .y_labels(6)
+                .y_label_formatter(&|y| format!("{y:.0}"))
                 .x_labels(labels.len())
                 .x_label_formatter(&|v| match v {
                     SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
@@ -187,7 +263,7 @@ pub fn stacked_bars(path: &Path, title: &str, groups: &[BarGroup]) -> Result<()>
                 .draw()
                 .map_err(plot_err)?;
             let mut base = vec![0.0f64; group.bars.len()];
-            for (c, name) in group.categories.iter().enumerate() {
+            for c in 0..group.categories.len() {
                 let color = palette(c);
                 let mut rects = Vec::new();
                 for (i, bar) in group.bars.iter().enumerate() {
@@ -201,13 +277,8 @@ pub fn stacked_bars(path: &Path, title: &str, groups: &[BarGroup]) -> Result<()>
                         base[i] = y1;
                     }
                 }
-                chart
-                    .draw_series(rects)
-                    .map_err(plot_err)?
-                    .label(name.clone())
-                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+                chart.draw_series(rects).map_err(plot_err)?;
             }
-            draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
         }
         root.present().map_err(plot_err)?;
     }
@@ -360,5 +431,35 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick_label(0.0), "0");
+        assert_eq!(tick_label(64.0), "64");
+        assert_eq!(tick_label(0.25), "0.25");
+        assert_eq!(tick_label(-12.5), "-12.5");
+        assert_eq!(tick_label(50_000.0), "50k");
+        assert_eq!(tick_label(1_000_000.0), "1M");
+        assert_eq!(tick_label(2_500_000.0), "2.5M");
+        assert_eq!(tick_label(4e-5), "4.0e-5");
+    }
+
+    #[test]
+    fn the_legend_goes_where_the_data_is_not() {
+        let rising = Series {
+            name: "a".into(),
+            points: (0..10).map(|i| (f64::from(i), f64::from(i * i))).collect(),
+            band: None,
+        };
+        let pos = legend_corner(&[rising], (0.0, 9.0, 0.0, 81.0), false);
+        assert!(matches!(pos, SeriesLabelPosition::UpperLeft), "{pos:?}");
+        let falling = Series {
+            name: "b".into(),
+            points: (0..10).map(|i| (f64::from(i), f64::from(9 - i))).collect(),
+            band: None,
+        };
+        let pos = legend_corner(&[falling], (0.0, 9.0, 0.0, 9.0), false);
+        assert!(matches!(pos, SeriesLabelPosition::UpperRight | SeriesLabelPosition::LowerLeft), "{pos:?}");
     }
 }

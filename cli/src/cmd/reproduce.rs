@@ -174,6 +174,8 @@ pub struct SeedResult {
     pub env_steps: u64,
     /// Training wall time, seconds (summed over resumed parts).
     pub train_wall_s: f64,
+    /// Iterations this invocation trained (0 when the run directory already held the whole run).
+    pub iterations_trained_now: u64,
     /// Success rate of the training episodes over the last 100 (sampled actions).
     pub final_train_success: Option<f64>,
     /// The float policy.
@@ -413,7 +415,9 @@ fn run_seed(o: &Options, s: &Settings, config: &TrainConfig, dir: &Path, board: 
     let bar = ProgressBar::new(total);
     bar_style(&bar, "steps");
     bar.set_prefix(format!("{scenario} seed {}", config.seed));
+    let mut trained_now = 0u64;
     let mut on_progress = |p: &Progress| {
+        trained_now += 1;
         bar.set_position(p.metrics.env_steps);
         bar.set_message(p.metrics.recent_success.map_or(String::new(), |v| format!("success {:.0}%", 100.0 * v)));
         ControlFlow::Continue(())
@@ -472,6 +476,7 @@ fn run_seed(o: &Options, s: &Settings, config: &TrainConfig, dir: &Path, board: 
         run_dir: dir.to_path_buf(),
         env_steps: summary.env_steps,
         train_wall_s: summary.wall_time_s,
+        iterations_trained_now: trained_now,
         final_train_success: summary.metrics.last().and_then(|m| m.recent_success),
         float: float_stats,
         chip_bias,
@@ -686,7 +691,7 @@ fn scenario_plots(out: &Path, r: &ScenarioReport) -> Result<Vec<String>> {
             band: None,
         });
         let file = format!("sweep-success-{}.png", r.scenario);
-        let title = format!("{}: {} vs T (seed {} actor)", r.scenario, r.success, r.seeds[0].seed);
+        let title = format!("{}: {} vs T (seed {} actor)", r.scenario, r.success.replace('_', " "), r.seeds[0].seed);
         let chart =
             LineChart { title: &title, x_label: "time steps per inference T", y_label: "success %", log_x: true };
         line_chart(&out.join(&file), &chart, &success)?;
@@ -779,18 +784,31 @@ fn scenario_table(r: &ScenarioReport) -> String {
     s
 }
 
+/// Says how many runs this invocation found already trained, since its wall time then
+/// covers evaluation only (each run's own training time is the MTrT column).
+fn reused_note(rep: &Report) -> String {
+    let seeds = rep.scenarios.iter().flat_map(|r| &r.seeds);
+    let (total, reused) = seeds.fold((0, 0), |(t, r), s| (t + 1, r + usize::from(s.iterations_trained_now == 0)));
+    match reused {
+        0 => String::new(),
+        r if r == total => format!(" (all {total} runs were already trained in `runs/` and reused)"),
+        r => format!(" ({r} of {total} runs were already trained in `runs/` and reused)"),
+    }
+}
+
 fn markdown(rep: &Report) -> String {
     let st = &rep.settings;
     let mut s = String::new();
     s.push_str("# s2act reproduce: the S2Act paper's Table I on this machine\n\n");
     s.push_str(&format!(
-        "s2act {}, {} CPU(s), {:.0} s in all. Training: the reported configurations (`trainer/configs/`){}, seeds {:?}. \
+        "s2act {}, {} CPU(s), {:.0} s for this invocation{}. Training: the reported configurations (`trainer/configs/`){}, seeds {:?}. \
          Evaluation: {} episodes per policy, environment seed {} (every policy meets the same episodes), greedy actions. \
          Chip: board {}, T = {} time steps per inference, energy profile {}, programs compiled with each run's \
          `calibration.json`.{}\n\n",
         rep.version,
         rep.cpus,
         rep.wall_time_s,
+        reused_note(rep),
         st.steps.map_or(String::new(), |n| format!(" with {n} training steps per run")),
         st.seeds,
         st.episodes,
