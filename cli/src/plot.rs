@@ -6,6 +6,7 @@ use std::path::Path;
 use std::sync::Once;
 
 use anyhow::{Context, Result, anyhow};
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -83,6 +84,7 @@ pub fn line_chart(path: &Path, chart: &LineChart, series: &[Series]) -> Result<(
         let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
         let mut builder = ChartBuilder::on(&root);
         builder.caption(chart.title, ("sans-serif", 22)).margin(12).x_label_area_size(42).y_label_area_size(64);
+        let legend = legend_corner(series, (x0, x1, y0, y1), chart.log_x);
         if chart.log_x {
             // A sweep has few x values: label exactly those (log scale's own decade ticks
             // crowd together and name values that were never measured).
@@ -91,26 +93,10 @@ pub fn line_chart(path: &Path, chart: &LineChart, series: &[Series]) -> Result<(
             ticks.dedup();
             let x = (x0.max(1e-9)..x1).log_scale().with_key_points(ticks);
             let mut c = builder.build_cartesian_2d(x, y0..y1).map_err(plot_err)?;
-            c.configure_mesh()
-                .x_desc(chart.x_label)
-                .y_desc(chart.y_label)
-                .x_label_formatter(&|x| tick_label(*x))
-                .y_label_formatter(&|y| tick_label(*y))
-                .label_style(("sans-serif", 14))
-                .draw()
-                .map_err(plot_err)?;
-            draw_series(&mut c, series, legend_corner(series, (x0, x1, y0, y1), chart.log_x))?;
+            draw_chart(&mut c, chart, series, legend)?;
         } else {
             let mut c = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(plot_err)?;
-            c.configure_mesh()
-                .x_desc(chart.x_label)
-                .y_desc(chart.y_label)
-                .x_label_formatter(&|x| tick_label(*x))
-                .y_label_formatter(&|y| tick_label(*y))
-                .label_style(("sans-serif", 14))
-                .draw()
-                .map_err(plot_err)?;
-            draw_series(&mut c, series, legend_corner(series, (x0, x1, y0, y1), chart.log_x))?;
+            draw_chart(&mut c, chart, series, legend)?;
         }
         root.present().map_err(plot_err)?;
     }
@@ -146,15 +132,25 @@ fn legend_corner(series: &[Series], (x0, x1, y0, y1): (f64, f64, f64, f64), log_
     }
 }
 
-fn draw_series<'a, 'b: 'a, X, Y>(
+/// The axes (labels and short ticks), the series and the legend, on either x scale.
+fn draw_chart<'a, 'b: 'a, X, Y>(
     c: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>,
+    chart: &LineChart,
     series: &[Series],
     legend: SeriesLabelPosition,
 ) -> Result<()>
 where
-    X: Ranged<ValueType = f64>,
-    Y: Ranged<ValueType = f64>,
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    c.configure_mesh()
+        .x_desc(chart.x_label)
+        .y_desc(chart.y_label)
+        .x_label_formatter(&|x| tick_label(*x))
+        .y_label_formatter(&|y| tick_label(*y))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(plot_err)?;
     for (i, s) in series.iter().enumerate() {
         let color = palette(i);
         if let Some(band) = &s.band {
