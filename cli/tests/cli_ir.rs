@@ -93,7 +93,10 @@ fn ir_verify_fails_with_status_2_naming_the_node() {
     assert_eq!(json.status.code(), Some(2));
     let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
     assert_eq!(v["ok"], false);
-    assert_eq!(v["diagnostics"][0]["onnx_name"], "/c");
+    // A cycle is reported once, at its lowest node, naming the others on it.
+    assert_eq!(v["diagnostics"][0]["onnx_name"], "/a");
+    let message = v["diagnostics"][0]["message"].as_str().unwrap_or_default();
+    assert!(message.contains("on a cycle with %2, %3"), "{v}");
 }
 
 #[test]

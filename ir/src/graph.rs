@@ -241,6 +241,22 @@ impl Graph {
             .map_err(|c| id(c.node_id()))
     }
 
+    /// Every cycle of the graph, as the nodes of one strongly connected component (a node
+    /// that reads itself counts), each sorted by id, the cycles ordered by their first node.
+    pub fn cycles(&self) -> Vec<Vec<NodeId>> {
+        let mut cycles: Vec<Vec<NodeId>> = petgraph::algo::tarjan_scc(&self.inner)
+            .into_iter()
+            .filter(|scc| scc.len() > 1 || self.inner.contains_edge(scc[0], scc[0]))
+            .map(|scc| {
+                let mut ids: Vec<NodeId> = scc.into_iter().map(id).collect();
+                ids.sort();
+                ids
+            })
+            .collect();
+        cycles.sort();
+        cycles
+    }
+
     /// The canonical order used for printing and comparison; see [`canonical_order`].
     pub fn canonical_order(&self) -> Vec<NodeId> {
         canonical_order(self)
@@ -329,10 +345,12 @@ impl IndexMut<NodeId> for Graph {
 
 /// The canonical node order: the graph inputs in order; then every node that an output needs,
 /// in depth-first post-order from the outputs (operands visited in slot order); then dead
-/// nodes, the same way from the lowest id; then the output nodes in order.
+/// nodes in id order; then the output nodes in order.
 ///
-/// It depends only on the structure, not on ids, so removing a node does not renumber the
-/// rest of a snapshot; on a cycle the back edge is ignored, so broken graphs still print.
+/// The live part depends only on the structure, not on ids, so removing a node does not
+/// renumber the rest of a snapshot; on a cycle the back edge is ignored, so broken graphs
+/// still print. Dead nodes (only broken or half-transformed graphs have them) keep their
+/// relative order, which printing preserves, so `parse(print(g)) == g` holds for them too.
 pub fn canonical_order(g: &Graph) -> Vec<NodeId> {
     let bound = g.raw_node_bound();
     // 0 = new, 1 = on stack, 2 = done, 3 = a graph output, kept for the end.
@@ -361,9 +379,13 @@ pub fn canonical_order(g: &Graph) -> Vec<NodeId> {
             }
         }
     }
+    // Dead nodes keep their relative id order rather than a walk's: printing numbers them
+    // in that order, so a reparsed graph orders them the same way, even where they form a
+    // cycle (a walk would enter the cycle at a different node once ids change).
     for n in g.node_ids() {
-        if !is_output(n) {
-            post_order(g, n, &mut state, &mut order);
+        if !is_output(n) && state[n.index()] == 0 {
+            state[n.index()] = 2;
+            order.push(n);
         }
     }
     for &out in &g.outputs {
@@ -373,8 +395,9 @@ pub fn canonical_order(g: &Graph) -> Vec<NodeId> {
         }
     }
     for n in g.node_ids() {
-        if state[n.index()] != 2 {
-            post_order(g, n, &mut state, &mut order);
+        if state[n.index()] == 0 {
+            state[n.index()] = 2;
+            order.push(n);
         }
     }
     order

@@ -52,8 +52,18 @@ pub fn verify(graph: &Graph) -> Result<(), Vec<Diagnostic>> {
     for node in graph.node_ids() {
         cx.check_node(node);
     }
-    if let Err(on_cycle) = graph.topo_order() {
-        cx.at(on_cycle, "node is on a cycle: the graph must be acyclic".into());
+    // Every cycle once, at its lowest node, naming the rest, so one broken edge does not
+    // hide another cycle elsewhere.
+    for cycle in graph.cycles() {
+        let message = match cycle.as_slice() {
+            [_] => "node reads itself: the graph must be acyclic".to_string(),
+            [_, rest @ ..] => {
+                let others: Vec<String> = rest.iter().map(ToString::to_string).collect();
+                format!("node is on a cycle with {}: the graph must be acyclic", others.join(", "))
+            }
+            [] => continue,
+        };
+        cx.at(cycle[0], message);
     }
     cx.check_phase();
     if cx.found.is_empty() { Ok(()) } else { Err(cx.found) }
