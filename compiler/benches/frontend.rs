@@ -3,38 +3,11 @@
 //! Targets (issue 3): under 5 ms and under 200 ms.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use s2act_compiler::onnx::export::{ScalarPool, SoftRellifExport, write_linear, write_soft_rellif};
-use s2act_compiler::onnx::{ModelBuilder, import_onnx};
+mod common;
+
+use common::mlp;
+use s2act_compiler::onnx::import_onnx;
 use s2act_compiler::{OptimizeOptions, import_and_optimize};
-use s2act_ir::{DType, Dim};
-
-/// A seeded xorshift, so the bench needs no random-number crate.
-fn uniform(state: &mut u64, scale: f32) -> f32 {
-    *state ^= *state << 13;
-    *state ^= *state >> 7;
-    *state ^= *state << 17;
-    ((*state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale
-}
-
-fn mlp(sizes: &[usize]) -> Vec<u8> {
-    let mut m = ModelBuilder::new("mlp", 18);
-    m.input("obs", DType::F32, &[Dim::Sym("batch".into()), Dim::Fixed(sizes[0])]);
-    let mut pool = ScalarPool::default();
-    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-    let mut x = "obs".to_string();
-    for l in 0..sizes.len() - 1 {
-        let (inp, out) = (sizes[l], sizes[l + 1]);
-        let w: Vec<f32> = (0..out * inp).map(|_| uniform(&mut seed, 1.0 / (inp as f32).sqrt())).collect();
-        let b: Vec<f32> = (0..out).map(|_| uniform(&mut seed, 0.1)).collect();
-        x = write_linear(&mut m, &format!("fc{}", l + 1), &x, &w, &b);
-        if l + 2 < sizes.len() {
-            x = write_soft_rellif(&mut m, &format!("act{}", l + 1), &x, SoftRellifExport::PAPER, &mut pool);
-        }
-    }
-    m.named_node("/Identity", "Identity", &[&x], &["logits"], &[]);
-    m.output("logits", DType::F32, &[Dim::Sym("batch".into()), Dim::Fixed(*sizes.last().unwrap())]);
-    m.to_bytes()
-}
 
 fn bench(c: &mut Criterion) {
     let actor_path =
