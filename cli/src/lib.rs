@@ -13,3 +13,15 @@ pub mod plot;
 /// Exit status of a command that ran: 0 for success, 1 for "differences found" (like `diff`).
 /// Errors are reported by the binaries with status 2.
 pub type Status = u8;
+
+/// The process exit code of a command's result: its status, or 2 after printing the error
+/// with its whole chain of context (file, node or layer first).
+pub fn exit_code(result: anyhow::Result<Status>) -> std::process::ExitCode {
+    match result {
+        Ok(status) => std::process::ExitCode::from(status),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

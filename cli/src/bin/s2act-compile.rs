@@ -9,13 +9,7 @@ use s2act_cli::cmd::compile;
 
 fn main() -> ExitCode {
     let options = compile::Options::parse();
-    match compile::run(&options) {
-        Ok(status) => ExitCode::from(status),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    s2act_cli::exit_code(compile::run(&options))
 }
 
 #[cfg(test)]

@@ -59,13 +59,7 @@ fn main() -> ExitCode {
         Command::Reproduce(o) => cmd::reproduce::run(o),
         Command::Program(c) => cmd::program::run(c),
     };
-    match result {
-        Ok(status) => ExitCode::from(status),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    s2act_cli::exit_code(result)
 }
 
 #[cfg(test)]
