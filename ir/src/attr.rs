@@ -28,6 +28,19 @@ pub enum AttrValue {
 }
 
 impl AttrValue {
+    /// Equality by bits, as the full text form sees it: floats are equal when their bits
+    /// are (so a NaN equals itself and `0.0` differs from `-0.0`), tensors element by element.
+    pub fn same_bits(&self, other: &AttrValue) -> bool {
+        match (self, other) {
+            (AttrValue::Float(a), AttrValue::Float(b)) => a.to_bits() == b.to_bits(),
+            (AttrValue::List(a), AttrValue::List(b)) => {
+                a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.same_bits(y))
+            }
+            (AttrValue::Struct(na, a), AttrValue::Struct(nb, b)) => na == nb && attrs_same_bits(a, b),
+            _ => self == other,
+        }
+    }
+
     /// A short description of the value's kind, for "expected ..., found ..." messages.
     pub fn kind(&self) -> &'static str {
         match self {
@@ -190,4 +203,10 @@ impl AttrReader {
     pub fn into_rest(self) -> Vec<Attr> {
         self.attrs
     }
+}
+
+/// Whether two attribute lists have the same keys in the same order with values equal by
+/// bits ([`AttrValue::same_bits`]).
+pub fn attrs_same_bits(a: &[Attr], b: &[Attr]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|((ka, va), (kb, vb))| ka == kb && va.same_bits(vb))
 }

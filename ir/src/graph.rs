@@ -459,7 +459,18 @@ impl PartialEq for Graph {
         a.iter().zip(&b).all(|(&na, &nb)| {
             let ops_a: Vec<_> = self.operand_slots(na).into_iter().map(|(s, o)| (s, pos_a[&o.node], o.port)).collect();
             let ops_b: Vec<_> = other.operand_slots(nb).into_iter().map(|(s, o)| (s, pos_b[&o.node], o.port)).collect();
-            self[na] == other[nb] && ops_a == ops_b
+            same_node(&self[na], &other[nb]) && ops_a == ops_b
         })
     }
+}
+
+/// Node equality where a NaN attribute equals itself: the derived `==` says a NaN differs
+/// from itself, so where it says no, the op is compared again through its attributes (from
+/// which the parser rebuilds it) with floats compared by their bits.
+fn same_node(a: &Node, b: &Node) -> bool {
+    a == b
+        || (a.name == b.name
+            && a.outputs == b.outputs
+            && a.op.name() == b.op.name()
+            && crate::attr::attrs_same_bits(&a.op.attrs(), &b.op.attrs()))
 }

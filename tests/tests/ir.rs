@@ -65,6 +65,28 @@ fn ir_error_cases_that_parse_round_trip_through_text() {
     assert!(parsed >= 5, "only {parsed} error cases parse; the structural ones should");
 }
 
+/// A NaN attribute is equal to itself (by bits), so such a graph round-trips; a different
+/// float, or a NaN with another payload, still makes graphs differ (a `parse_ir` fuzzer find).
+/// Other floats compare by value, as `==` does.
+#[test]
+fn float_attributes_compare_by_bits() {
+    let graph = |alpha: &str| {
+        let text = format!(
+            "graph @g {{\n  %0 = input {{name=\"x\"}} : f32[N,2]\n  \
+             %1 = const {{value=tensor<f32[3,2]>[1, 2, 3, 4, 5, 6]}} : f32[3,2]\n  \
+             %2 = gemm(%0, %1) {{alpha={alpha}, beta=1.0, trans_a=false, trans_b=true}} : f32[N,3] @\"/fc\"\n  \
+             %3 = output(%2) {{name=\"y\"}} : f32[N,3]\n}}\n"
+        );
+        parse(&text).unwrap_or_else(|e| panic!("{e}\n{text}"))
+    };
+    let nan = graph("nan");
+    assert_eq!(nan, nan.clone());
+    assert_eq!(parse(&print(&nan, Form::Full)).unwrap(), nan);
+    assert_ne!(nan, graph("nan:0x7ff8000000000001"));
+    assert_ne!(nan, graph("1.0"));
+    assert_eq!(graph("-0.0"), graph("-0.0"));
+}
+
 #[test]
 fn ir_diff_of_case_pairs() {
     insta::glob!("../cases/ir-diff", "*.a.s2ir", |path| {
