@@ -2,8 +2,7 @@
 //! results atomically (a temporary file, then a rename), so nothing is left half-written.
 
 use std::fs;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use s2act_ir::Graph;
@@ -26,26 +25,11 @@ pub fn load_graph(path: &Path) -> Result<Graph> {
 }
 
 /// Writes `contents` to `path` atomically: into a temporary file in the same directory, then
-/// renamed over the target, so a crash never leaves a half-written file behind.
+/// renamed over the target, so a crash never leaves a half-written file behind (the trainer's
+/// [`s2act_trainer::files::write_atomic`], with the path in the error).
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
-    let tmp = temp_path(path);
-    let result = (|| -> Result<()> {
-        let mut f = fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(contents).with_context(|| format!("writing {}", tmp.display()))?;
-        f.sync_all().with_context(|| format!("flushing {}", tmp.display()))?;
-        fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    result
-}
-
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp.{}", std::process::id()))
+    s2act_trainer::files::write_atomic(path, contents)
+        .with_context(|| format!("writing {} (through a temporary file beside it, then a rename)", path.display()))
 }
 
 /// Serialises `value` as pretty JSON followed by a newline.
