@@ -1,13 +1,13 @@
 //! Value parsers shared by the commands' options, so a scenario, a profile, a board or a
 //! period is spelled, checked and explained the same way everywhere.
 
+use s2act_envs::Scenario;
 use s2act_ir::program::BOARD_NAMES;
 use s2act_runtime::Profile;
-use s2act_trainer::env::Scenario;
 
 /// `ctf-1v1`, `ctf-2v2` or `parking`.
 pub fn parse_scenario(s: &str) -> Result<Scenario, String> {
-    s.parse().map_err(|e: s2act_trainer::env::EnvError| e.to_string())
+    s.parse().map_err(|e: s2act_envs::EnvError| e.to_string())
 }
 
 /// An energy and latency profile by name (`davies2018`, `sana-fe`).

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use s2act_ir::Graph;
 
 /// Reads a graph from a `.s2ir` text file, a `.json` graph dump, or an ONNX model (imported,
-/// not optimised), verifying nothing.
+/// not optimized), verifying nothing.
 pub fn load_graph(path: &Path) -> Result<Graph> {
     let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     if s2act_compiler::pipeline::is_onnx_file(path, &bytes) {
@@ -32,9 +32,9 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
         .with_context(|| format!("writing {} (through a temporary file beside it, then a rename)", path.display()))
 }
 
-/// Serialises `value` as pretty JSON followed by a newline.
+/// Serializes `value` as pretty JSON followed by a newline.
 pub fn to_json_pretty<T: serde::Serialize>(value: &T) -> Result<String> {
-    let mut s = serde_json::to_string_pretty(value).context("serialising JSON")?;
+    let mut s = serde_json::to_string_pretty(value).context("serializing JSON")?;
     s.push('\n');
     Ok(s)
 }

@@ -7,8 +7,10 @@
 
 pub mod args;
 pub mod cmd;
+pub mod interrupt;
 pub mod io;
 pub mod plot;
+pub mod policy;
 
 /// Exit status of a command that ran: 0 for success, 1 for "differences found" (like `diff`).
 /// Errors are reported by the binaries with status 2.

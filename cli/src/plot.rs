@@ -24,7 +24,7 @@ pub fn ensure_font() {
     });
 }
 
-/// The colour of series `i` (a colour-blind-friendly palette, Okabe-Ito).
+/// The color of series `i` (a color-blind-friendly palette, Okabe-Ito).
 pub fn palette(i: usize) -> RGBColor {
     const COLORS: [RGBColor; 8] = [
         RGBColor(0, 114, 178),
@@ -281,7 +281,7 @@ pub fn stacked_bars(path: &Path, title: &str, groups: &[BarGroup]) -> Result<()>
     finish_png(&tmp, path)
 }
 
-/// Draws the legend of every labelled series in one style (translucent box, thin border).
+/// Draws the legend of every labeled series in one style (translucent box, thin border).
 pub fn draw_legend<'a, 'b: 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>,
     position: SeriesLabelPosition,
@@ -308,7 +308,7 @@ pub struct RasterLayer {
 }
 
 /// Draws a spike raster into a PNG at `path` (written atomically): time steps along x, the
-/// layers' neurons stacked along y (first layer at the bottom), one colour per layer.
+/// layers' neurons stacked along y (first layer at the bottom), one color per layer.
 pub fn spike_raster(path: &Path, title: &str, n_steps: u32, layers: &[RasterLayer]) -> Result<()> {
     ensure_font();
     let rows: usize = layers.iter().map(|l| l.size).sum::<usize>().max(1);

@@ -31,7 +31,7 @@ fn text(b: &[u8]) -> String {
 }
 
 #[test]
-fn compile_emits_optimised_ir_and_a_report() {
+fn compile_emits_optimized_ir_and_a_report() {
     let out = tmp("actor.s2ir");
     let report = tmp("report.json");
     let o = compile(&[

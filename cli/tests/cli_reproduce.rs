@@ -63,10 +63,10 @@ fn reproduce_writes_a_consistent_report_and_reuses_its_runs() {
     let sc = &report["scenarios"][0];
     assert_eq!(sc["scenario"], "ctf-1v1");
     assert_eq!(sc["train_steps"], 2048);
-    let rows = sc["rows"].as_array().unwrap();
+    let rows: Vec<&Value> = ["float", "chip_bias", "chip_rate"].iter().map(|k| &sc["rows"][k]).collect();
     let methods: Vec<&str> = rows.iter().map(|r| r["method"].as_str().unwrap()).collect();
     assert_eq!(methods, ["S2Act float", "S2Act chip (simulated Loihi)", "S2Act chip, on-chip rate input"]);
-    for row in rows {
+    for row in &rows {
         let total: f64 = row["outcomes"].as_array().unwrap().iter().map(|o| o[1]["mean"].as_f64().unwrap()).sum();
         assert!((total - 100.0).abs() < 1e-9, "{row}");
         assert!(row["mint_ms"]["mean"].as_f64().unwrap() > 0.0, "{row}");

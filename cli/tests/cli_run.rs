@@ -89,7 +89,7 @@ fn run_one_observation_and_a_batch_as_json() {
 }
 
 #[test]
-fn run_random_summarises_speed_and_writes_trace_and_raster() {
+fn run_random_summarizes_speed_and_writes_trace_and_raster() {
     let (dir, program) = setup("random");
     let trace = dir.join("trace.csv").to_string_lossy().into_owned();
     let raster = dir.join("raster.png").to_string_lossy().into_owned();

@@ -1,4 +1,4 @@
-//! Back-half benchmarks: quantise, partition and place (and emit the program) for the
+//! Back-half benchmarks: quantize, partition and place (and emit the program) for the
 //! 30-64-64-5 actor and a 1024-1024-1024-10 MLP (about 2 million synapses).
 //! Targets (issue 4): under 5 ms and under 1 s.
 
@@ -12,8 +12,8 @@ use s2act_compiler::quantize::{QuantOptions, quantize};
 use s2act_ir::Graph;
 use s2act_ir::program::{Board, Provenance};
 
-fn optimised_mlp(sizes: &[usize]) -> Graph {
-    s2act_compiler::import_and_optimize(&common::mlp(sizes), &Default::default()).unwrap().0
+fn optimized_mlp(sizes: &[usize]) -> Graph {
+    s2act_compiler::import(&common::mlp(sizes)).unwrap()
 }
 
 fn back_half(g: &Graph, board: &Board) {
@@ -31,8 +31,8 @@ fn back_half(g: &Graph, board: &Board) {
 
 fn bench(c: &mut Criterion) {
     let board = Board::preset("kapoho-bay").unwrap();
-    let actor = optimised_mlp(&[30, 64, 64, 5]);
-    let big = optimised_mlp(&[1024, 1024, 1024, 10]);
+    let actor = optimized_mlp(&[30, 64, 64, 5]);
+    let big = optimized_mlp(&[1024, 1024, 1024, 10]);
     let mut g = c.benchmark_group("backend");
     g.bench_function("actor-30-64-64-5/quantize+partition+place+emit", |b| b.iter(|| back_half(&actor, &board)));
     g.sample_size(10);

@@ -1,4 +1,4 @@
-//! Front-half benchmarks: ONNX import plus the optimisation pipeline, for the 30-64-64-5
+//! Front-half benchmarks: ONNX import plus the optimization pipeline, for the 30-64-64-5
 //! actor (soft-ReLLIF, plain form) and a 1024-1024-1024-10 MLP (soft-ReLLIF, safe form).
 //! Targets (issue 3): under 5 ms and under 200 ms.
 
@@ -7,7 +7,7 @@ mod common;
 
 use common::mlp;
 use s2act_compiler::onnx::import_onnx;
-use s2act_compiler::{OptimizeOptions, import_and_optimize};
+use s2act_compiler::{OptimizeOptions, import_with};
 
 fn bench(c: &mut Criterion) {
     let actor_path =
@@ -16,10 +16,12 @@ fn bench(c: &mut Criterion) {
     let big = mlp(&[1024, 1024, 1024, 10]);
     let opts = OptimizeOptions::default();
     let mut g = c.benchmark_group("frontend");
-    g.bench_function("actor-30-64-64-5/import+optimize", |b| b.iter(|| import_and_optimize(&actor, &opts).unwrap()));
+    g.bench_function("actor-30-64-64-5/import+optimize", |b| b.iter(|| import_with(&actor, &opts, |_, _| {}).unwrap()));
     g.bench_function("actor-30-64-64-5/import", |b| b.iter(|| import_onnx(&actor).unwrap()));
     g.sample_size(10);
-    g.bench_function("mlp-1024-1024-1024-10/import+optimize", |b| b.iter(|| import_and_optimize(&big, &opts).unwrap()));
+    g.bench_function("mlp-1024-1024-1024-10/import+optimize", |b| {
+        b.iter(|| import_with(&big, &opts, |_, _| {}).unwrap())
+    });
     g.finish();
 }
 

@@ -36,25 +36,10 @@ struct Placed {
     parts: Vec<(u32, u16, u32, u32)>,
 }
 
-/// Parses a head description: `categorical:5`, `multi_categorical:5,5`, `continuous:2`, or
-/// the trainer's metadata form `categorical[5]`, `categorical[5,5]`, `gaussian[2]`.
+/// Parses a head description (`s2act_ir::program::Head`'s `FromStr`: the command line's
+/// `categorical:5` or the trainer's metadata form `categorical[5]`).
 pub fn parse_head(s: &str) -> Result<Head, EmitError> {
-    let bad =
-        || EmitError::Head(format!("head `{s}`: expected categorical:N, multi_categorical:N,M,... or continuous:D"));
-    let (kind, sizes) = match s.split_once(':') {
-        Some(kv) => kv,
-        None => s.strip_suffix(']').and_then(|t| t.split_once('[')).ok_or_else(bad)?,
-    };
-    let sizes: Vec<u32> = sizes
-        .split(',')
-        .map(|x| x.trim().parse::<u32>().map_err(|_| EmitError::Head(format!("head `{s}`: `{x}` is not a size"))))
-        .collect::<Result<_, _>>()?;
-    match (kind, sizes.as_slice()) {
-        ("categorical", [n]) => Ok(Head::Categorical { n: *n }),
-        ("categorical" | "multi_categorical", v) if !v.is_empty() => Ok(Head::MultiCategorical { sizes: v.to_vec() }),
-        ("continuous" | "gaussian", [d]) => Ok(Head::Continuous { dim: *d }),
-        _ => Err(bad()),
-    }
+    s.parse().map_err(EmitError::Head)
 }
 
 /// The head: from `override_head`, else the model's `s2act.head` metadata, else the output's

@@ -1,11 +1,11 @@
 //! The reference float interpreter: evaluates a graph of any phase on concrete inputs.
 //!
-//! It is the yardstick for every conversion error s2act reports, so it favours accuracy over
+//! It is the yardstick for every conversion error s2act reports, so it favors accuracy over
 //! speed: element-wise arithmetic on `f32` tensors is computed in `f64` and rounded once
 //! (which is exactly IEEE `f32` arithmetic for `+ − × ÷` and more accurate than `f32` libm for
-//! the transcendental functions), and dense layers accumulate in `f64`. Quantised `lif`
-//! populations are evaluated with their dequantised integers through the rate model they
-//! approximate (see [`LifLayer`]), which isolates quantisation error from spiking error.
+//! the transcendental functions), and dense layers accumulate in `f64`. Quantized `lif`
+//! populations are evaluated with their dequantized integers through the rate model they
+//! approximate (see [`LifLayer`]), which isolates quantization error from spiking error.
 
 use std::collections::HashMap;
 
@@ -142,7 +142,7 @@ pub(crate) fn eval_op(op: &Op, x: &[&Tensor], syms: &HashMap<String, usize>) -> 
         Op::MatMul => matmul(x[0], x[1])?,
         Op::Lif(l) => lif(l, x[0])?,
         Op::Relu => map_unary(x[0], |v| v.max(0.0)),
-        Op::SoftRellif(s) => map_unary(x[0], |v| s.rate(v)),
+        Op::SoftRellif(s) => map_unary(x[0], |v| s.rate_at_current(v)),
         Op::Neg => map_unary(x[0], |v| -v),
         Op::Exp => map_unary(x[0], f64::exp),
         Op::Log => map_unary(x[0], f64::ln),
@@ -378,14 +378,14 @@ fn matmul(a: &Tensor, b: &Tensor) -> Result<Tensor, String> {
     if sa.len() == 1 { y.reshaped(vec![n]) } else { Ok(y) }
 }
 
-/// The integer bias the chip represents for `b` (mantissa, exponent), as the quantiser and
+/// The integer bias the chip represents for `b` (mantissa, exponent), as the quantizer and
 /// the simulator's host writes compute it.
 pub fn quantized_bias(b: f64) -> (i32, u8) {
     let (m, e, _) = crate::quantize::fixed::bias_manexp(b);
     (m, e)
 }
 
-/// A population with its integers dequantised, through its rate model.
+/// A population with its integers dequantized, through its rate model.
 fn lif(l: &LifLayer, x: &Tensor) -> Result<Tensor, String> {
     let shape = x.shape().to_vec();
     let width = *shape.last().ok_or("the input must have rank at least 1")?;

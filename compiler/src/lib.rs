@@ -1,12 +1,17 @@
 //! # s2act-compiler
 //!
-//! Turns an ONNX policy into a Loihi placement program: [`onnx`] import, optimisation passes
-//! ([`passes`], with the e-graph activation recognition in [`optimize`]), and the reference
-//! float [`interp`]reter used to measure every later conversion error.
+//! Turns an ONNX policy into a Loihi placement program: [`import`] (ONNX through [`onnx`],
+//! then the front-half [`passes`], with the e-graph activation recognition in [`optimize`]),
+//! then [`lower`] ([`quantize`], [`partition`], [`place`], [`emit`]); [`pipeline`] is the whole
+//! compiler on one screen, and the reference float [`interp`]reter measures every later
+//! conversion error.
 
 #![warn(clippy::print_stdout, clippy::print_stderr)]
 
-pub use pipeline::{CompileError, CompileOptions, Compiled, OptimizeOptions, compile, import_and_optimize, optimize};
+pub use pipeline::{
+    CompileError, CompileOptions, Compiled, LowerOptions, Lowered, OptimizeOptions, Source, compile, import,
+    import_with, lower, lower_with, optimize,
+};
 
 pub mod emit;
 pub mod interp;

@@ -67,7 +67,7 @@ pub fn part_cost(layer: &LifLayer, m: u64, next_parts: u64) -> PartCost {
     PartCost { compartments: m, input_axons: axons, output_axons: m * next_parts, synapse_bits: bits }
 }
 
-/// The populations of a quantised graph in chain order.
+/// The populations of a quantized graph in chain order.
 pub fn layer_nodes(graph: &Graph) -> Vec<NodeId> {
     graph.topo_order().unwrap_or_default().into_iter().filter(|&n| matches!(graph[n].op, Op::Lif(_))).collect()
 }
@@ -180,7 +180,7 @@ impl Pass for Partition {
     }
 
     fn run(&mut self, graph: &mut Graph, cx: &mut PassContext) -> Result<Changed, PassError> {
-        let parts = partition(graph).map_err(|e| PassError::Stage(e.to_string()))?;
+        let parts = partition(graph).map_err(PassError::Partition)?;
         cx.notes.push(format!("parts per layer: {parts:?}"));
         Ok(true)
     }

@@ -4,7 +4,7 @@
 //! (compartments, input and output axons, synapse memory, at most 7 thresholds, 31
 //! compartment profiles and 8 synapse formats, and one pair of voltage limits per core,
 //! LOIHI.md §3), so small consecutive layers share a core. Cores are then numbered along the
-//! board's tiles in layer order, which keeps connected layers on the same or neighbouring
+//! board's tiles in layer order, which keeps connected layers on the same or neighboring
 //! tiles and crosses chips only when one chip is full.
 
 use std::collections::BTreeSet;
@@ -160,7 +160,7 @@ impl Pass for Place {
     }
 
     fn run(&mut self, graph: &mut Graph, cx: &mut PassContext) -> Result<Changed, PassError> {
-        let n = place(graph, &self.options).map_err(|e| PassError::Stage(e.to_string()))?;
+        let n = place(graph, &self.options).map_err(PassError::Place)?;
         cx.notes.push(format!("{n} core(s) on board `{}`", self.options.board.name));
         Ok(true)
     }

@@ -1,11 +1,11 @@
-//! Quantisation of real cases: the quantised graph verifies, its dequantised evaluation stays
-//! close to the optimised graph, and the report's numbers are consistent.
+//! Quantization of real cases: the quantized graph verifies, its dequantized evaluation stays
+//! close to the optimized graph, and the report's numbers are consistent.
 
 use s2act_compiler::quantize::{InputEncoding, QuantOptions, quantize};
 
-fn optimised(name: &str) -> s2act_ir::Graph {
+fn optimized(name: &str) -> s2act_ir::Graph {
     let path = format!("{}/../tests/cases/onnx/{name}.onnx", env!("CARGO_MANIFEST_DIR"));
-    s2act_compiler::import_and_optimize(&std::fs::read(path).unwrap(), &Default::default()).unwrap().0
+    s2act_compiler::import(&std::fs::read(path).unwrap()).unwrap()
 }
 
 fn rows(n: usize, width: usize) -> Vec<Vec<f32>> {
@@ -23,8 +23,8 @@ fn rows(n: usize, width: usize) -> Vec<Vec<f32>> {
 }
 
 #[test]
-fn actor_quantises_with_calibration() {
-    let g = optimised("actor-soft-rellif-plain-30-64-64-5");
+fn actor_quantizes_with_calibration() {
+    let g = optimized("actor-soft-rellif-plain-30-64-64-5");
     let options = QuantOptions { calibration: Some(rows(500, 30)), ..QuantOptions::default() };
     let (q, report) = quantize(&g, &options).unwrap();
     s2act_ir::verify(&q).unwrap();
@@ -32,8 +32,8 @@ fn actor_quantises_with_calibration() {
 }
 
 #[test]
-fn bias_encoding_and_no_calibration_also_quantise() {
-    let g = optimised("actor-relu-6-64-64-5");
+fn bias_encoding_and_no_calibration_also_quantize() {
+    let g = optimized("actor-relu-6-64-64-5");
     for encoding in [InputEncoding::Rate, InputEncoding::Bias] {
         let (q, report) = quantize(&g, &QuantOptions { input_encoding: encoding, ..QuantOptions::default() }).unwrap();
         s2act_ir::verify(&q).unwrap();

@@ -306,7 +306,7 @@ impl Graph {
         self.inner.node_bound()
     }
 
-    /// Adds a node at exactly index `at` (used by deserialisation to keep ids), padding with
+    /// Adds a node at exactly index `at` (used by deserialization to keep ids), padding with
     /// placeholder nodes that are removed again.
     pub(crate) fn insert_at(&mut self, at: NodeId, node: Node) {
         let mut pads = Vec::new();

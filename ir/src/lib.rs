@@ -42,17 +42,18 @@
 //! depth-first from the outputs), so snapshots do not churn when unrelated nodes change.
 //! Graph equality (`==`) is structural and ignores ids.
 //!
-//! ## Quantised populations
+//! ## Quantized populations
 //!
 //! A [`LifLayer`] stores chip integers as the chip stores them (decays, `vth_mant`, bias
 //! mantissa and exponent, weight mantissas with one exponent per synapse group), never
 //! pre-multiplied, plus the float scales that relate them to the trained network so that the
-//! reference interpreter can evaluate a quantised graph.
+//! reference interpreter can evaluate a quantized graph.
 
 #![warn(clippy::print_stdout, clippy::print_stderr)]
 
 mod attr;
 pub mod diff;
+pub mod fixed;
 mod graph;
 mod id;
 mod infer;

@@ -1,9 +1,9 @@
-//! Chip-level populations of Loihi CUBA LIF compartments, as quantisation produces them.
+//! Chip-level populations of Loihi CUBA LIF compartments, as quantization produces them.
 //!
 //! A [`LifLayer`] is one layer of the network on the chip: its compartments, the synapses that
 //! feed them, and the integer parameters in the units the chip stores (mantissas and exponents,
 //! LOIHI.md §4 and §5). It also keeps the float scales that relate those integers to the
-//! trained network, so the reference interpreter can run a quantised graph with dequantised
+//! trained network, so the reference interpreter can run a quantized graph with dequantized
 //! weights. Partitioning fills in [`LifLayer::parts`]; placement fills in each part's core.
 
 use crate::attr::{Attr, AttrReader, AttrValue};
@@ -55,7 +55,7 @@ impl RateModel {
         match self {
             RateModel::Identity | RateModel::Linear => i,
             RateModel::Relu => i.max(0.0),
-            RateModel::SoftRellif(s) => s.rate(i),
+            RateModel::SoftRellif(s) => s.rate_at_current(i),
         }
     }
 

@@ -3,7 +3,7 @@
 //! Three groups share one enum so that a graph can hold any mix while it is lowered:
 //! the ONNX-level primitives an imported graph contains, the canonical layer ops that passes
 //! produce (`dense`, `relu`, `soft_rellif`), and the chip-level [`LifLayer`] populations that
-//! quantisation produces.
+//! quantization produces.
 
 use crate::attr::{Attr, AttrReader, AttrValue};
 use crate::lif::LifLayer;
@@ -56,41 +56,96 @@ impl Default for Gemm {
 ///
 /// The input `I` is the layer's current *including* the threshold, so the unit starts firing
 /// at `I = v_th`. With `tau_ref = 0` the curve is ReLU-like ("soft-ReLLIF").
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SoftRellif {
-    /// Membrane time constant `τ_m` (`tau_rc` in nengo).
-    pub tau_m: f64,
-    /// Refractory period `τ_ref`.
-    pub tau_ref: f64,
-    /// Threshold potential `V_th`.
+    /// Threshold potential `V_th` (not given by the paper; METHOD.md §2.2 chooses 1).
     pub v_th: f64,
     /// Softening parameter `γ` (`sigma` in nengo).
     pub gamma: f64,
-    /// Output scale.
+    /// Membrane time constant `τ_m` (`tau_rc` in nengo).
+    pub tau_m: f64,
+    /// Refractory period `τ_ref` (0 makes the curve ReLU-like instead of saturating).
+    pub tau_ref: f64,
+    /// Output scale (1 for the trained networks, which is not written in configurations).
+    #[serde(skip_serializing_if = "is_unit")]
     pub amplitude: f64,
+}
+
+fn is_unit(x: &f64) -> bool {
+    *x == 1.0
 }
 
 impl Default for SoftRellif {
     /// The paper's parameters (C_m = 1, τ_m = 1, τ_ref = 0, γ = 0.003) with METHOD.md's V_th = 1.
     fn default() -> SoftRellif {
-        SoftRellif { tau_m: 1.0, tau_ref: 0.0, v_th: 1.0, gamma: 0.003, amplitude: 1.0 }
+        SoftRellif::PAPER
     }
 }
 
 impl SoftRellif {
-    /// The rate at input current `i`, in the numerically safe two-branch form of METHOD.md §2.3
-    /// (finite for every finite input).
-    pub fn rate(&self, i: f64) -> f64 {
-        let y = i - self.v_th;
-        let s = y / self.gamma;
-        let q = if s > -20.0 {
-            let sp = s.max(0.0) + (-s.abs()).exp().ln_1p();
-            (self.v_th / (self.gamma * sp)).ln_1p()
+    /// Below `s = y/γ = −20` the tail branch is used (nengo-dl's `SoftLIFRate` switch).
+    pub const TAIL_SWITCH: f64 = -20.0;
+
+    /// The paper's parameters (C_m = τ_m = 1, V_0 = V_reset = 0, τ_ref = 0, γ = 0.003) with
+    /// V_th = 1.
+    pub const PAPER: SoftRellif = SoftRellif { v_th: 1.0, gamma: 0.003, tau_m: 1.0, tau_ref: 0.0, amplitude: 1.0 };
+
+    /// The rate at input current `i`, which includes the threshold (the unit starts firing at
+    /// `i = V_th`): the IR's and the quantizer's convention.
+    pub fn rate_at_current(&self, i: f64) -> f64 {
+        self.rate_at_offset(i - self.v_th)
+    }
+
+    /// The rate at `y = I − V_th`, the layer's affine output with the threshold at 0: the
+    /// trainer's and the exporter's convention (`act(z) = ρ'(z + V_th)`, METHOD.md §2.2).
+    pub fn rate_at_offset(&self, y: f64) -> f64 {
+        self.rate_and_slope_at_offset(y).0
+    }
+
+    /// The rate `r(y)` and its derivative `dr/dy` at `y = I − V_th`, in the numerically safe
+    /// two-branch form of METHOD.md §2.3.
+    ///
+    /// Finite for every finite `y`: the softplus has a linear branch for large arguments, and
+    /// far below threshold `ln(1 + V_th/Θ)` is replaced by its asymptote `ln V_th − ln γ − s`,
+    /// which avoids the underflow of `Θ` that makes the plain formula give NaN (§2.5).
+    pub fn rate_and_slope_at_offset(&self, y: f64) -> (f64, f64) {
+        let SoftRellif { v_th, gamma, tau_m, tau_ref, amplitude } = *self;
+        let s = y / gamma;
+        if s > Self::TAIL_SWITCH {
+            let softplus = s.max(0.0) + (-s.abs()).exp().ln_1p();
+            let z = gamma * softplus;
+            let q = (v_th / z).ln_1p();
+            let r = amplitude / (tau_ref + tau_m * q);
+            let sigmoid = if s >= 0.0 { 1.0 / (1.0 + (-s).exp()) } else { s.exp() / (1.0 + s.exp()) };
+            let dr = tau_m * v_th * r * r * sigmoid / (z * (z + v_th)) / amplitude;
+            (r, dr)
         } else {
             // z = γ·softplus(s) ≪ V_th: ln(1 + V_th/z) ≈ ln V_th − ln γ − s.
-            self.v_th.ln() - self.gamma.ln() - s
-        };
-        self.amplitude / (self.tau_ref + self.tau_m * q)
+            let q = v_th.ln() - gamma.ln() - s;
+            let r = amplitude / (tau_ref + tau_m * q);
+            (r, tau_m * r * r / gamma / amplitude)
+        }
+    }
+
+    /// Checks that the parameters define a finite curve: V_th, γ and τ_m positive, τ_ref not
+    /// negative, all finite.
+    pub fn validate(&self) -> Result<(), String> {
+        let fields = [("v_th", self.v_th), ("gamma", self.gamma), ("tau_m", self.tau_m), ("tau_ref", self.tau_ref)];
+        for (name, v) in fields {
+            if !v.is_finite() {
+                return Err(format!("soft-ReLLIF parameter {name} = {v} is not a finite number"));
+            }
+        }
+        for (name, v) in &fields[..3] {
+            if *v <= 0.0 {
+                return Err(format!("soft-ReLLIF parameter {name} = {v} must be positive"));
+            }
+        }
+        if self.tau_ref < 0.0 {
+            return Err(format!("soft-ReLLIF parameter tau_ref = {} must not be negative", self.tau_ref));
+        }
+        Ok(())
     }
 
     /// The same parameters as attributes.
@@ -158,9 +213,9 @@ pub enum Op {
     Const(Tensor),
     /// A fully connected layer.
     Dense(Dense),
-    /// ONNX `Gemm`, before canonicalisation into `dense`.
+    /// ONNX `Gemm`, before canonicalization into `dense`.
     Gemm(Gemm),
-    /// ONNX `MatMul`, before canonicalisation into `dense`.
+    /// ONNX `MatMul`, before canonicalization into `dense`.
     MatMul,
     /// `max(x, 0)`.
     Relu,
@@ -168,7 +223,7 @@ pub enum Op {
     SoftRellif(SoftRellif),
     /// Passes its operand through.
     Identity,
-    /// A chip-level population of CUBA LIF compartments (after quantisation).
+    /// A chip-level population of CUBA LIF compartments (after quantization).
     Lif(Box<LifLayer>),
     /// Element-wise `a + b` with broadcasting.
     Add,
@@ -205,7 +260,7 @@ pub enum Op {
     },
     /// ONNX `Flatten`: a 2-D view `[prod(dims[..axis]), prod(dims[axis..])]`.
     Flatten {
-        /// The split point, normalised to be non-negative.
+        /// The split point, normalized to be non-negative.
         axis: usize,
     },
     /// Broadcast to a shape (from ONNX `Expand` with a shape resolved at import).
@@ -543,7 +598,7 @@ mod tests {
             (100.0, 100.499171),
         ];
         for (y, want) in table {
-            let got = act.rate(y + act.v_th);
+            let got = act.rate_at_current(y + act.v_th);
             assert!(((got - want) / want).abs() < 1e-8, "y = {y}: got {got}, want {want}");
         }
     }

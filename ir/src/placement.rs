@@ -1,5 +1,5 @@
 //! The placement table of a program: per layer and core, what it uses of the core's budget
-//! (compartments, synapse memory, input and output axons), with utilisation and totals.
+//! (compartments, synapse memory, input and output axons), with utilization and totals.
 
 use std::fmt::{self, Write};
 
@@ -43,8 +43,8 @@ pub struct CoreUse {
     pub input_axons: u32,
     /// Output axons.
     pub output_axons: u32,
-    /// Largest utilisation among the four limits, in percent.
-    pub max_utilisation: f64,
+    /// Largest utilization among the four limits, in percent.
+    pub max_utilization: f64,
 }
 
 /// The placement table.
@@ -122,7 +122,7 @@ impl PlacementTable {
                     c.input_axons.len() as u32,
                     c.output_axons.len() as u32,
                 );
-                let max_utilisation = [
+                let max_utilization = [
                     pct(f64::from(cx), limits::COMPARTMENTS as f64),
                     pct(bits as f64, limits::SYNAPSE_BITS as f64),
                     pct(f64::from(i), limits::INPUT_AXONS as f64),
@@ -136,7 +136,7 @@ impl PlacementTable {
                     synapse_bits: bits,
                     input_axons: i,
                     output_axons: o,
-                    max_utilisation,
+                    max_utilization,
                 }
             })
             .collect();
@@ -231,7 +231,7 @@ impl fmt::Display for PlacementTable {
             writeln!(
                 out,
                 "core {:>4}: {:>4} cx, {:>8} bits, {:>4} in, {:>4} out, busiest limit {:.1}%",
-                c.core, c.compartments, c.synapse_bits, c.input_axons, c.output_axons, c.max_utilisation
+                c.core, c.compartments, c.synapse_bits, c.input_axons, c.output_axons, c.max_utilization
             )?;
         }
         f.write_str(&out)

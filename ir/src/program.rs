@@ -112,17 +112,19 @@ impl Board {
 
     /// Number of chips.
     pub fn n_chips(&self) -> u32 {
-        self.chips_x * self.chips_y
+        // Saturating: a board read from a file may claim absurd sizes, which validation
+        // then refuses instead of overflowing (fuzz find).
+        self.chips_x.saturating_mul(self.chips_y)
     }
 
     /// Cores per chip.
     pub fn cores_per_chip(&self) -> u32 {
-        self.tiles_x * self.tiles_y * self.cores_per_tile
+        self.tiles_x.saturating_mul(self.tiles_y).saturating_mul(self.cores_per_tile)
     }
 
     /// Total cores on the board.
     pub fn n_cores(&self) -> u32 {
-        self.n_chips() * self.cores_per_chip()
+        self.n_chips().saturating_mul(self.cores_per_chip())
     }
 
     /// Where global core `id` sits.
@@ -265,7 +267,9 @@ impl SynapseFormat {
     /// (LOIHI.md §5, s2act's choice that makes every reference's rounding the identity).
     pub fn mantissa_step(&self) -> i32 {
         let shift = (8 - i32::from(self.weight_bits) + i32::from(self.mixed_sign)).max(-i32::from(self.wgt_exp)).max(0);
-        1 << shift
+        // A format read from a file may have any exponent; validation refuses it, but this is
+        // asked first, so the shift stays in range (fuzz find).
+        1 << shift.min(30)
     }
 }
 
@@ -495,6 +499,112 @@ pub enum Head {
     },
 }
 
+impl Head {
+    /// The head of independent categoricals with these numbers of choices (one group is
+    /// [`Head::Categorical`]).
+    pub fn categorical(sizes: &[u32]) -> Head {
+        match sizes {
+            [n] => Head::Categorical { n: *n },
+            _ => Head::MultiCategorical { sizes: sizes.to_vec() },
+        }
+    }
+
+    /// The group sizes of a categorical head (one entry for [`Head::Categorical`]); `None`
+    /// for a continuous head.
+    pub fn categorical_sizes(&self) -> Option<Vec<usize>> {
+        match self {
+            Head::Categorical { n } => Some(vec![*n as usize]),
+            Head::MultiCategorical { sizes } => Some(sizes.iter().map(|&n| n as usize).collect()),
+            Head::Continuous { .. } => None,
+        }
+    }
+
+    /// Output values the head reads (logits, or the Gaussian means).
+    pub fn n_outputs(&self) -> usize {
+        match self {
+            Head::Continuous { dim } => *dim as usize,
+            _ => self.categorical_sizes().map_or(0, |s| s.iter().sum()),
+        }
+    }
+
+    /// Values per action: one per categorical group, or the continuous dimension.
+    pub fn action_dim(&self) -> usize {
+        match self {
+            Head::Continuous { dim } => *dim as usize,
+            _ => self.categorical_sizes().map_or(0, |s| s.len()),
+        }
+    }
+
+    /// The greedy action for `outputs` as the environments take it: each group's argmax as
+    /// an index value, or the Gaussian mean, written into `action`.
+    pub fn greedy<T: PartialOrd + Copy + Into<f64>>(&self, outputs: &[T], action: &mut [f32]) {
+        match self.categorical_sizes() {
+            Some(sizes) => {
+                let mut start = 0;
+                for (slot, n) in action.iter_mut().zip(sizes) {
+                    *slot = argmax(&outputs[start..start + n]) as f32;
+                    start += n;
+                }
+            }
+            None => action.iter_mut().zip(outputs).for_each(|(a, &o)| *a = o.into() as f32),
+        }
+    }
+}
+
+/// The metadata form the trainer records in `s2act.head`: `categorical[5]`,
+/// `categorical[5,5]`, `gaussian[2]`.
+impl std::fmt::Display for Head {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Head::Continuous { dim } => write!(f, "gaussian[{dim}]"),
+            _ => {
+                let sizes = self.categorical_sizes().unwrap_or_default();
+                let list: Vec<String> = sizes.iter().map(|n| n.to_string()).collect();
+                write!(f, "categorical[{}]", list.join(","))
+            }
+        }
+    }
+}
+
+/// Parses `categorical:5`, `multi_categorical:5,5`, `continuous:2` (the command line's form)
+/// or the metadata form of [`Display`](std::fmt::Display) (`categorical[5]`, `gaussian[2]`).
+impl std::str::FromStr for Head {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Head, String> {
+        let bad = || format!("head `{s}`: expected categorical:N, multi_categorical:N,M,... or continuous:D");
+        let (kind, sizes) = match s.split_once(':') {
+            Some(kv) => kv,
+            None => s.strip_suffix(']').and_then(|t| t.split_once('[')).ok_or_else(bad)?,
+        };
+        let sizes: Vec<u32> = sizes
+            .split(',')
+            .map(|x| x.trim().parse::<u32>().map_err(|_| format!("head `{s}`: `{x}` is not a size")))
+            .collect::<Result<_, _>>()?;
+        match (kind, sizes.as_slice()) {
+            ("categorical", [n]) => Ok(Head::Categorical { n: *n }),
+            ("categorical" | "multi_categorical", v) if !v.is_empty() => {
+                Ok(Head::MultiCategorical { sizes: v.to_vec() })
+            }
+            ("continuous" | "gaussian", [d]) => Ok(Head::Continuous { dim: *d }),
+            _ => Err(bad()),
+        }
+    }
+}
+
+/// The greedy choice among `values`: the index of the largest, the lowest index on ties (0
+/// for an empty slice; a NaN never wins). The one definition used by the runtime's heads, the
+/// trainer's greedy actions and every report of argmax agreement.
+pub fn argmax<T: PartialOrd>(values: &[T]) -> usize {
+    let mut best = 0;
+    for (i, v) in values.iter().enumerate() {
+        if *v > values[best] {
+            best = i;
+        }
+    }
+    best
+}
+
 /// Why a program cannot be used.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum ProgramError {
@@ -532,7 +642,7 @@ impl Program {
 
     /// The program as pretty JSON.
     pub fn to_json(&self) -> String {
-        serde_json::to_string_pretty(self).expect("a program always serialises")
+        serde_json::to_string_pretty(self).expect("a program always serializes")
     }
 
     /// Checks every index and hardware limit; lists every problem found.
@@ -587,6 +697,15 @@ impl Validator<'_> {
         let b = &p.board;
         if b.chips_x == 0 || b.chips_y == 0 || b.tiles_x == 0 || b.tiles_y == 0 || b.cores_per_tile == 0 {
             self.bad(format!("board `{}` has a zero dimension", b.name));
+            return;
+        }
+        let cores = [b.chips_y, b.tiles_x, b.tiles_y, b.cores_per_tile]
+            .iter()
+            .try_fold(b.chips_x, |n, &d| n.checked_mul(d))
+            .filter(|&n| n < u32::MAX);
+        if cores.is_none() {
+            // Core ids are u32: a board with more cores than that cannot be addressed.
+            self.bad(format!("board `{}` has more than 2^32 cores", b.name));
             return;
         }
         for w in p.cores.windows(2) {
@@ -771,7 +890,7 @@ impl Validator<'_> {
                         l.name, part.offset
                     ));
                 }
-                next = part.offset + u32::from(part.len);
+                next = part.offset.saturating_add(u32::from(part.len));
                 if part.len > 0 {
                     let last = part.first_compartment.saturating_add(part.len - 1);
                     for compartment in [part.first_compartment, last] {
@@ -846,11 +965,12 @@ impl Validator<'_> {
                 self.check_ref(&format!("output `{}`", probe.name), t);
             }
         }
-        let n_out = p.n_outputs() as u32;
-        let head_size = match &p.head {
-            Head::Categorical { n } => *n,
-            Head::MultiCategorical { sizes } => sizes.iter().sum(),
-            Head::Continuous { dim } => *dim,
+        let n_out = p.n_outputs() as u64;
+        // In u64, so sizes read from a file cannot overflow the sum (fuzz find).
+        let head_size: u64 = match &p.head {
+            Head::Categorical { n } => u64::from(*n),
+            Head::MultiCategorical { sizes } => sizes.iter().map(|&s| u64::from(s)).sum(),
+            Head::Continuous { dim } => u64::from(*dim),
         };
         if head_size != n_out {
             self.bad(format!("the head expects {head_size} output values but the probes give {n_out}"));

@@ -133,7 +133,7 @@ impl<'de> Deserialize<'de> for Graph {
             return Err(D::Error::custom(format!("node {} is defined twice", w[0].id)));
         }
         // Ids are kept, but a gap larger than the graph itself is refused so that a bad file
-        // cannot make deserialisation allocate billions of placeholder nodes.
+        // cannot make deserialization allocate billions of placeholder nodes.
         let id_limit = nodes.len() * 2 + 1024;
         if let Some(n) = nodes.iter().find(|n| n.id.index() >= id_limit) {
             return Err(D::Error::custom(format!("node id {} is far beyond the node count {}", n.id, nodes.len())));

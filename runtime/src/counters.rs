@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-/// Register overflows and saturations. On the chip these are silent; a well-quantised
+/// Register overflows and saturations. On the chip these are silent; a well-quantized
 /// program has none, so every one is worth seeing.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Overflows {

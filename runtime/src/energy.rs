@@ -52,7 +52,7 @@ impl std::fmt::Display for Profile {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum StepTiming {
-    /// Each step takes the modelled chip time (the chip runs as fast as it can, §8).
+    /// Each step takes the modeled chip time (the chip runs as fast as it can, §8).
     Unthrottled,
     /// The host throttles steps to a fixed period (1 ms is common, §8); a step whose chip
     /// time is longer than the period takes its chip time.
@@ -66,7 +66,7 @@ impl StepTiming {
     /// A sentence for reports.
     pub fn describe(&self) -> String {
         match self {
-            StepTiming::Unthrottled => "unthrottled: each step lasts its modelled chip time".into(),
+            StepTiming::Unthrottled => "unthrottled: each step lasts its modeled chip time".into(),
             StepTiming::Throttled { period_s } => {
                 format!("throttled: each step lasts {} (or its chip time, if longer)", format_seconds(*period_s))
             }
@@ -131,7 +131,7 @@ pub struct EnergyReport {
     pub energy_j: EnergyJ,
     /// Dynamic energy by kind.
     pub dynamic_breakdown_j: DynamicBreakdown,
-    /// Modelled chip time of all steps, unthrottled, seconds.
+    /// Modeled chip time of all steps, unthrottled, seconds.
     pub chip_time_s: f64,
     /// `chip_time_s / steps`.
     pub chip_time_per_step_s: f64,
@@ -181,7 +181,7 @@ impl EnergyModel {
         }
     }
 
-    /// Modelled chip time of one step from its per-core records, unthrottled, seconds.
+    /// Modeled chip time of one step from its per-core records, unthrottled, seconds.
     pub fn step_time_s(&self, cores: &[CoreStep], n_tiles: u32) -> f64 {
         match self.profile {
             Profile::Davies2018 => {
@@ -250,7 +250,7 @@ impl EnergyModel {
 }
 
 /// Davies 2018's mesh-wide barrier, 113 ns for 1 tile to 465 ns for 32 (Table 2), linear in
-/// between; s2act extends the line beyond one chip (a modelling choice, LOIHI.md §9.4).
+/// between; s2act extends the line beyond one chip (a modeling choice, LOIHI.md §9.4).
 pub fn davies_barrier_ns(n_tiles: u32) -> f64 {
     let n = f64::from(n_tiles.max(1));
     113.0 + (465.0 - 113.0) * (n - 1.0) / 31.0

@@ -31,6 +31,18 @@ pub enum Action {
     Continuous(Vec<f64>),
 }
 
+impl Action {
+    /// The action as the environments take it: one value per choice (the choice's index) or
+    /// per continuous dimension, written into `out` (which has the action's length).
+    pub fn write_values(&self, out: &mut [f32]) {
+        match self {
+            Action::Discrete(i) => out[0] = *i as f32,
+            Action::MultiDiscrete(v) => out.iter_mut().zip(v).for_each(|(o, &i)| *o = i as f32),
+            Action::Continuous(v) => out.iter_mut().zip(v).for_each(|(o, &x)| *o = x as f32),
+        }
+    }
+}
+
 /// The result of one inference.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Inference {
@@ -326,11 +338,5 @@ pub fn action(head: &Head, outputs: &[f64]) -> Action {
 
 /// Index of the largest value, the lowest index on ties (0 for an empty slice).
 fn argmax(values: &[f64]) -> u32 {
-    let mut best = 0;
-    for (i, &v) in values.iter().enumerate() {
-        if v > values[best] {
-            best = i;
-        }
-    }
-    best as u32
+    s2act_ir::program::argmax(values) as u32
 }

@@ -34,7 +34,7 @@
 //! ## Performance
 //!
 //! Per-core state is a structure of arrays, parameters are resolved at load, delivery is
-//! event-driven (only axons that carried a spike walk their synapse lists) with a vectorised
+//! event-driven (only axons that carried a spike walk their synapse lists) with a vectorized
 //! dense-row kernel, and the step loop never allocates. [`SimOptions::threads`] steps cores
 //! on worker threads, with bit-identical results.
 

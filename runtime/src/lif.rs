@@ -10,10 +10,7 @@ pub const Q_BITS: u32 = 21;
 pub const U_BITS: u32 = 23;
 /// The largest voltage magnitude a 24-bit `v` register holds, `2^23 − 1` (LOIHI.md §4.1).
 pub const V_LIMIT: i32 = (1 << 23) - 1;
-/// The largest bias mantissa the host writes, `2^12 − 1` (nengo-loihi `BIAS_MAN_MAX`, §4.1).
-pub const BIAS_MANT_MAX: i64 = 4095;
-/// The largest bias exponent (§4.1).
-pub const BIAS_EXP_MAX: u8 = 7;
+pub use s2act_ir::fixed::{BIAS_EXP_MAX, BIAS_MANT_MAX, BiasWrite, bias, bias_to_manexp};
 /// Threshold mantissas are shifted by this many bits: `vth = vth_mant << 6` (§4.4).
 pub const VTH_SHIFT: u32 = 6;
 
@@ -65,11 +62,6 @@ pub fn threshold(vth_mant: u32) -> i32 {
     (i64::from(vth_mant) << VTH_SHIFT) as i32
 }
 
-/// A compartment's bias, `bias_mant << bias_exp` (not shifted by 6, LOIHI.md §4.1).
-pub fn bias(bias_mant: i32, bias_exp: u8) -> i32 {
-    bias_mant * (1 << bias_exp)
-}
-
 /// The value one spike adds to `q`: `wgt_mant · 2^(6 + wgt_exp)` (LOIHI.md §5).
 ///
 /// For `wgt_exp = −7` the scale is `2^−1`; the program format guarantees that mantissas are
@@ -80,51 +72,6 @@ pub fn effective_weight(wgt_mant: i16, wgt_exp: i8) -> i32 {
     let shift = 6 + i32::from(wgt_exp);
     let mant = i32::from(wgt_mant);
     if shift >= 0 { mant * (1 << shift) } else { mant / (1 << -shift) }
-}
-
-/// A bias split into mantissa and exponent as the host writes it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct BiasWrite {
-    /// Mantissa, `|mant| ≤ 4095`.
-    pub mant: i32,
-    /// Exponent, 0..=7.
-    pub exp: u8,
-    /// Whether the requested bias was beyond `4095 · 2^7 = 524,160` and was clamped.
-    pub saturated: bool,
-}
-
-impl BiasWrite {
-    /// The bias the compartment receives, `mant << exp`.
-    pub fn value(self) -> i32 {
-        bias(self.mant, self.exp)
-    }
-}
-
-/// Splits an integer bias into mantissa and exponent like nengo-loihi's `bias_to_manexp`
-/// (LOIHI.md §4.4): the smallest `exp` with `|b| ≤ 4095 · 2^exp`, then `mant = b / 2^exp`
-/// rounded half to even (numpy's `round`). Beyond `exp = 7` the mantissa saturates at ±4095
-/// and the write is flagged.
-pub fn bias_to_manexp(b: i64) -> BiasWrite {
-    let magnitude = b.unsigned_abs();
-    for exp in 0..=BIAS_EXP_MAX {
-        if magnitude <= (BIAS_MANT_MAX as u64) << exp {
-            return BiasWrite { mant: round_half_even_shift(b, exp) as i32, exp, saturated: false };
-        }
-    }
-    let mant = if b < 0 { -BIAS_MANT_MAX } else { BIAS_MANT_MAX };
-    BiasWrite { mant: mant as i32, exp: BIAS_EXP_MAX, saturated: true }
-}
-
-/// `b / 2^exp` rounded to the nearest integer, ties to even.
-fn round_half_even_shift(b: i64, exp: u8) -> i64 {
-    if exp == 0 {
-        return b;
-    }
-    let divisor = 1i64 << exp;
-    let floor = b.div_euclid(divisor);
-    let rest = b.rem_euclid(divisor);
-    let half = divisor / 2;
-    if rest > half || (rest == half && floor % 2 != 0) { floor + 1 } else { floor }
 }
 
 #[cfg(test)]

@@ -336,7 +336,7 @@ fn add_row<Q: Acc>(q: &mut [Q], row: Row, weights: &[i16], targets: &[u16]) {
             *slot = slot.add_weight(m, row.shift);
         }
     } else {
-        // The dense kernel: a contiguous add the compiler vectorises.
+        // The dense kernel: a contiguous add the compiler vectorizes.
         let base = row.base as usize;
         for (slot, &m) in q[base..base + len].iter_mut().zip(w) {
             *slot = slot.add_weight(m, row.shift);

@@ -4,7 +4,7 @@
 //! This is not the compiler. It places feed-forward stacks of dense layers with the simplest
 //! rules that respect the per-core limits (LOIHI.md §3.5: one layer per core, a layer split
 //! sequentially into equal parts when compartments, input axons, output axons or synapse
-//! memory demand it); the real partitioner and quantiser live in `s2act-compiler`.
+//! memory demand it); the real partitioner and quantizer live in `s2act-compiler`.
 //!
 //! A network is an input stage ([`Input`]), spiking dense layers ([`DenseLayer`]) and an
 //! optional non-spiking accumulator readout ([`Readout`], LOIHI.md §7.4). Weights are given

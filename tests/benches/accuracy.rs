@@ -10,15 +10,12 @@
 #![allow(clippy::print_stdout)] // a bench command prints its table
 
 use s2act_compiler::quantize::QuantOptions;
-use s2act_compiler::{CompileOptions, compile};
+use s2act_compiler::{CompileOptions, LowerOptions, compile};
+use s2act_ir::program::argmax;
 use s2act_runtime::Simulator;
 use s2act_tests::{random_rows, workspace_root};
 
 const WINDOWS: [u32; 6] = [8, 16, 32, 64, 128, 256];
-
-fn argmax(v: &[f64]) -> usize {
-    v.iter().enumerate().fold(0, |b, (i, x)| if *x > v[b] { i } else { b })
-}
 
 fn main() {
     let mut cases: Vec<_> = std::fs::read_dir(workspace_root().join("tests/cases/onnx"))
@@ -30,7 +27,7 @@ fn main() {
     println!("{:<38} {:>4} {:>8} {:>10} {:>10}", "case", "T", "argmax", "mean err", "max err");
     for path in cases {
         let bytes = std::fs::read(&path).unwrap();
-        let Ok((graph, _)) = s2act_compiler::import_and_optimize(&bytes, &Default::default()) else { continue };
+        let Ok(graph) = s2act_compiler::import(&bytes) else { continue };
         let ty = &graph[graph.inputs[0]].outputs[0];
         let width: usize = ty.shape.iter().skip(1).map(|d| d.fixed().unwrap()).product();
         let (calibration, test) = (random_rows(500, width, 1), random_rows(500, width, 2));
@@ -45,7 +42,14 @@ fn main() {
         for t in WINDOWS {
             let quant =
                 QuantOptions { timesteps: t, calibration: Some(calibration.clone()), ..QuantOptions::default() };
-            let compiled = match compile(&bytes, &CompileOptions { quant, ..CompileOptions::default() }, |_, _| {}) {
+            let compiled = match compile(
+                &bytes,
+                &CompileOptions {
+                    lower: LowerOptions { quant, ..LowerOptions::default() },
+                    ..CompileOptions::default()
+                },
+                |_, _| {},
+            ) {
                 Ok(c) => c,
                 Err(e) => {
                     println!("{name:<38} skipped: {e}");

@@ -3,6 +3,7 @@
 
 pub mod interop;
 pub mod onnx_cases;
+pub mod passes;
 
 use std::path::PathBuf;
 
@@ -11,11 +12,10 @@ pub fn workspace_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ is inside the workspace").to_path_buf()
 }
 
-/// The shared reference folder (`../shared/reference` next to the checkout), where the
+/// The repository's reference folder (`reference/`, provenance in its README), where the
 /// golden traces and maps live.
-pub fn shared_reference() -> PathBuf {
-    let candidates = [workspace_root().join("../shared/reference"), workspace_root().join("shared/reference")];
-    candidates.iter().find(|p| p.exists()).cloned().unwrap_or_else(|| candidates[0].clone())
+pub fn reference_dir() -> PathBuf {
+    workspace_root().join("reference")
 }
 
 /// Reads a case file, panicking with the path on failure (test helper).

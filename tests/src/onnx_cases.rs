@@ -9,15 +9,16 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use s2act_compiler::onnx::export::{ScalarPool, SoftRellifExport, SoftRellifForm, write_soft_rellif};
-use s2act_compiler::onnx::{ModelBuilder, NodeAttr};
+use s2act_ir::SoftRellif;
 use s2act_ir::{DType, Dim};
+use s2act_onnx::export::{ScalarPool, SoftRellifExport, SoftRellifForm, write_soft_rellif};
+use s2act_onnx::{ModelBuilder, NodeAttr};
 
 /// A generated case: its file stem and its bytes.
 pub struct OnnxCase {
     /// File stem (`tests/cases/onnx/<name>.onnx`).
     pub name: &'static str,
-    /// The serialised model.
+    /// The serialized model.
     pub bytes: Vec<u8>,
 }
 
@@ -120,11 +121,7 @@ pub fn all_cases() -> Vec<OnnxCase> {
         actor("soft-rellif-sub-tauref-amplitude", &[4, 8, 3], 3, 17, 0.25, |m, l, x, c| {
             // nengo's LIFRate-like constants: τ_rc = amplitude = 0.02 share one initializer.
             let a = SoftRellifExport {
-                v_th: 1.5,
-                gamma: 0.02,
-                tau_m: 0.02,
-                tau_ref: 0.002,
-                amplitude: 0.02,
+                params: SoftRellif { v_th: 1.5, gamma: 0.02, tau_m: 0.02, tau_ref: 0.002, amplitude: 0.02 },
                 explicit_sub: true,
                 form: SoftRellifForm::Plain,
             };
@@ -133,7 +130,10 @@ pub fn all_cases() -> Vec<OnnxCase> {
         actor("soft-rellif-two-branch", &[6, 16, 16, 5], 4, 18, 1.0, |m, l, x, c| {
             // The safe form with the branch `Where` on the denominators (the Python cases put it
             // on the rates), τ_ref and an amplitude.
-            let a = SoftRellifExport { tau_ref: 0.01, amplitude: 1.5, ..SoftRellifExport::PAPER };
+            let a = SoftRellifExport {
+                params: SoftRellif { tau_ref: 0.01, amplitude: 1.5, ..SoftRellif::PAPER },
+                ..SoftRellifExport::PAPER
+            };
             write_soft_rellif(m, &format!("act{l}"), x, a, c)
         }),
         matmul_add(),
@@ -166,7 +166,7 @@ fn scalar_folding() -> OnnxCase {
     let rng = &mut ChaCha8Rng::seed_from_u64(6);
     let mut m = ModelBuilder::new("scalars", 17);
     m.input("obs", DType::F32, &[batch(), Dim::Fixed(3)]);
-    // Observation normalisation written out: (obs − μ) / σ, then two linear layers with no
+    // Observation normalization written out: (obs − μ) / σ, then two linear layers with no
     // activation between them (fused), a scalar scale, a division and a negation.
     m.init_f32("mu", &[3], &[0.5, -0.25, 1.0]);
     m.init_f32("sigma", &[3], &[2.0, 0.5, 4.0]);
@@ -183,7 +183,7 @@ fn scalar_folding() -> OnnxCase {
     let out = linear(&mut m, rng, "fc3", "s3", 2, 4, (-0.2, 0.2));
     m.named_node("/out/Identity", "Identity", &[&out], &["action_mean"], &[]);
     m.output("action_mean", DType::F32, &[batch(), Dim::Fixed(2)]);
-    OnnxCase { name: "scalar-and-normalisation-folding", bytes: m.to_bytes() }
+    OnnxCase { name: "scalar-and-normalization-folding", bytes: m.to_bytes() }
 }
 
 fn shape_ops() -> OnnxCase {
@@ -221,7 +221,7 @@ fn shape_ops() -> OnnxCase {
 }
 
 fn model_function() -> OnnxCase {
-    use s2act_compiler::onnx::node_proto;
+    use s2act_onnx::node_proto;
     let rng = &mut ChaCha8Rng::seed_from_u64(8);
     let mut m = ModelBuilder::new("with_function", 18);
     m.opset("ai.s2act", 1);
@@ -347,7 +347,7 @@ pub fn error_cases() -> Vec<(&'static str, Vec<u8>)> {
         (
             "bad-initializer",
             simple(&|m| {
-                let mut t = s2act_compiler::onnx::tensor_f32("w", &[3, 4], &[0.0; 12]);
+                let mut t = s2act_onnx::tensor_f32("w", &[3, 4], &[0.0; 12]);
                 t.raw_data.truncate(20);
                 m.init_raw(t);
                 m.named_node("/fc/Gemm", "Gemm", &["obs", "w"], &["y"], &[("transB", NodeAttr::Int(1))]);

@@ -1,31 +1,35 @@
-//! Back-half suites: for every case, the quantised IR, the quantisation report and the
-//! placement table are snapshotted; the dequantised graph stays within tolerance of the
-//! optimised one; committed golden programs load, validate and run; hand-checkable partitions;
+//! Back-half suites: for every case, the quantized IR, the quantization report and the
+//! placement table are snapshotted; the dequantized graph stays within tolerance of the
+//! optimized one; committed golden programs load, validate and run; hand-checkable partitions;
 //! networks that do not fit fail with errors that say why and what to try.
 
-use s2act_compiler::onnx::ModelBuilder;
-use s2act_compiler::onnx::export::write_linear;
 use s2act_compiler::quantize::QuantOptions;
-use s2act_compiler::{CompileOptions, compile};
+use s2act_compiler::{CompileOptions, LowerOptions, compile};
 use s2act_ir::program::{Board, Program};
 use s2act_ir::{DType, Dim, Form, PlacementTable, print};
+use s2act_onnx::ModelBuilder;
+use s2act_onnx::export::write_linear;
 use s2act_tests::{random_rows, workspace_root};
 
 fn compile_case(bytes: &[u8], calibration: bool) -> Result<s2act_compiler::Compiled, s2act_compiler::CompileError> {
-    let probe = s2act_compiler::import_and_optimize(bytes, &Default::default())?.0;
+    let probe = s2act_compiler::import(bytes)?;
     let ty = &probe[probe.inputs[0]].outputs[0];
     let width: usize = ty.shape.iter().skip(1).map(|d| d.fixed().unwrap()).product();
     let quant =
         QuantOptions { calibration: calibration.then(|| random_rows(300, width, 99)), ..QuantOptions::default() };
-    compile(bytes, &CompileOptions { quant, ..CompileOptions::default() }, |_, _| {})
+    compile(
+        bytes,
+        &CompileOptions { lower: LowerOptions { quant, ..LowerOptions::default() }, ..CompileOptions::default() },
+        |_, _| {},
+    )
 }
 
-/// What a reviewer reads for one case: the quantised IR, the per-layer choices and errors,
+/// What a reviewer reads for one case: the quantized IR, the per-layer choices and errors,
 /// and the placement table.
 fn render(c: &s2act_compiler::Compiled) -> String {
-    let mut out = String::from("== quantised and placed IR\n");
+    let mut out = String::from("== quantized and placed IR\n");
     out.push_str(&print(&c.placed, Form::Summary));
-    out.push_str("== quantisation\n");
+    out.push_str("== quantization\n");
     out.push_str(&format!(
         "scales from {} ({} inputs), rate {:.4} spikes/step at the scale point, T = {}, warm-up {}, signed inputs: {}\n",
         c.quant.scale_source, c.quant.calibration_inputs, c.quant.max_rate, c.quant.timesteps, c.quant.warmup, c.quant.signed_inputs
@@ -40,7 +44,7 @@ fn render(c: &s2act_compiler::Compiled) -> String {
         ));
     }
     out.push_str(&format!(
-        "dequantised vs optimised: max |Δ| {:.3e} ({:.3e} relative) over {} inputs\n",
+        "dequantized vs optimized: max |Δ| {:.3e} ({:.3e} relative) over {} inputs\n",
         c.quant.max_output_error, c.quant.relative_output_error, c.quant.check_inputs
     ));
     out.push_str("== placement\n");
@@ -55,7 +59,7 @@ fn backend_every_onnx_case() {
         let rendered = match compile_case(&bytes, true) {
             Ok(c) => {
                 c.program.validate().unwrap();
-                // The dequantised graph tracks the optimised one: 3 % of the output scale.
+                // The dequantized graph tracks the optimized one: 3 % of the output scale.
                 assert!(c.quant.relative_output_error < 0.03, "{}: {}", path.display(), c.quant.relative_output_error);
                 render(&c)
             }
@@ -66,7 +70,7 @@ fn backend_every_onnx_case() {
 }
 
 #[test]
-fn backend_optimised_ir_cases() {
+fn backend_optimized_ir_cases() {
     insta::glob!("../cases/ir", "mlp-relu.s2ir", |path| {
         let graph = s2act_ir::parse(&std::fs::read_to_string(path).unwrap()).unwrap();
         let (q, report) = s2act_compiler::quantize::quantize(&graph, &QuantOptions::default()).unwrap();
@@ -154,7 +158,10 @@ fn partition_splits_fan_in_by_synapse_memory_as_the_formula_says() {
 #[test]
 fn networks_that_do_not_fit_say_why_and_what_to_try() {
     let fail = |bytes: &[u8], board: Board| -> String {
-        let options = CompileOptions { board, packing: false, ..CompileOptions::default() };
+        let options = CompileOptions {
+            lower: LowerOptions { board, packing: false, ..LowerOptions::default() },
+            ..CompileOptions::default()
+        };
         match compile(bytes, &options, |_, _| {}) {
             Ok(_) => "no error".into(),
             Err(e) => e.to_string(),

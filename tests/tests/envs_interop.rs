@@ -14,21 +14,21 @@
 
 use std::collections::BTreeMap;
 
+use s2act_envs::Cell;
+use s2act_envs::ctf::astar::wheel_first_step;
+use s2act_envs::ctf::enemy::{AStarMode, Enemy, EnemyKind, EnemyView};
+use s2act_envs::ctf::map::CtfMap;
+use s2act_envs::ctf::{Action, CtfConfig, CtfEnv, CtfObservation};
+use s2act_envs::draw::{Draw, DrawSource, ReplayDraws, SeededDraws};
+use s2act_envs::parking::{ParkingConfig, ParkingEnv, Pose, VehicleState};
+use s2act_envs::policy::RandomPolicy;
+use s2act_envs::{Env, Outcome};
 use s2act_tests::interop::run_script;
 use s2act_tests::workspace_root;
-use s2act_trainer::env::Cell;
-use s2act_trainer::env::ctf::astar::wheel_first_step;
-use s2act_trainer::env::ctf::enemy::{AStarMode, Enemy, EnemyKind, EnemyView};
-use s2act_trainer::env::ctf::map::CtfMap;
-use s2act_trainer::env::ctf::{Action, CtfConfig, CtfEnv, CtfObservation};
-use s2act_trainer::env::draw::{Draw, DrawSource, ReplayDraws, SeededDraws};
-use s2act_trainer::env::parking::{ParkingConfig, ParkingEnv, Pose, VehicleState};
-use s2act_trainer::env::policy::RandomPolicy;
-use s2act_trainer::env::{Env, Outcome};
 use serde_json::{Value, json};
 
 fn board() -> String {
-    workspace_root().join("trainer/assets/board.txt").display().to_string()
+    workspace_root().join("envs/assets/board.txt").display().to_string()
 }
 
 fn cell(v: &Value) -> Cell {

@@ -34,7 +34,7 @@ fn ir_cases_round_trip_through_text() {
 fn ir_cases_round_trip_through_json() {
     insta::glob!("../cases/ir", "*.s2ir", |path| {
         let graph = load(path);
-        let json = serde_json::to_string(&graph).expect("serialising");
+        let json = serde_json::to_string(&graph).expect("serializing");
         let back: Graph = serde_json::from_str(&json).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert_eq!(back, graph, "{}: JSON round trip differs", path.display());
         assert_eq!(back.node_ids(), graph.node_ids(), "{}: JSON must keep node ids", path.display());

@@ -1,4 +1,4 @@
-//! Randomised round trips: graphs with random structure, every dtype, random float bit
+//! Randomized round trips: graphs with random structure, every dtype, random float bit
 //! patterns (NaN payloads, subnormals, negative zero), odd strings and nested attributes must
 //! survive `parse(print(g))` and JSON exactly.
 

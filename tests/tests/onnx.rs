@@ -1,9 +1,10 @@
 //! ONNX front-half suites: the committed case files match their generator; the IR after every
-//! pass is snapshotted for every case in `tests/cases/onnx/`; the optimised graph computes the
+//! pass is snapshotted for every case in `tests/cases/onnx/`; the optimized graph computes the
 //! same function as the imported one; bad models give located errors (snapshotted).
 
 use s2act_compiler::onnx::import_onnx;
-use s2act_compiler::passes::{PassManager, optimize_pipeline};
+use s2act_compiler::passes::PassManager;
+use s2act_compiler::pipeline::front_half;
 use s2act_ir::{Form, Graph, Tensor, print};
 use s2act_tests::onnx_cases::{all_cases, error_cases};
 use s2act_tests::{random_rows, workspace_root};
@@ -33,7 +34,7 @@ fn pass_by_pass(bytes: &[u8]) -> String {
     let mut graph = import_onnx(bytes).expect("imports");
     let mut out = format!("== import\n{}", print(&graph, Form::Summary));
     let mut dumps: Vec<(String, String)> = Vec::new();
-    let result = PassManager::new(optimize_pipeline(Default::default())).run(&mut graph, |pass, g| {
+    let result = PassManager::new(front_half(&Default::default())).run(&mut graph, |pass, g| {
         dumps.push((pass.to_string(), print(g, Form::Summary)));
     });
     let reports = match result {
@@ -65,11 +66,11 @@ fn run(graph: &Graph, rows: &[Vec<f32>]) -> Vec<Vec<f32>> {
 }
 
 #[test]
-fn optimised_graphs_compute_what_the_imported_ones_do() {
+fn optimized_graphs_compute_what_the_imported_ones_do() {
     for case in all_cases() {
         let imported = import_onnx(&case.bytes).expect("imports");
-        let mut optimised = imported.clone();
-        if PassManager::new(optimize_pipeline(Default::default())).run(&mut optimised, |_, _| {}).is_err() {
+        let mut optimized = imported.clone();
+        if PassManager::new(front_half(&Default::default())).run(&mut optimized, |_, _| {}).is_err() {
             continue; // The unsupported-operator case is covered by its snapshot.
         }
         let width = imported[imported.inputs[0]].outputs[0].shape.iter().skip(1).map(|d| d.fixed().unwrap()).product();
@@ -81,18 +82,18 @@ fn optimised_graphs_compute_what_the_imported_ones_do() {
             .map(|d| d.fixed().unwrap())
             .collect::<Vec<_>>();
         let (a, b) = if shape.len() == 1 {
-            (run(&imported, &rows), run(&optimised, &rows))
+            (run(&imported, &rows), run(&optimized, &rows))
         } else {
             let mut full = vec![rows.len()];
             full.extend(&shape);
             let x = Tensor::from_f32(full, rows.concat());
             let ea = s2act_compiler::interp::eval(&imported, std::slice::from_ref(&x)).unwrap()[0].to_f64_vec();
-            let eb = s2act_compiler::interp::eval(&optimised, &[x]).unwrap()[0].to_f64_vec();
+            let eb = s2act_compiler::interp::eval(&optimized, &[x]).unwrap()[0].to_f64_vec();
             (vec![ea.iter().map(|&v| v as f32).collect()], vec![eb.iter().map(|&v| v as f32).collect()])
         };
         let scale = a.iter().flatten().fold(1.0f32, |m, v| m.max(v.abs()));
         let worst = a.iter().flatten().zip(b.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-        assert!(worst <= 1e-5 * scale, "{}: optimised graph differs by {worst} (output scale {scale})", case.name);
+        assert!(worst <= 1e-5 * scale, "{}: optimized graph differs by {worst} (output scale {scale})", case.name);
     }
 }
 
@@ -101,7 +102,7 @@ fn bad_onnx_models_give_located_errors() {
     for (name, bytes) in error_cases() {
         let rendered = match import_onnx(&bytes) {
             Err(e) => format!("import error: {e}"),
-            Ok(mut g) => match PassManager::new(optimize_pipeline(Default::default())).run(&mut g, |_, _| {}) {
+            Ok(mut g) => match PassManager::new(front_half(&Default::default())).run(&mut g, |_, _| {}) {
                 Err(e) => format!("compile error: {e}"),
                 Ok(_) => "no error".to_string(),
             },

@@ -2,7 +2,7 @@
 //! `onnx` package builds exporter-shaped models (committed as `tests/cases/onnx/py-*.onnx`,
 //! regenerated and compared here), `onnx.checker` validates the models our Rust builder
 //! writes, and onnxruntime evaluates every original model on random inputs, which the
-//! optimised IR, run by our interpreter, must match within 1e-5 relative error.
+//! optimized IR, run by our interpreter, must match within 1e-5 relative error.
 //!
 //! Relative error is measured against the output's scale: `max |ours − ort| ≤ 1e-5 ·
 //! max(1, max |ort|)` over a batch of 64 observations uniform in [−1, 1].
@@ -61,12 +61,12 @@ fn rust_written_models_pass_the_onnx_checker() {
 }
 
 #[test]
-fn optimised_ir_matches_onnxruntime_on_every_case() {
+fn optimized_ir_matches_onnxruntime_on_every_case() {
     let mut requests = String::new();
     let mut ours = Vec::new();
     for path in all_case_files() {
         let bytes = std::fs::read(&path).unwrap();
-        let Ok((graph, _)) = s2act_compiler::import_and_optimize(&bytes, &Default::default()) else {
+        let Ok(graph) = s2act_compiler::import(&bytes) else {
             // Only the deliberately unsupported case fails to compile; its snapshot covers it.
             assert!(path.to_string_lossy().contains("unsupported"), "{} does not compile", path.display());
             continue;
@@ -103,7 +103,7 @@ fn optimised_ir_matches_onnxruntime_on_every_case() {
         let worst = reference.iter().zip(mine).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         assert!(
             worst <= 1e-5 * scale,
-            "{}: optimised IR differs from onnxruntime by {worst:e} (scale {scale})",
+            "{}: optimized IR differs from onnxruntime by {worst:e} (scale {scale})",
             path.display()
         );
         eprintln!(

@@ -1,4 +1,4 @@
-//! The golden CUBA LIF traces of LOIHI.md §10 (`shared/reference/loihi/golden-trace.json`,
+//! The golden CUBA LIF traces of LOIHI.md §10 (`reference/loihi/golden-trace.json`,
 //! reproduced by nengo-loihi 1.1.0, Lava 0.10.0 and Brian2Loihi 0.5.2), replayed through the
 //! simulator: a one-compartment program, its input axon driven by host-injected spikes.
 //! Every `u`, every `v` and every spike step must match exactly.
@@ -62,7 +62,7 @@ fn vector(case: &Value, name: &str) -> Vector {
 }
 
 fn vectors() -> Vec<Vector> {
-    let path = s2act_tests::shared_reference().join("loihi/golden-trace.json");
+    let path = s2act_tests::reference_dir().join("loihi/golden-trace.json");
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     let golden: Value = serde_json::from_str(&text).expect("the golden trace is JSON");
     let mut out = vec![vector(&golden, "basic")];

@@ -8,7 +8,7 @@
 //! one-compartment network driven by host spikes (the golden trace's) is case 25.
 //!
 //! **How the integer parameters reach nengo-loihi.** No nengo model is built and nothing is
-//! discretised: `tests/interop/nengo/loihi_program.py` reads the program JSON and builds raw
+//! discretized: `tests/interop/nengo/loihi_program.py` reads the program JSON and builds raw
 //! objects, as nengo-loihi's own emulator tests do (`emulator/tests/test_interface.py`). One
 //! `LoihiBlock` per core, whose `Compartment` gets int32 arrays `vth = vth_mant << 6`,
 //! `bias` (the biases the simulator holds after the host's input writes, passed alongside

@@ -1,15 +1,15 @@
 //! Interop check of the trainer's ONNX export against a runtime we did not write: actors
-//! trained for a few iterations (soft-ReLLIF with folded observation normalisation on parking,
+//! trained for a few iterations (soft-ReLLIF with folded observation normalization on parking,
 //! ReLU and tanh on capture-the-flag) pass `onnx.checker`, and onnxruntime gives the trainer's
 //! own (burn) forward outputs within 1e-5 of the output scale.
 
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
+use s2act_envs::Scenario;
 use s2act_tests::interop::run_script;
 use s2act_tests::workspace_root;
 use s2act_trainer::config::{ActivationKind, ConfigPatch};
-use s2act_trainer::env::Scenario;
 use s2act_trainer::model::{NetShape, actor_forward};
 use s2act_trainer::run::{RunOptions, train};
 
@@ -62,11 +62,11 @@ fn onnxruntime_reproduces_the_trainers_forward() {
             ActivationKind::Relu => s2act_trainer::activation::Activation::Relu,
             ActivationKind::Tanh => s2act_trainer::activation::Activation::Tanh,
         };
-        // The trainer acts on normalised observations; the exported model takes raw ones (the
+        // The trainer acts on normalized observations; the exported model takes raw ones (the
         // host applies the ±10 clip, so rows the clip would change are left out here).
         let norm: Option<s2act_trainer::normalize::ObsNormalizer> =
             serde_json::from_value(checkpoint["state"]["obs_norm"].clone()).unwrap();
-        let (calib, normalised): (Vec<Vec<f32>>, Vec<Vec<f32>>) = match norm {
+        let (calib, normalized): (Vec<Vec<f32>>, Vec<Vec<f32>>) = match norm {
             Some(norm) => calib
                 .into_iter()
                 .map(|r| {
@@ -81,7 +81,7 @@ fn onnxruntime_reproduces_the_trainers_forward() {
         assert!(calib.len() > 32, "{env}: too few calibration rows");
         requests.push_str(&format!("{}\n", serde_json::json!({ "check": model })));
         requests.push_str(&format!("{}\n", serde_json::json!({ "model": model, "obs": calib })));
-        expected.push((format!("{env} {}", activation.name()), actor_forward(&shape, &params, act, &normalised)));
+        expected.push((format!("{env} {}", activation.name()), actor_forward(&shape, &params, act, &normalized)));
     }
     let replies = run_script("onnx", "onnx/run_ort.py", &[], &requests);
     let lines: Vec<&str> = replies.lines().collect();

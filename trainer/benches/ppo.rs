@@ -1,6 +1,6 @@
 //! Throughput of the trainer's two halves: the learner's PPO update (forward, backward, global
 //! gradient clipping and Adam on burn's flex backend; reported as minibatch samples per second)
-//! and the rollout (vectorised environments plus the plain-Rust actor and critic and the action
+//! and the rollout (vectorized environments plus the plain-Rust actor and critic and the action
 //! draw; reported as environment steps per second), for the scenarios' default sizes.
 //!
 //! `cargo bench -p s2act-trainer --bench ppo`
@@ -8,10 +8,10 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use s2act_envs::Scenario;
+use s2act_envs::vec::VecEnv;
 use s2act_trainer::config::{ActivationKind, TrainConfig};
-use s2act_trainer::env::Scenario;
-use s2act_trainer::env::vec::VecEnv;
-use s2act_trainer::head::Head;
+use s2act_trainer::head::{Head, PolicyHead};
 use s2act_trainer::model::{NetShape, NetSnapshot};
 use s2act_trainer::ppo::{Learner, Rollout, gae};
 use s2act_trainer::run::shapes;

@@ -9,84 +9,10 @@
 //! route to a custom backward).
 
 use burn::tensor::{Tensor, TensorData, activation};
-use serde::{Deserialize, Serialize};
 
-/// The parameters of a soft-ReLLIF unit (paper Eq. 2).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SoftRellif {
-    /// Threshold `V_th` (not given by the paper; METHOD.md §2.2 chooses 1).
-    pub v_th: f64,
-    /// Softening `γ` of the softplus.
-    pub gamma: f64,
-    /// Membrane time constant `τ_m`.
-    pub tau_m: f64,
-    /// Refractory period `τ_ref` (0 makes the curve ReLU-like instead of saturating).
-    pub tau_ref: f64,
-}
-
-impl Default for SoftRellif {
-    fn default() -> Self {
-        SoftRellif::PAPER
-    }
-}
-
-/// Below `s = y/γ = −20` the tail branch is used (nengo-dl's `SoftLIFRate` switch).
-const TAIL_SWITCH: f64 = -20.0;
-
-impl SoftRellif {
-    /// The paper's parameters (C_m = τ_m = 1, V_0 = V_reset = 0, τ_ref = 0, γ = 0.003) with
-    /// V_th = 1.
-    pub const PAPER: SoftRellif = SoftRellif { v_th: 1.0, gamma: 0.003, tau_m: 1.0, tau_ref: 0.0 };
-
-    /// Checks that the parameters define a finite curve: V_th, γ and τ_m positive, τ_ref not
-    /// negative, all finite.
-    pub fn validate(&self) -> Result<(), String> {
-        let fields = [("v_th", self.v_th), ("gamma", self.gamma), ("tau_m", self.tau_m), ("tau_ref", self.tau_ref)];
-        for (name, v) in fields {
-            if !v.is_finite() {
-                return Err(format!("soft-ReLLIF parameter {name} = {v} is not a finite number"));
-            }
-        }
-        for (name, v) in &fields[..3] {
-            if *v <= 0.0 {
-                return Err(format!("soft-ReLLIF parameter {name} = {v} must be positive"));
-            }
-        }
-        if self.tau_ref < 0.0 {
-            return Err(format!("soft-ReLLIF parameter tau_ref = {} must not be negative", self.tau_ref));
-        }
-        Ok(())
-    }
-
-    /// The rate `r(y)` and its derivative `dr/dy`, where `y = I − V_th` (METHOD.md §2.3).
-    ///
-    /// Finite for every finite `y`: the softplus has a linear branch for large arguments, and
-    /// far below threshold `ln(1 + V_th/Θ)` is replaced by its asymptote `ln V_th − ln γ − s`,
-    /// which avoids the underflow of `Θ` that makes the plain formula give NaN (§2.5).
-    pub fn rate_and_slope(&self, y: f64) -> (f64, f64) {
-        let SoftRellif { v_th, gamma, tau_m, tau_ref } = *self;
-        let s = y / gamma;
-        if s > TAIL_SWITCH {
-            let softplus = s.max(0.0) + (-s.abs()).exp().ln_1p();
-            let z = gamma * softplus;
-            let q = (v_th / z).ln_1p();
-            let r = 1.0 / (tau_ref + tau_m * q);
-            let sigmoid = if s >= 0.0 { 1.0 / (1.0 + (-s).exp()) } else { s.exp() / (1.0 + s.exp()) };
-            let dr = tau_m * v_th * r * r * sigmoid / (z * (z + v_th));
-            (r, dr)
-        } else {
-            let q = v_th.ln() - gamma.ln() - s;
-            let r = 1.0 / (tau_ref + tau_m * q);
-            (r, tau_m * r * r / gamma)
-        }
-    }
-
-    /// The rate alone.
-    pub fn rate(&self, y: f64) -> f64 {
-        self.rate_and_slope(y).0
-    }
-}
+/// The parameters of a soft-ReLLIF unit (paper Eq. 2): the one definition in `s2act-ir`,
+/// used here at `y = z` ([`SoftRellif::rate_and_slope_at_offset`]).
+pub use s2act_ir::SoftRellif;
 
 /// The nonlinearity of the hidden layers.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -104,7 +30,7 @@ impl Activation {
     /// tensor version produces).
     pub fn eval(&self, z: f32) -> f32 {
         match self {
-            Activation::SoftRellif(p) => p.rate(f64::from(z)) as f32,
+            Activation::SoftRellif(p) => p.rate_at_offset(f64::from(z)) as f32,
             Activation::Relu => z.max(0.0),
             Activation::Tanh => (f64::from(z).tanh()) as f32,
         }
@@ -131,7 +57,7 @@ fn soft_rellif(p: &SoftRellif, z: Tensor<2>) -> Tensor<2> {
     let mut rate = Vec::with_capacity(values.len());
     let mut slope = Vec::with_capacity(if with_grad { values.len() } else { 0 });
     for &v in values {
-        let (r, dr) = p.rate_and_slope(f64::from(v));
+        let (r, dr) = p.rate_and_slope_at_offset(f64::from(v));
         rate.push(r as f32);
         if with_grad {
             slope.push(dr as f32);
@@ -174,7 +100,7 @@ mod tests {
     #[test]
     fn soft_rellif_matches_the_reference_table() {
         for (y, r, dr) in REFERENCE {
-            let (got_r, got_dr) = SoftRellif::PAPER.rate_and_slope(y);
+            let (got_r, got_dr) = SoftRellif::PAPER.rate_and_slope_at_offset(y);
             // The table has 9 significant digits.
             assert!(close(got_r, r, 2e-8), "r({y}) = {got_r}, expected {r}");
             assert!(close(got_dr, dr, 2e-8), "dr({y}) = {got_dr}, expected {dr}");
@@ -184,9 +110,9 @@ mod tests {
     #[test]
     fn soft_rellif_branches_agree_at_the_switch() {
         let p = SoftRellif::PAPER;
-        let y = TAIL_SWITCH * p.gamma;
-        let (r_hi, dr_hi) = p.rate_and_slope(y + 1e-12);
-        let (r_lo, dr_lo) = p.rate_and_slope(y - 1e-12);
+        let y = SoftRellif::TAIL_SWITCH * p.gamma;
+        let (r_hi, dr_hi) = p.rate_and_slope_at_offset(y + 1e-12);
+        let (r_lo, dr_lo) = p.rate_and_slope_at_offset(y - 1e-12);
         // METHOD.md §2.3: the branches agree to about 4e-11 in r and 1e-9 in dr.
         assert!((r_hi - r_lo).abs() < 1e-10, "{r_hi} vs {r_lo}");
         assert!((dr_hi - dr_lo).abs() < 1e-8, "{dr_hi} vs {dr_lo}");

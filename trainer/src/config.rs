@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::activation::{Activation, SoftRellif};
-use crate::env::{ActionSpace, EnvConfig, Scenario};
+use s2act_envs::{ActionSpace, EnvConfig, Scenario};
 
 /// How a time-limit truncation enters the value targets (METHOD.md §5.4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -71,7 +71,7 @@ pub struct TrainConfig {
     pub num_minibatches: usize,
     /// Epochs over each rollout.
     pub update_epochs: usize,
-    /// Normalise advantages per minibatch.
+    /// Normalize advantages per minibatch.
     pub norm_adv: bool,
     /// Surrogate clipping ε.
     pub clip_coef: f64,
@@ -89,13 +89,13 @@ pub struct TrainConfig {
     pub adam_eps: f64,
     /// Truncation handling.
     pub truncation: Truncation,
-    /// Running observation normalisation (continuous default).
+    /// Running observation normalization (continuous default).
     pub norm_obs: bool,
-    /// Clip of normalised observations.
+    /// Clip of normalized observations.
     pub obs_clip: f64,
     /// Reward scaling by the discounted return's running deviation (continuous default).
     pub norm_reward: bool,
-    /// Clip of normalised rewards.
+    /// Clip of normalized rewards.
     pub reward_clip: f64,
     /// Hidden-layer nonlinearity of actor and critic.
     pub activation: ActivationKind,

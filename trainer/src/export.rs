@@ -1,26 +1,26 @@
 //! ONNX export of the trained actor (opset 18, standard operators only): input `obs`
 //! `[batch, obs_dim]` in raw environment units, output `logits` (categorical heads) or
 //! `action_mean` (Gaussian head), written with the compiler's ONNX helpers so that its
-//! recogniser reads every hidden layer back as one `soft_rellif` op.
+//! recognizer reads every hidden layer back as one `soft_rellif` op.
 //!
-//! Observation normalisation is folded into the first layer (`W₁' = W₁·diag(1/σ)`,
-//! `b₁' = b₁ − W₁(μ/σ)`, METHOD.md §3.5). The clip of normalised observations to ±`obs_clip`
+//! Observation normalization is folded into the first layer (`W₁' = W₁·diag(1/σ)`,
+//! `b₁' = b₁ − W₁(μ/σ)`, METHOD.md §3.5). The clip of normalized observations to ±`obs_clip`
 //! cannot be folded into a linear layer; the raw-unit bounds it implies (`μ ± clip·σ`) are
 //! recorded in the metadata (`s2act.obs_clip_low`, `s2act.obs_clip_high`) for the host to
 //! apply. The threshold shift of soft-ReLLIF (`act(z) = ρ'(z + V_th)`) is not written: the
 //! Gemm outputs `y = z` and the activation is written in its `y` form, which the compiler
 //! reads as `ρ'(y + V_th)`.
 
-use s2act_compiler::onnx::ModelBuilder;
-use s2act_compiler::onnx::NodeAttr;
-use s2act_compiler::onnx::export::{ScalarPool, SoftRellifExport, SoftRellifForm, write_linear, write_soft_rellif};
 use s2act_ir::{DType, Dim};
+use s2act_onnx::ModelBuilder;
+use s2act_onnx::NodeAttr;
+use s2act_onnx::export::{ScalarPool, SoftRellifExport, SoftRellifForm, write_linear, write_soft_rellif};
 
 use crate::activation::Activation;
-use crate::env::ObsLayout;
 use crate::head::Head;
 use crate::model::{DenseLayer, NetSnapshot};
 use crate::normalize::ObsNormalizer;
+use s2act_envs::ObsLayout;
 
 /// The ONNX opset written.
 pub const OPSET: i64 = 18;
@@ -45,12 +45,12 @@ pub struct ExportInfo<'a> {
 /// The name of the model's output for a head.
 pub fn output_name(head: &Head) -> &'static str {
     match head {
-        Head::Categorical(_) => "logits",
-        Head::Gaussian(_) => "action_mean",
+        Head::Categorical { .. } | Head::MultiCategorical { .. } => "logits",
+        Head::Continuous { .. } => "action_mean",
     }
 }
 
-/// The actor's dense layers with the observation normalisation folded into the first one.
+/// The actor's dense layers with the observation normalization folded into the first one.
 pub fn fold_normalization(actor: &NetSnapshot, norm: Option<&ObsNormalizer>) -> Vec<DenseLayer> {
     let mut layers = actor.layers.clone();
     if let (Some(norm), Some(first)) = (norm, layers.first_mut()) {
@@ -95,15 +95,7 @@ pub fn export_actor(actor: &NetSnapshot, norm: Option<&ObsNormalizer>, info: &Ex
         let z = write_linear(&mut m, &prefix, &x, &layer.weight, &layer.bias);
         x = match actor.activation {
             Activation::SoftRellif(p) => {
-                let a = SoftRellifExport {
-                    v_th: p.v_th as f32,
-                    gamma: p.gamma as f32,
-                    tau_m: p.tau_m as f32,
-                    tau_ref: p.tau_ref as f32,
-                    amplitude: 1.0,
-                    explicit_sub: false,
-                    form: SoftRellifForm::TwoBranch,
-                };
+                let a = SoftRellifExport { params: p, explicit_sub: false, form: SoftRellifForm::TwoBranch };
                 write_soft_rellif(&mut m, &format!("actor/{i}/act"), &z, a, &mut pool)
             }
             Activation::Relu => unary(&mut m, "Relu", &prefix, &z),
@@ -136,7 +128,7 @@ fn metadata(m: &mut ModelBuilder, actor: &NetSnapshot, norm: Option<&ObsNormaliz
     m.metadata("s2act.env_config", &info.env_config_json);
     m.metadata("s2act.obs_layout", &format!("[{}]", names.join(",")));
     m.metadata("s2act.obs_description", &info.obs_layout.description);
-    m.metadata("s2act.head", &info.head.describe());
+    m.metadata("s2act.head", &info.head.to_string());
     m.metadata("s2act.output", output_name(info.head));
     let (kind, params) = match actor.activation {
         Activation::SoftRellif(p) => (

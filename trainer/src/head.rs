@@ -9,68 +9,43 @@ use burn::tensor::activation::log_softmax;
 use burn::tensor::{Int, Tensor, TensorData};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 
-use crate::env::ActionSpace;
 use crate::model::standard_normal;
+use s2act_envs::ActionSpace;
 
 /// `ln √(2π)`.
 const LN_SQRT_2PI: f64 = 0.918_938_533_204_672_8;
 
-/// The policy head.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Head {
-    /// Independent categoricals with these numbers of choices; the actor's outputs are their
-    /// logits, concatenated.
-    Categorical(Vec<usize>),
-    /// A Gaussian over this many dimensions; the actor's outputs are the means.
-    Gaussian(usize),
+/// The policy head: the one definition, `s2act_ir::program::Head` (independent categoricals
+/// over consecutive groups of logits, or a Gaussian over the action means). This module adds
+/// what training needs on top of it ([`PolicyHead`]).
+pub use s2act_ir::program::Head;
+
+/// The head for an environment's action space.
+pub fn head_for_space(space: &ActionSpace) -> Head {
+    match space {
+        ActionSpace::Discrete(v) => Head::categorical(&v.iter().map(|&n| n as u32).collect::<Vec<_>>()),
+        ActionSpace::Continuous(n) => Head::Continuous { dim: *n as u32 },
+    }
 }
 
-impl Head {
-    /// The head for an environment's action space.
-    pub fn for_space(space: &ActionSpace) -> Head {
-        match space {
-            ActionSpace::Discrete(v) => Head::Categorical(v.clone()),
-            ActionSpace::Continuous(n) => Head::Gaussian(*n),
-        }
-    }
-
-    /// Actor outputs.
-    pub fn n_outputs(&self) -> usize {
-        match self {
-            Head::Categorical(v) => v.iter().sum(),
-            Head::Gaussian(n) => *n,
-        }
-    }
-
-    /// Values per action.
-    pub fn action_dim(&self) -> usize {
-        match self {
-            Head::Categorical(v) => v.len(),
-            Head::Gaussian(n) => *n,
-        }
-    }
-
-    /// A short description for metadata: `categorical[5]`, `categorical[5,5]`, `gaussian[2]`.
-    pub fn describe(&self) -> String {
-        match self {
-            Head::Categorical(v) => {
-                format!("categorical[{}]", v.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(","))
-            }
-            Head::Gaussian(n) => format!("gaussian[{n}]"),
-        }
-    }
-
+/// Sampling and log-probabilities of a head's distribution.
+pub trait PolicyHead {
     /// Draws an action into `action` and returns its log-probability. Continuous actions are
     /// the unclipped Gaussian sample (the environment clips, CleanRL's `ClipAction`).
-    pub fn sample(&self, out: &[f32], log_std: &[f32], rng: &mut ChaCha8Rng, action: &mut [f32]) -> f32 {
-        match self {
-            Head::Categorical(sizes) => {
+    fn sample(&self, out: &[f32], log_std: &[f32], rng: &mut ChaCha8Rng, action: &mut [f32]) -> f32;
+    /// Log-probabilities `[batch]` of `actions` (`batch × action_dim`, row-major) and entropies
+    /// `[batch]` under the actor's outputs `out` (`[batch, n_outputs]`).
+    fn log_prob_entropy(&self, out: Tensor<2>, log_std: Option<Tensor<1>>, actions: &[f32]) -> (Tensor<1>, Tensor<1>);
+}
+
+impl PolicyHead for Head {
+    fn sample(&self, out: &[f32], log_std: &[f32], rng: &mut ChaCha8Rng, action: &mut [f32]) -> f32 {
+        match self.categorical_sizes() {
+            Some(sizes) => {
                 let mut logp = 0.0;
                 let mut start = 0;
-                for (slot, &n) in action.iter_mut().zip(sizes) {
+                for (slot, &n) in action.iter_mut().zip(&sizes) {
                     let logits = &out[start..start + n];
                     let lse = log_sum_exp(logits);
                     let u: f64 = rng.random();
@@ -89,7 +64,7 @@ impl Head {
                 }
                 logp as f32
             }
-            Head::Gaussian(_) => {
+            None => {
                 let mut logp = 0.0;
                 for ((slot, &mean), &ls) in action.iter_mut().zip(out).zip(log_std) {
                     let std = f64::from(ls).exp();
@@ -103,35 +78,12 @@ impl Head {
         }
     }
 
-    /// The deterministic action: the most likely choice of each categorical (the first on
-    /// ties), or the Gaussian mean.
-    pub fn greedy(&self, out: &[f32], action: &mut [f32]) {
-        match self {
-            Head::Categorical(sizes) => {
-                let mut start = 0;
-                for (slot, &n) in action.iter_mut().zip(sizes) {
-                    let logits = &out[start..start + n];
-                    let best = (0..n).fold(0, |b, i| if logits[i] > logits[b] { i } else { b });
-                    *slot = best as f32;
-                    start += n;
-                }
-            }
-            Head::Gaussian(n) => action.copy_from_slice(&out[..*n]),
-        }
-    }
-
-    /// Log-probabilities `[batch]` of `actions` (`batch × action_dim`, row-major) and entropies
-    /// `[batch]` under the actor's outputs `out` (`[batch, n_outputs]`).
-    pub fn log_prob_entropy(
-        &self,
-        out: Tensor<2>,
-        log_std: Option<Tensor<1>>,
-        actions: &[f32],
-    ) -> (Tensor<1>, Tensor<1>) {
+    fn log_prob_entropy(&self, out: Tensor<2>, log_std: Option<Tensor<1>>, actions: &[f32]) -> (Tensor<1>, Tensor<1>) {
         let [batch, _] = out.dims();
         let device = out.device();
-        match self {
-            Head::Categorical(sizes) => {
+        let n_out = self.n_outputs();
+        match self.categorical_sizes() {
+            Some(sizes) => {
                 let k = sizes.len();
                 let mut logp: Option<Tensor<2>> = None;
                 let mut entropy: Option<Tensor<2>> = None;
@@ -156,10 +108,11 @@ impl Head {
                 let entropy = entropy.expect("at least one categorical");
                 (logp.reshape([batch]), entropy.reshape([batch]))
             }
-            Head::Gaussian(n) => {
+            None => {
+                let n = n_out;
                 let log_std = log_std.expect("a Gaussian head has log_std");
-                let a = Tensor::<2>::from_data(TensorData::new(actions.to_vec(), [batch, *n]), &device);
-                let ls = log_std.clone().unsqueeze::<2>().expand([batch, *n]);
+                let a = Tensor::<2>::from_data(TensorData::new(actions.to_vec(), [batch, n]), &device);
+                let ls = log_std.clone().unsqueeze::<2>().expand([batch, n]);
                 let var = (ls.clone() * 2.0).exp();
                 let d = a - out;
                 let logp = (d.clone() * d).div(var * 2.0).neg() - ls.clone() - LN_SQRT_2PI;
@@ -177,18 +130,18 @@ fn log_sum_exp(x: &[f32]) -> f64 {
 
 /// Log-probability of `action` in plain Rust (used by tests and evaluation tooling).
 pub fn log_prob(head: &Head, out: &[f32], log_std: &[f32], action: &[f32]) -> f64 {
-    match head {
-        Head::Categorical(sizes) => {
+    match head.categorical_sizes() {
+        Some(sizes) => {
             let mut start = 0;
             let mut lp = 0.0;
-            for (&a, &n) in action.iter().zip(sizes) {
+            for (&a, &n) in action.iter().zip(&sizes) {
                 let logits = &out[start..start + n];
                 lp += f64::from(logits[a as usize]) - log_sum_exp(logits);
                 start += n;
             }
             lp
         }
-        Head::Gaussian(_) => action
+        None => action
             .iter()
             .zip(out)
             .zip(log_std)

@@ -1,9 +1,9 @@
 //! The actor-critic: two separate MLPs (no shared trunk, METHOD.md §4) as burn modules, their
-//! CleanRL initialisation (orthogonal, gain √2 for hidden layers, 0.01 for the actor head, 1 for
+//! CleanRL initialization (orthogonal, gain √2 for hidden layers, 0.01 for the actor head, 1 for
 //! the critic head, zero biases), drawn from the run's seeded generator, and a plain-Rust copy
 //! of the networks ([`NetSnapshot`]) for fast rollouts and for the ONNX export.
 //!
-//! Parameters get fixed ids in construction order (1, 2, …), so an optimiser state saved in a
+//! Parameters get fixed ids in construction order (1, 2, …), so an optimizer state saved in a
 //! checkpoint finds its parameters again in a fresh process.
 
 use burn::module::{Module, Param, ParamId};
@@ -43,7 +43,7 @@ pub struct ActorCritic {
     pub actor: Mlp,
     /// The value network.
     pub critic: Mlp,
-    /// `log σ` per action dimension (continuous actions only), initialised to 0.
+    /// `log σ` per action dimension (continuous actions only), initialized to 0.
     pub log_std: Option<Param<Tensor<1>>>,
 }
 
@@ -86,7 +86,7 @@ pub fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
 /// made positive) of a Gaussian matrix, transposed when it is wide, times `gain`.
 pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<f64> {
     let (m, n) = if rows < cols { (cols, rows) } else { (rows, cols) };
-    // Columns of an m x n Gaussian matrix (m >= n), orthonormalised by modified Gram-Schmidt
+    // Columns of an m x n Gaussian matrix (m >= n), orthonormalized by modified Gram-Schmidt
     // run twice, which is as accurate as Householder QR at these sizes; the result equals Q
     // with sign(diag R) folded in, i.e. what torch returns.
     let mut a: Vec<Vec<f64>> = vec![vec![0.0; m]; n];
@@ -166,7 +166,7 @@ impl NetShape {
         v
     }
 
-    /// CleanRL's initialisation from `rng`: orthogonal weights (gain √2 hidden, 0.01 actor
+    /// CleanRL's initialization from `rng`: orthogonal weights (gain √2 hidden, 0.01 actor
     /// head, 1 critic head), zero biases, zero `log_std`; in [`NetShape::param_layout`] order.
     pub fn init_params(&self, rng: &mut ChaCha8Rng) -> Vec<NamedParam> {
         self.param_layout()

@@ -1,8 +1,8 @@
-//! Running observation and reward normalisation, as CleanRL's continuous wrapper stack does it
+//! Running observation and reward normalization, as CleanRL's continuous wrapper stack does it
 //! (METHOD.md §5.2): gymnasium 0.29's `NormalizeObservation` and `NormalizeReward`, with the
 //! `RunningMeanStd` of `gymnasium.wrappers.normalize` (float64, count starting at 1e-4).
 //!
-//! One normaliser is shared by all environments and updated row by row in environment order;
+//! One normalizer is shared by all environments and updated row by row in environment order;
 //! with one environment (CleanRL's continuous default) this is exactly the per-environment
 //! wrapper, and it leaves one set of statistics to fold into the exported model.
 
@@ -57,22 +57,22 @@ pub struct ObsNormalizer {
     pub clip: f64,
 }
 
-/// gymnasium's `epsilon` in both normalisers.
+/// gymnasium's `epsilon` in both normalizers.
 pub const NORM_EPS: f64 = 1e-8;
 
 impl ObsNormalizer {
-    /// A fresh normaliser for `dim` values.
+    /// A fresh normalizer for `dim` values.
     pub fn new(dim: usize, clip: f64) -> Self {
         ObsNormalizer { rms: RunningMeanStd::new(dim), clip }
     }
 
-    /// Updates the statistics with `raw`, then writes the normalised, clipped row to `out`.
+    /// Updates the statistics with `raw`, then writes the normalized, clipped row to `out`.
     pub fn update_and_normalize(&mut self, raw: &[f32], out: &mut [f32]) {
         self.rms.update_one(raw);
         self.normalize(raw, out);
     }
 
-    /// Normalises with the current statistics (no update).
+    /// Normalizes with the current statistics (no update).
     pub fn normalize(&self, raw: &[f32], out: &mut [f32]) {
         for (i, (o, &x)) in out.iter_mut().zip(raw).enumerate() {
             let z = (f64::from(x) - self.rms.mean[i]) / (self.rms.var[i] + NORM_EPS).sqrt();
@@ -101,12 +101,12 @@ pub struct RewardNormalizer {
 }
 
 impl RewardNormalizer {
-    /// A fresh normaliser for `n_envs` environments.
+    /// A fresh normalizer for `n_envs` environments.
     pub fn new(n_envs: usize, gamma: f64, clip: f64) -> Self {
         RewardNormalizer { returns: vec![0.0; n_envs], rms: RunningMeanStd::new(1), gamma, clip }
     }
 
-    /// Normalises environment `env`'s reward. As in gymnasium 0.29 the running return is reset
+    /// Normalizes environment `env`'s reward. As in gymnasium 0.29 the running return is reset
     /// by `terminated` only (a truncation carries it into the next episode).
     pub fn normalize(&mut self, env: usize, reward: f32, terminated: bool) -> f32 {
         let g = &mut self.returns[env];

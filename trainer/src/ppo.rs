@@ -1,5 +1,5 @@
 //! PPO with CleanRL's semantics (METHOD.md §5): the rollout buffer, GAE, and the update —
-//! per-minibatch advantage normalisation, clipped surrogate and value losses, entropy bonus,
+//! per-minibatch advantage normalization, clipped surrogate and value losses, entropy bonus,
 //! global gradient-norm clipping over actor and critic, one Adam step per minibatch, a fresh
 //! permutation of the batch every epoch, and CleanRL's debug metrics.
 
@@ -10,19 +10,19 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
-use crate::head::Head;
+use crate::head::{Head, PolicyHead};
 use crate::model::{ActorCritic, NetShape};
 
 /// One rollout: `num_steps × num_envs` transitions, step-major (row `t * n + i`).
 #[derive(Clone, Debug, Default)]
 pub struct Rollout {
-    /// Observations the actions were chosen on (normalised when normalisation is on).
+    /// Observations the actions were chosen on (normalized when normalization is on).
     pub obs: Vec<f32>,
     /// Actions (the unclipped sample for continuous heads).
     pub actions: Vec<f32>,
     /// Log-probabilities of the actions when sampled.
     pub logp: Vec<f32>,
-    /// Rewards (normalised, clipped, and with truncation bootstraps added, as configured).
+    /// Rewards (normalized, clipped, and with truncation bootstraps added, as configured).
     pub rewards: Vec<f32>,
     /// CleanRL's `dones[t]`: whether `obs[t]` starts a new episode.
     pub dones: Vec<bool>,
@@ -111,7 +111,7 @@ pub enum NumericError {
     },
 }
 
-/// The trained networks, their optimiser and the update.
+/// The trained networks, their optimizer and the update.
 #[derive(Clone)]
 pub struct Learner {
     /// Shapes.

@@ -1,11 +1,14 @@
-//! A training run: the CleanRL PPO loop over the vectorised environments, with the run's files
+//! A training run: the CleanRL PPO loop over the vectorized environments, with the run's files
 //! in one directory — `config.json`, `metrics.csv`, `calibration.json`, `actor.onnx` and
 //! `checkpoint.json`, from which [`train`] with `resume` continues exactly (the same numbers as
 //! an uninterrupted run: the checkpoint holds the parameters, Adam's state, the generator, the
-//! environments' full state, the normalisers and the partial metrics).
+//! environments' full state, the normalizers and the partial metrics).
 //!
 //! Progress goes to a callback after every iteration; returning `ControlFlow::Break` stops the
 //! run cleanly with a checkpoint (how a user interrupt or a test stops a run early).
+//!
+//! Over 600 lines because the loop, the checkpoint format it resumes from and the run files
+//! must agree field by field for exact resume; keeping them in one file keeps that visible.
 
 use std::collections::VecDeque;
 use std::ops::ControlFlow;
@@ -18,14 +21,14 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, TrainConfig, Truncation};
-use crate::env::vec::{VecEnv, VecError};
-use crate::env::{EnvConfig, EnvError, Outcome};
 use crate::export::{ExportInfo, export_actor};
 use crate::files::write_atomic;
-use crate::head::Head;
+use crate::head::{Head, PolicyHead, head_for_space};
 use crate::model::{NamedParam, NetShape, NetSnapshot};
 use crate::normalize::{ObsNormalizer, RewardNormalizer};
 use crate::ppo::{Learner, NumericError, Rollout, UpdateStats, gae};
+use s2act_envs::vec::{VecEnv, VecError};
+use s2act_envs::{EnvError, Outcome};
 
 /// The checkpoint format's version.
 pub const CHECKPOINT_VERSION: u32 = 1;
@@ -165,28 +168,6 @@ struct Checkpoint {
     optimizer: String,
 }
 
-/// The outcomes a scenario can produce, in report order.
-pub fn possible_outcomes(config: &EnvConfig) -> Vec<Outcome> {
-    match config {
-        EnvConfig::Ctf(c) => {
-            let mut v = vec![Outcome::FlagCapture, Outcome::LostFlag, Outcome::Defeated, Outcome::TimeUp];
-            if c.end_on_all_red_defeated {
-                v.push(Outcome::RedDefeated);
-            }
-            v
-        }
-        EnvConfig::Parking(_) => vec![Outcome::Success, Outcome::Crash, Outcome::Wall, Outcome::TimeUp],
-    }
-}
-
-/// The outcome that counts as success.
-pub fn success_outcome(config: &EnvConfig) -> Outcome {
-    match config {
-        EnvConfig::Ctf(_) => Outcome::FlagCapture,
-        EnvConfig::Parking(_) => Outcome::Success,
-    }
-}
-
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     move |e| TrainError::Io { path: path.to_path_buf(), reason: e.to_string() }
 }
@@ -206,12 +187,12 @@ pub fn device() -> Device {
 
 /// The network shapes and head of a configuration.
 pub fn shapes(config: &TrainConfig, envs: &VecEnv) -> (NetShape, Head) {
-    let head = Head::for_space(envs.action_space());
+    let head = head_for_space(envs.action_space());
     let shape = NetShape {
         obs_dim: envs.obs_dim(),
         hidden: config.hidden.clone(),
         n_outputs: head.n_outputs(),
-        gaussian: matches!(head, Head::Gaussian(_)),
+        gaussian: matches!(head, Head::Continuous { .. }),
     };
     (shape, head)
 }
@@ -338,12 +319,12 @@ pub fn train(
         }
         (false, false) => fresh_state(config)?,
     };
-    let config_json = serde_json::to_string_pretty(config).expect("configurations serialise");
+    let config_json = serde_json::to_string_pretty(config).expect("configurations serialize");
     write_atomic(&files.config, format!("{config_json}\n").as_bytes()).map_err(io_err(&files.config))?;
 
     let env_config = config.env_config();
-    let outcomes = possible_outcomes(&env_config);
-    let success = success_outcome(&env_config);
+    let outcomes = env_config.possible_outcomes();
+    let success = env_config.success_outcome();
     let num_iterations = config.num_iterations();
     let act = config.activation();
     let mut params = learner.model.to_params(&learner.shape);
@@ -655,16 +636,16 @@ fn save(
     let layout = st.envs.obs_layout().expect("at least one environment");
     let info = ExportInfo {
         env: config.env.name(),
-        env_config_json: serde_json::to_string(&config.env_config()).expect("configurations serialise"),
+        env_config_json: serde_json::to_string(&config.env_config()).expect("configurations serialize"),
         obs_layout: &layout,
         head: &learner.head,
-        train_config_json: serde_json::to_string(config).expect("configurations serialise"),
+        train_config_json: serde_json::to_string(config).expect("configurations serialize"),
         log_std: params.iter().find(|p| p.name == "log_std").map(|p| p.values.as_slice()),
     };
     let onnx = export_actor(&actor, st.obs_norm.as_ref(), &info);
     write_atomic(&files.actor, &onnx).map_err(io_err(&files.actor))?;
     write_atomic(&files.metrics, metrics_csv(&st.metrics).as_bytes()).map_err(io_err(&files.metrics))?;
-    let calib = serde_json::to_string(&st.calibration).expect("observations serialise");
+    let calib = serde_json::to_string(&st.calibration).expect("observations serialize");
     write_atomic(&files.calibration, format!("{calib}\n").as_bytes()).map_err(io_err(&files.calibration))?;
     let optimizer = learner.optim.into_bytes().map_err(|e| TrainError::Io {
         path: files.checkpoint.clone(),
@@ -677,6 +658,6 @@ fn save(
         params: params.to_vec(),
         optimizer: hex(&optimizer),
     };
-    let text = serde_json::to_string(&ck).expect("checkpoints serialise");
+    let text = serde_json::to_string(&ck).expect("checkpoints serialize");
     write_atomic(&files.checkpoint, text.as_bytes()).map_err(io_err(&files.checkpoint))
 }

@@ -21,13 +21,13 @@ fn grid() -> Vec<f64> {
 
 #[test]
 fn derivative_matches_central_differences_everywhere() {
-    for p in [SoftRellif::PAPER, SoftRellif { v_th: 2.5, gamma: 0.01, tau_m: 0.7, tau_ref: 0.05 }] {
+    for p in [SoftRellif::PAPER, SoftRellif { v_th: 2.5, gamma: 0.01, tau_m: 0.7, tau_ref: 0.05, amplitude: 1.0 }] {
         for y in grid() {
-            let (_, dr) = p.rate_and_slope(y);
+            let (_, dr) = p.rate_and_slope_at_offset(y);
             // A step relative to the scale on which the curve changes: γ near the kink, |y|
             // far from it.
             let h = 1e-4 * p.gamma.max(1e-3 * y.abs());
-            let fd = (p.rate(y + h) - p.rate(y - h)) / (2.0 * h);
+            let fd = (p.rate_at_offset(y + h) - p.rate_at_offset(y - h)) / (2.0 * h);
             let err = (dr - fd).abs();
             assert!(err <= 1e-5 * dr.abs() + 1e-12, "{p:?} y = {y}: analytic {dr}, finite difference {fd}");
             assert!(dr > 0.0, "{p:?} y = {y}: slope {dr} is not positive");
@@ -47,7 +47,7 @@ fn tensor_form_gives_the_scalar_values_and_the_analytic_gradient() {
     let grads = r.sum().backward();
     let g = x.grad(&grads).expect("x has a gradient").into_data().try_into_vec::<f32>().unwrap();
     for i in 0..n {
-        let (want_r, want_dr) = p.rate_and_slope(f64::from(ys[i]));
+        let (want_r, want_dr) = p.rate_and_slope_at_offset(f64::from(ys[i]));
         assert_eq!(values[i], want_r as f32, "r at {}", ys[i]);
         assert_eq!(g[i], want_dr as f32, "dr at {}", ys[i]);
     }

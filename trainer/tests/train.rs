@@ -4,8 +4,8 @@
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
+use s2act_envs::Scenario;
 use s2act_trainer::config::{ConfigPatch, TrainConfig, Truncation};
-use s2act_trainer::env::Scenario;
 use s2act_trainer::run::{IterationMetrics, RunOptions, TrainError, TrainSummary, train};
 
 fn tmp(name: &str) -> PathBuf {

@@ -3,10 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use clap::builder::TypedValueParser;
 use clap::{Parser, ValueEnum};
-use s2act_compiler::passes::all_pass_names;
+use s2act_compiler::pipeline::pass_names;
 use s2act_compiler::quantize::{InputEncoding, QuantOptions};
-use s2act_compiler::{CompileOptions, compile};
+use s2act_compiler::{LowerOptions, OptimizeOptions, Source, import_with, lower_with};
 use s2act_ir::program::Board;
 use s2act_ir::{Form, PlacementTable};
 
@@ -19,28 +20,19 @@ use crate::io::{load_observations, to_json_pretty, write_atomic};
 pub enum Emit {
     /// The placement program (JSON), which `s2act run` executes.
     Program,
-    /// The optimised graph as `.s2ir` text (full form: every weight bit).
+    /// The optimized graph as `.s2ir` text (full form: every weight bit).
     Ir,
-    /// The placed graph (quantised populations with their cores) as `.s2ir` text.
+    /// The placed graph (quantized populations with their cores) as `.s2ir` text.
     PlacedIr,
-}
-
-/// How observations enter the chip.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Encoding {
-    /// Input compartments whose spike rate is proportional to the value (all products on chip).
-    Rate,
-    /// The host computes the first layer's W x + b and writes it into its bias.
-    Bias,
 }
 
 /// Compile an ONNX policy (exported by `torch.onnx.export`, opset 13 to 21, or by `s2act
 /// train`) into a program for Loihi 1.
 ///
 /// The model is imported and simplified by an explicit pipeline of passes (constant folding,
-/// Gemm/MatMul canonicalisation into dense layers, activation recognition with an e-graph,
+/// Gemm/MatMul canonicalization into dense layers, activation recognition with an e-graph,
 /// folding of constants into weights, fusion of consecutive dense layers, dead-code
-/// elimination), then converted to spiking LIF populations and quantised to the chip's fixed
+/// elimination), then converted to spiking LIF populations and quantized to the chip's fixed
 /// point, split into parts that fit a core, and placed on the board's cores. The graph is
 /// verified after every pass; unsupported operators are listed all at once.
 #[derive(Parser)]
@@ -68,9 +60,11 @@ pub struct Options {
     /// Without it, scales come from bounds propagated through the weights (inputs in ±1).
     #[arg(long, value_name = "FILE.json")]
     pub calibration: Option<PathBuf>,
-    /// How observations enter the chip.
-    #[arg(long, value_enum, default_value = "rate")]
-    pub input_encoding: Encoding,
+    /// How observations enter the chip: `rate` (input compartments whose spike rate is
+    /// proportional to the value; all products on chip) or `bias` (the host computes the first
+    /// layer's W x + b and writes it into its bias).
+    #[arg(long, default_value = "rate", value_parser = clap::builder::PossibleValuesParser::new(["rate", "bias"]).map(|s| s.parse::<InputEncoding>().expect("a listed value")))]
+    pub input_encoding: InputEncoding,
     /// Spikes per step at each layer's scale point (default: 2/√timesteps, within 0.05–0.5).
     #[arg(long)]
     pub max_rate: Option<f64>,
@@ -105,7 +99,7 @@ pub struct Options {
     /// Print the graph after this pass to standard error (repeatable; `import` and `all` too).
     #[arg(long = "dump-after", value_name = "PASS")]
     pub dump_after: Vec<String>,
-    /// Write a JSON report (per-pass timings and notes, per-layer quantisation, placement).
+    /// Write a JSON report (per-pass timings and notes, per-layer quantization, placement).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
     /// Print per-pass timings to standard error.
@@ -129,7 +123,7 @@ fn tau_syn(s: &str) -> Result<TauSyn, String> {
 
 /// Runs `s2act-compile`.
 pub fn run(o: &Options) -> Result<Status> {
-    let known = all_pass_names();
+    let known = pass_names();
     for d in &o.dump_after {
         if !matches!(d.as_str(), "all" | "import") && !known.contains(&d.as_str()) {
             bail!("--dump-after: unknown pass `{d}`; the passes are: import, {}, or `all`", known.join(", "));
@@ -147,18 +141,14 @@ pub fn run(o: &Options) -> Result<Status> {
     } else {
         None
     };
-    let options = CompileOptions {
-        optimize: Default::default(),
+    let options = LowerOptions {
         quant: QuantOptions {
             timesteps: o.timesteps,
             warmup: o.warmup,
             max_rate: o.max_rate,
             percentile: o.percentile,
             tau_syn: o.tau_syn.0,
-            input_encoding: match o.input_encoding {
-                Encoding::Rate => InputEncoding::Rate,
-                Encoding::Bias => InputEncoding::Bias,
-            },
+            input_encoding: o.input_encoding,
             calibration,
             signed_inputs,
             input_rate: o.input_rate,
@@ -168,7 +158,10 @@ pub fn run(o: &Options) -> Result<Status> {
         board: Board::preset(&o.board).expect("validated by clap"),
         packing: !o.no_packing,
         head: o.head.clone(),
-        model_name: o.model.file_name().map_or_else(|| "model.onnx".into(), |n| n.to_string_lossy().into_owned()),
+        source: Source::of(
+            o.model.file_name().map_or_else(|| "model.onnx".into(), |n| n.to_string_lossy().into_owned()),
+            &bytes,
+        ),
     };
     let wants = |pass: &str| o.dump_after.iter().any(|d| d == "all" || d == pass);
     if wants("import") {
@@ -176,51 +169,77 @@ pub fn run(o: &Options) -> Result<Status> {
             s2act_compiler::onnx::import_onnx(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
         eprintln!("// after import\n{}", s2act_ir::print(&graph, Form::Summary));
     }
-    let compiled = compile(&bytes, &options, |pass, g| {
+    let dump = |pass: &str, g: &s2act_ir::Graph| {
         if wants(pass) {
             eprintln!("// after {pass}\n{}", s2act_ir::print(g, Form::Summary));
         }
-    })
-    .with_context(|| format!("compiling {}", o.model.display()))?;
-    if o.timings {
-        for r in &compiled.passes {
-            eprintln!(
-                "{:>24} {:>8} µs  {:>4} -> {:<4} nodes  {}",
-                r.pass,
-                r.micros,
-                r.nodes_before,
-                r.nodes_after,
-                r.notes.join("; ")
-            );
-        }
-    }
+    };
+    let (optimized, mut passes) = import_with(&bytes, &OptimizeOptions::default(), dump)
+        .with_context(|| format!("compiling {}", o.model.display()))?;
     let default_ext = if o.emit == Emit::Program { "program.json" } else { "s2ir" };
     let out = o.output.clone().unwrap_or_else(|| o.model.with_extension(default_ext));
-    let table = PlacementTable::of(&compiled.program);
-    match o.emit {
-        Emit::Program => write_atomic(&out, format!("{}\n", compiled.program.to_json()).as_bytes())?,
-        Emit::Ir => write_atomic(&out, s2act_ir::print(&compiled.optimized, Form::Full).as_bytes())?,
-        Emit::PlacedIr => write_atomic(&out, s2act_ir::print(&compiled.placed, Form::Full).as_bytes())?,
+    if o.emit == Emit::Ir {
+        // The optimized graph exists whether or not the back half would succeed on it.
+        print_timings(o, &passes);
+        write_atomic(&out, s2act_ir::print(&optimized, Form::Full).as_bytes())?;
+        if let Some(path) = &o.report {
+            let report = serde_json::json!({
+                "model": o.model,
+                "model_sha256": options.source.sha256,
+                "output": out,
+                "passes": passes,
+                "total_micros": passes.iter().map(|r| r.micros).sum::<u64>(),
+            });
+            write_atomic(path, to_json_pretty(&report)?.as_bytes())?;
+        }
+        eprintln!("wrote {}: the optimized graph, {} nodes", out.display(), optimized.len());
+        return Ok(0);
+    }
+    let lowered = lower_with(&optimized, &options, dump).with_context(|| format!("compiling {}", o.model.display()))?;
+    passes.extend(lowered.passes);
+    print_timings(o, &passes);
+    let table = PlacementTable::of(&lowered.program);
+    if o.emit == Emit::PlacedIr {
+        write_atomic(&out, s2act_ir::print(&lowered.placed, Form::Full).as_bytes())?;
+    } else {
+        write_atomic(&out, format!("{}\n", lowered.program.to_json()).as_bytes())?;
     }
     if let Some(path) = &o.report {
         let report = serde_json::json!({
             "model": o.model,
-            "model_sha256": compiled.program.provenance.model_sha256,
+            "model_sha256": lowered.program.provenance.model_sha256,
             "output": out,
-            "passes": compiled.passes,
-            "total_micros": compiled.passes.iter().map(|r| r.micros).sum::<u64>(),
-            "quantization": compiled.quant,
+            "passes": passes,
+            "total_micros": passes.iter().map(|r| r.micros).sum::<u64>(),
+            "quantization": lowered.quant,
             "placement": table,
         });
         write_atomic(path, to_json_pretty(&report)?.as_bytes())?;
     }
     eprintln!(
-        "wrote {}: {} layers on {} core(s), {} steps per inference, output error of the quantised graph {:.2e} (relative)",
+        "wrote {}: {} layers on {} core(s), {} steps per inference, output error of the quantized graph {:.2e} (relative)",
         out.display(),
-        compiled.program.layers.len(),
+        lowered.program.layers.len(),
         table.n_cores,
-        compiled.program.timesteps,
-        compiled.quant.relative_output_error
+        lowered.program.timesteps,
+        lowered.quant.relative_output_error
     );
     Ok(0)
+}
+
+/// With `--timings`, one line per pass on standard error.
+fn print_timings(o: &Options, passes: &[s2act_compiler::passes::PassReport]) {
+    if !o.timings {
+        return;
+    }
+    for r in passes {
+        eprintln!(
+            "{:>24} {:>8} µs  {:>4} -> {:<4} nodes  {}",
+            r.pass,
+            r.micros,
+            r.nodes_before,
+            r.nodes_after,
+            r.notes.join("; ")
+        );
+    }
 }

@@ -6,11 +6,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
-use s2act_trainer::env::ctf::enemy::EnemyKind;
-use s2act_trainer::env::policy::{Heuristic, RandomPolicy};
-use s2act_trainer::env::render::{Frame, GifWriter, ctf_frame, parking_frame};
-use s2act_trainer::env::vec::env_seed;
-use s2act_trainer::env::{ActionSpace, Env, EnvConfig, Scenario};
+use s2act_envs::ctf::enemy::EnemyKind;
+use s2act_envs::policy::{Heuristic, RandomPolicy};
+use s2act_envs::render::{Frame, GifWriter, ctf_frame, parking_frame};
+use s2act_envs::vec::env_seed;
+use s2act_envs::{ActionSpace, Env, EnvConfig, Scenario};
 use serde::Serialize;
 
 use crate::Status;
@@ -59,7 +59,7 @@ pub struct EnvArgs {
 pub enum PolicyKind {
     /// Uniformly random actions.
     Random,
-    /// The hand-written policy of `s2act_trainer::env::policy::Heuristic`.
+    /// The hand-written policy of `s2act_envs::policy::Heuristic`.
     Heuristic,
 }
 
@@ -100,7 +100,7 @@ pub struct RenderOptions {
 }
 
 fn parse_enemy(s: &str) -> Result<EnemyKind, String> {
-    s.parse().map_err(|e: s2act_trainer::env::ctf::enemy::UnknownEnemy| e.to_string())
+    s.parse().map_err(|e: s2act_envs::ctf::enemy::UnknownEnemy| e.to_string())
 }
 
 /// Runs an `env` subcommand.
@@ -150,7 +150,7 @@ impl ModelPolicy {
         let mut graph = load_graph(path)?;
         if graph.phase == s2act_ir::Phase::Imported {
             s2act_compiler::optimize(&mut graph, &Default::default(), |_, _| {})
-                .with_context(|| format!("optimising {}", path.display()))?;
+                .with_context(|| format!("optimizing {}", path.display()))?;
         }
         if graph.inputs.len() != 1 {
             bail!("--model {}: the actor must have exactly one input, it has {}", path.display(), graph.inputs.len());
@@ -181,7 +181,7 @@ impl ModelPolicy {
                 let mut start = 0;
                 for (slot, n) in out.iter_mut().zip(heads) {
                     let logits = &row[start..start + n];
-                    let best = (0..*n).fold(0, |b, i| if logits[i] > logits[b] { i } else { b });
+                    let best = s2act_ir::program::argmax(logits);
                     *slot = best as f32;
                     start += n;
                 }
@@ -252,7 +252,7 @@ fn stats(o: &StatsOptions) -> Result<Status> {
     let elapsed = start.elapsed().as_secs_f64();
     let n = o.episodes as f64;
     let mut outcomes = std::collections::BTreeMap::new();
-    for outcome in s2act_trainer::run::possible_outcomes(&config) {
+    for outcome in config.possible_outcomes() {
         outcomes.insert(outcome.name(), *counts.get(&outcome).unwrap_or(&0) as f64 / n);
     }
     let stats = Stats {

@@ -13,7 +13,7 @@ use crate::io::{load_graph, load_observations, to_json_pretty};
 /// The `ir` subcommands.
 #[derive(Subcommand)]
 pub enum Command {
-    /// Print a graph; large tensors are summarised unless `--full` is given.
+    /// Print a graph; large tensors are summarized unless `--full` is given.
     ///
     /// The graph is verified after loading; problems are printed under the node they concern
     /// and make the command fail with status 2.
@@ -25,8 +25,8 @@ pub enum Command {
     Verify(VerifyOptions),
     /// Evaluate a graph with the reference float interpreter.
     ///
-    /// FILE is an `.s2ir`/`.json` graph of any phase (quantised populations are evaluated with
-    /// their dequantised integers) or an ONNX model, which is imported and optimised first.
+    /// FILE is an `.s2ir`/`.json` graph of any phase (quantized populations are evaluated with
+    /// their dequantized integers) or an ONNX model, which is imported and optimized first.
     Eval(EvalOptions),
 }
 
@@ -149,7 +149,7 @@ fn eval(o: &EvalOptions) -> Result<Status> {
     let mut graph = load_graph(&o.file)?;
     if graph.phase == s2act_ir::Phase::Imported {
         s2act_compiler::optimize(&mut graph, &Default::default(), |_, _| {})
-            .with_context(|| format!("optimising {}", o.file.display()))?;
+            .with_context(|| format!("optimizing {}", o.file.display()))?;
     }
     let [input] = graph.inputs.as_slice() else {
         bail!("{}: `ir eval` needs a graph with exactly one input", o.file.display())

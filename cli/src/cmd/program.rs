@@ -15,7 +15,7 @@ use crate::io::to_json_pretty;
 #[derive(Subcommand)]
 pub enum Command {
     /// Print the placement table: per layer and core, the compartments, synapse memory and
-    /// input/output axons used, with utilisation of each per-core limit, and totals.
+    /// input/output axons used, with utilization of each per-core limit, and totals.
     Show(ShowOptions),
     /// Compare two programs: board and window, layers and their placement, per-core
     /// resources, and weight mantissas. Exit status 0: no difference, 1: differences, 2: error.

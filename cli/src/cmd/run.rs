@@ -51,7 +51,7 @@ pub struct Options {
     pub profile: Profile,
     /// Throttle every time step to this period, in seconds (1 ms is common on Loihi): sets
     /// the static energy and the chip time. Default: unthrottled, each step lasts its
-    /// modelled chip time.
+    /// modeled chip time.
     #[arg(long, value_name = "SECONDS", value_parser = parse_period)]
     pub step_period: Option<f64>,
     /// Worker threads that step cores in parallel (results are bit-identical; pays off only

@@ -9,14 +9,15 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
+use s2act_envs::Scenario;
 use s2act_trainer::activation::SoftRellif;
 use s2act_trainer::config::{ActivationKind, ConfigPatch, TrainConfig, Truncation};
-use s2act_trainer::env::Scenario;
 use s2act_trainer::run::{IterationMetrics, Progress, RunOptions, TrainSummary, train};
 use serde::Serialize;
 
 use crate::Status;
 use crate::args::parse_scenario;
+use crate::interrupt;
 use crate::io::to_json_pretty;
 use crate::plot::{draw_legend, ensure_font, finish_png, palette, plot_err, png_temp_path};
 
@@ -85,7 +86,7 @@ pub struct Hyper {
     /// Epochs per rollout.
     #[arg(long)]
     pub update_epochs: Option<usize>,
-    /// Normalise advantages per minibatch (true/false).
+    /// Normalize advantages per minibatch (true/false).
     #[arg(long)]
     pub norm_adv: Option<bool>,
     /// Surrogate clipping ε.
@@ -112,16 +113,16 @@ pub struct Hyper {
     /// Truncation handling: bootstrap (SB3) or terminate (CleanRL).
     #[arg(long, value_enum)]
     pub truncation: Option<TruncationArg>,
-    /// Running observation normalisation (true/false).
+    /// Running observation normalization (true/false).
     #[arg(long)]
     pub norm_obs: Option<bool>,
-    /// Clip of normalised observations.
+    /// Clip of normalized observations.
     #[arg(long)]
     pub obs_clip: Option<f64>,
     /// Reward scaling by the discounted return's deviation (true/false).
     #[arg(long)]
     pub norm_reward: Option<bool>,
-    /// Clip of normalised rewards.
+    /// Clip of normalized rewards.
     #[arg(long)]
     pub reward_clip: Option<f64>,
     /// Hidden layer widths, comma-separated (default 64,64).
@@ -250,11 +251,22 @@ pub fn run(o: &Options) -> Result<Status> {
     let mut on_progress = |p: &Progress| {
         bar.set_position(p.metrics.env_steps);
         bar.set_message(status_line(p.metrics));
-        ControlFlow::Continue(())
+        if interrupt::requested() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
     };
+    let span = interrupt::TrainingSpan::enter();
     let summary = train(&config, &o.out, &RunOptions { resume: o.resume }, &mut on_progress)
         .with_context(|| format!("training in {}", o.out.display()))?;
+    drop(span);
     bar.finish_and_clear();
+    if summary.stopped_early && interrupt::requested() {
+        eprintln!(
+            "interrupted after iteration {} ({} steps): checkpoint written to {}; continue with the same command and --resume",
+            summary.iterations,
+            summary.env_steps,
+            o.out.join("checkpoint.json").display()
+        );
+        return Ok(interrupt::EXIT_INTERRUPTED);
+    }
     let curve = o.out.join("curve.png");
     write_curve(&curve, &config, &summary.metrics)?;
     print_summary(o, &config, &summary)?;

@@ -1,9 +1,9 @@
 //! What both compiler benches build: a soft-ReLLIF MLP written as ONNX in the exporter's
 //! form, with seeded random weights.
 
-use s2act_compiler::onnx::ModelBuilder;
-use s2act_compiler::onnx::export::{ScalarPool, SoftRellifExport, write_linear, write_soft_rellif};
 use s2act_ir::{DType, Dim};
+use s2act_onnx::ModelBuilder;
+use s2act_onnx::export::{ScalarPool, SoftRellifExport, write_linear, write_soft_rellif};
 
 /// A seeded xorshift, so the bench needs no random-number crate.
 fn uniform(state: &mut u64, scale: f32) -> f32 {

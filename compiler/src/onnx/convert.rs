@@ -1,31 +1,34 @@
 //! Conversion of an ONNX graph's nodes into IR nodes.
 //!
 //! Values are tracked by ONNX name as one of three kinds: an IR value, a constant known at
-//! compile time (materialised as a `const` node only when something reads it as a tensor, and
+//! compile time (materialized as a `const` node only when something reads it as a tensor, and
 //! then once, so a shared scalar initializer stays one node), or a symbolic shape (a 1-D
 //! integer vector whose entries may be the symbolic batch). Shape arithmetic is evaluated
 //! here; everything else becomes a node whose type comes from IR type inference.
+//!
+//! Over 600 lines because it is one exhaustive conversion per ONNX operator (STYLE.md §1: the
+//! match-per-op exception), with the shared value tracking it needs; each arm is short.
 
 use std::collections::{HashMap, VecDeque};
 
-use onnx_protobuf::attribute_proto::AttributeType;
-use onnx_protobuf::tensor_shape_proto::dimension;
-use onnx_protobuf::type_proto;
-use onnx_protobuf::{AttributeProto, GraphProto, NodeProto, ValueInfoProto};
 use s2act_ir::{
     AttrValue, Dim, Gemm, Graph, Node, Op, Outlet, ReshapeDim, Tensor, TensorData, TensorType, Unsupported, infer_types,
 };
+use s2act_onnx::proto::attribute_proto::AttributeType;
+use s2act_onnx::proto::tensor_shape_proto::dimension;
+use s2act_onnx::proto::type_proto;
+use s2act_onnx::proto::{AttributeProto, GraphProto, NodeProto, ValueInfoProto};
 
 use super::ImportError;
-use super::tensor::{decode, dtype_for};
 use crate::tensor_ops::cast_tensor;
+use s2act_onnx::{decode_tensor as decode, dtype_for};
 
 /// A value known to the converter.
 #[derive(Clone, Debug)]
 enum Value {
     /// An IR value.
     Ir(Outlet),
-    /// A compile-time constant, with the IR node it was materialised as (once read).
+    /// A compile-time constant, with the IR node it was materialized as (once read).
     Const { tensor: Tensor, name: String, node: Option<Outlet> },
     /// A shape vector (or one entry of it, when `scalar`) with possibly symbolic entries.
     Dims { dims: Vec<Dim>, scalar: bool },
@@ -230,14 +233,14 @@ impl Converter<'_> {
         })
     }
 
-    /// The operand in position `i` as an IR value, materialising constants.
+    /// The operand in position `i` as an IR value, materializing constants.
     fn operand(&mut self, cx: &Cx, i: usize) -> Result<Outlet, ImportError> {
         let name =
             cx.node.input.get(i).filter(|s| !s.is_empty()).ok_or_else(|| cx.err(format!("input {i} is missing")))?;
-        self.materialise(name).ok_or_else(|| cx.err(format!("input `{name}` is not defined")))
+        self.materialize(name).ok_or_else(|| cx.err(format!("input `{name}` is not defined")))
     }
 
-    fn materialise(&mut self, name: &str) -> Option<Outlet> {
+    fn materialize(&mut self, name: &str) -> Option<Outlet> {
         let value = self.values.get_mut(name)?;
         Some(match value {
             Value::Ir(o) => *o,
@@ -634,7 +637,7 @@ impl Converter<'_> {
             if name.is_empty() {
                 continue;
             }
-            operands.push(self.materialise(name).ok_or_else(|| cx.err(format!("input `{name}` is not defined")))?);
+            operands.push(self.materialize(name).ok_or_else(|| cx.err(format!("input `{name}` is not defined")))?);
         }
         let guess = operands
             .first()
@@ -660,7 +663,7 @@ impl Converter<'_> {
     fn add_graph_output(&mut self, out: &ValueInfoProto) -> Result<(), ImportError> {
         let err = |reason: String| ImportError::BadValue { what: "graph output", name: out.name.clone(), reason };
         let o =
-            self.materialise(&out.name).ok_or_else(|| err("not produced by any node, input or initializer".into()))?;
+            self.materialize(&out.name).ok_or_else(|| err("not produced by any node, input or initializer".into()))?;
         let ty = self.graph.outlet_type(o).expect("exists").clone();
         if let Ok(declared) = value_type(out)
             && !compatible(&declared, &ty)

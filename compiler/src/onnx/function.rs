@@ -7,7 +7,7 @@
 
 use std::collections::HashMap;
 
-use onnx_protobuf::{AttributeProto, FunctionProto, NodeProto};
+use s2act_onnx::proto::{AttributeProto, FunctionProto, NodeProto};
 
 use super::ImportError;
 

@@ -1,4 +1,5 @@
-//! ONNX import: the only module that touches `onnx-protobuf`.
+//! ONNX import: the ONNX model (read by `s2act-onnx`, the only crate that touches
+//! `onnx-protobuf`) into an IR graph.
 //!
 //! [`import_onnx`] reads a `ModelProto` (IR version 7 or newer, default-domain opset 13 to
 //! 21), inlines model-local functions, orders the nodes topologically, evaluates at import
@@ -10,17 +11,13 @@
 //!
 //! [`Op::Unsupported`]: s2act_ir::Op::Unsupported
 
-mod build;
 mod convert;
-pub mod export;
 mod function;
-mod tensor;
 
 use std::path::Path;
 
-pub use build::{ModelBuilder, NodeAttr, node_proto, tensor_f32, tensor_i64};
-use onnx_protobuf::{Message, ModelProto};
 use s2act_ir::Graph;
+use s2act_onnx::proto::ModelProto;
 
 /// Supported default-domain opset versions.
 pub const OPSETS: std::ops::RangeInclusive<i64> = 13..=21;
@@ -122,24 +119,9 @@ pub enum ImportError {
     },
 }
 
-/// Imports an ONNX model from its serialised bytes.
+/// Imports an ONNX model from its serialized bytes.
 pub fn import_onnx(bytes: &[u8]) -> Result<Graph, ImportError> {
-    if bytes.is_empty() {
-        return Err(ImportError::NotOnnx("the file is empty".into()));
-    }
-    let model = ModelProto::parse_from_bytes(bytes).map_err(|e| {
-        let text = std::str::from_utf8(bytes).is_ok_and(|t| t.chars().all(|c| !c.is_control() || c.is_whitespace()));
-        ImportError::NotOnnx(if text {
-            "the file is text; an ONNX model is a binary protobuf file".to_string()
-        } else {
-            format!("protobuf decoding failed: {e} (is the file truncated?)")
-        })
-    })?;
-    if model.ir_version == 0 && model.graph.is_none() {
-        return Err(ImportError::NotOnnx(
-            "the bytes decode as protobuf but hold no ONNX model (no IR version, no graph)".into(),
-        ));
-    }
+    let model = s2act_onnx::read_model(bytes).map_err(|e| ImportError::NotOnnx(e.0))?;
     import_model(&model)
 }
 

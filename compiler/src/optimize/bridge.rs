@@ -15,7 +15,7 @@ pub struct Bridge {
     /// The e-class of each IR value that went in.
     pub class_of: HashMap<Outlet, Id>,
     /// IR values that leave the element-wise region (read by a non-element-wise node or a
-    /// graph output): the places where a recognised activation can be substituted.
+    /// graph output): the places where a recognized activation can be substituted.
     pub roots: Vec<Outlet>,
     /// The IR value each opaque leaf stands for.
     pub leaves: HashMap<Symbol, Outlet>,

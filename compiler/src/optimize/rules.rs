@@ -1,11 +1,11 @@
 //! The rewrite rules of activation recognition: one table, each rule named and tested.
 //!
-//! Three groups. *Canonicalisation* brings the forms exporters write (division, subtraction,
+//! Three groups. *Canonicalization* brings the forms exporters write (division, subtraction,
 //! constants on either side, `log(1 + u)`, torch's thresholded softplus) to one shape. The
 //! *soft-ReLLIF* rules then name, stage by stage, the sub-expressions of
 //! `a / (τ_ref + τ_m · ln(1 + V_th / (γ · softplus((I − V_th)/γ))))` and of its
 //! far-below-threshold branch, and merge the two branches of the safe form; the last rule
-//! computes the parameters. *ReLU* rules recognise `where`-written rectifiers.
+//! computes the parameters. *ReLU* rules recognize `where`-written rectifiers.
 //!
 //! Following Cranelift's `opts/README.md`: rules are targeted (constants move right, no
 //! general commutativity or associativity), and a rule's right-hand side is never costlier
@@ -94,7 +94,7 @@ pub fn table() -> &'static [Rule] {
 #[rustfmt::skip]
 pub fn rules() -> Vec<Rule> {
     vec![
-        // Canonicalisation.
+        // Canonicalization.
         rewrite!("div-to-mul-recip";   "(div ?a ?b)"                  => "(mul ?a (recip ?b))"),
         rewrite!("sub-to-add-neg";     "(sub ?a ?b)"                  => "(add ?a (neg ?b))"),
         rewrite!("mul-const-right";    "(mul ?c ?x)"                  => "(mul ?x ?c)" if is_const("?c") if not_const("?x")),

@@ -58,7 +58,7 @@ fn eval(expr: &RecExpr<Act>, vars: &[(&str, f64)]) -> f64 {
                 tau_ref: c(tr, &v),
                 amplitude: c(a, &v),
             }
-            .rate(c(i, &v)),
+            .rate_at_current(c(i, &v)),
         };
         v.push(x);
     }
@@ -182,28 +182,28 @@ fn each_rule_preserves_values() {
 
 // End to end: the exporters' forms reach `soft-rellif` with the right parameters.
 test_fn! {
-    recognises_plain_form_with_sub, table(),
+    recognizes_plain_form_with_sub, table(),
     runner = Runner::default(),
     "(recip (mul (log (add (div 1.5 (mul 0.004 (softplus (div (sub i 1.5) 0.004)))) 1)) 0.5))"
     => "(soft-rellif i 0.004 1.5 0.5 0 1)"
 }
 
 test_fn! {
-    recognises_torch_softplus_and_mul_reciprocal, table(),
+    recognizes_torch_softplus_and_mul_reciprocal, table(),
     runner = Runner::default(),
     "(mul (recip (add (mul (log (add (recip (mul 0.004 (where (gt (div y 0.004) 20) (div y 0.004) (softplus (div y 0.004))))) 1)) 2) 0.25)) 3)"
     => "(soft-rellif (add y 1) 0.004 1 2 0.25 3)"
 }
 
 test_fn! {
-    recognises_two_branch_form, table(),
+    recognizes_two_branch_form, table(),
     runner = Runner::default(),
     "(where (gt (div y 0.004) -20) (recip (log (add (recip (mul 0.004 (softplus (div y 0.004)))) 1))) (recip (add 5.521460917862246 (neg (div y 0.004)))))"
     => "(soft-rellif (add y 1) 0.004 1 1 0 1)"
 }
 
 test_fn! {
-    recognises_where_relu, table(),
+    recognizes_where_relu, table(),
     runner = Runner::default(),
     "(where (lt x 0) 0 x)" => "(relu x)"
 }

@@ -8,7 +8,7 @@ use super::{Changed, Pass, PassContext, PassError};
 
 /// Replaces every node whose operands are all constants by a constant holding its value
 /// (computed by the reference interpreter), keeping the node's source name. Works in any
-/// phase before quantisation; leaves graph inputs, outputs and unsupported nodes alone.
+/// phase before quantization; leaves graph inputs, outputs and unsupported nodes alone.
 pub struct FoldConstants;
 
 impl Pass for FoldConstants {

@@ -8,7 +8,7 @@ use super::{Changed, Pass, PassContext, PassError};
 /// Folds, to a fixpoint, constant arithmetic adjacent to a `dense` layer into its weights:
 /// after it, `· s`, `/ s`, `−`, `+ c`, `− c`, `c −` (scalar `s`, `c` a scalar or one row);
 /// before it (on its operand), `· v`, `/ v`, `+ v`, `− v`, `−` with `v` a scalar or one value
-/// per input feature (this is how observation normalisation folds into the first layer).
+/// per input feature (this is how observation normalization folds into the first layer).
 /// Only a node with a single reader is folded into, so no other user sees a changed value.
 pub struct FoldIntoDense;
 

@@ -50,18 +50,17 @@ impl Pass for Simplify {
 fn expand_is_redundant(graph: &Graph, expanded: Outlet, operand: Outlet) -> bool {
     let consumers = graph.consumers(expanded);
     !consumers.is_empty()
-        && consumers.iter().all(|&(c, slot)| {
+        && consumers.iter().all(|&(c, _)| {
             let op = &graph[c].op;
             if !(op.is_binary_elementwise() || matches!(op, Op::Where)) {
                 return false;
             }
+            // Removing the expand rewires *every* slot that reads it, so the result type is
+            // checked with all of them replaced at once (`mul(e, e)` reads it twice).
             let types: Vec<TensorType> = graph
                 .operands(c)
                 .iter()
-                .enumerate()
-                .map(|(i, o)| {
-                    graph.outlet_type(if i == usize::from(slot) { operand } else { *o }).cloned().expect("exists")
-                })
+                .map(|o| graph.outlet_type(if *o == expanded { operand } else { *o }).cloned().expect("exists"))
                 .collect();
             let refs: Vec<&TensorType> = types.iter().collect();
             matches!(infer_types(op, &refs), Ok(Some(t)) if t == graph[c].outputs)

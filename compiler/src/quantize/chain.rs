@@ -1,4 +1,4 @@
-//! Reading an optimised graph as the layer chain the chip runs:
+//! Reading an optimized graph as the layer chain the chip runs:
 //! `input → [reshape/flatten] → (dense → activation)* → dense → output`.
 
 use s2act_ir::{Dense, Graph, NodeId, Op, RateModel};
@@ -21,7 +21,7 @@ pub struct FloatLayer {
     pub act: Option<RateModel>,
 }
 
-/// The chain of an optimised single-input, single-output MLP.
+/// The chain of an optimized single-input, single-output MLP.
 #[derive(Clone, Debug)]
 pub struct Chain {
     /// The graph input.
@@ -80,7 +80,7 @@ pub fn read_chain(g: &Graph) -> Result<Chain, QuantizeError> {
                     return Err(node_err(
                         g,
                         next,
-                        "two dense layers follow each other without an activation (run the optimisation pipeline first)",
+                        "two dense layers follow each other without an activation (run the optimization pipeline first)",
                     ));
                 }
                 let name = g[next].name.clone().unwrap_or_else(|| next.to_string());

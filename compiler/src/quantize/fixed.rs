@@ -53,10 +53,9 @@ pub fn tau_of(retention: f64) -> f64 {
 /// one the host writes at run time are the same integers.
 pub fn bias_manexp(b: f64) -> (i32, u8, bool) {
     let saturated = b.abs() > BIAS_MAX;
-    let b = b.clamp(-BIAS_MAX, BIAS_MAX).round();
-    let exp = (0u8..=7).find(|&e| b.abs() <= 4095.0 * f64::from(1u32 << e)).unwrap_or(7);
-    let mant = (b / f64::from(1u32 << exp)).round_ties_even().clamp(-4095.0, 4095.0) as i32;
-    (mant, exp, saturated)
+    // Clamped first, so the integer is always in range and the split never saturates again.
+    let write = s2act_ir::fixed::bias_to_manexp(b.clamp(-BIAS_MAX, BIAS_MAX).round() as i64);
+    (write.mant, write.exp, saturated)
 }
 
 /// The integer value of a bias mantissa and exponent.

@@ -1,6 +1,10 @@
-//! `quantize`: rate-to-spike conversion and quantisation to Loihi fixed point.
+//! `quantize`: rate-to-spike conversion and quantization to Loihi fixed point.
 //!
-//! Each layer of the optimised chain becomes a [`LifLayer`]:
+//! Over 600 lines because the three layer kinds (inputs, hidden, readout) share the scale and
+//! register-bound computations defined here; `chain`, `scale` and `fixed` already hold what
+//! stands alone.
+//!
+//! Each layer of the optimized chain becomes a [`LifLayer`]:
 //!
 //! * **Inputs** enter through rate-encoded input compartments (non-leaky integrate-and-fire,
 //!   bias proportional to the value, on/off pairs for signed values), or, with
@@ -19,8 +23,8 @@
 //! per-step synaptic input never wraps (21 bits) and biases fit their 13-bit mantissa.
 //!
 //! Error terms of the conversion (documented per layer in the report): weight and bias
-//! rounding (quantisation, measured here by running the quantised graph with dequantised
-//! integers); and, measured only by the simulator, rate quantisation over the window
+//! rounding (quantization, measured here by running the quantized graph with dequantized
+//! integers); and, measured only by the simulator, rate quantization over the window
 //! (resolution `1/(p T)`), the one-spike-per-step ceiling and the integer inter-spike interval
 //! with reset to zero (rates slightly low, by up to about `p` relative, METHOD.md §3.3), the
 //! leak's integer rounding, and the soft curve's sub-threshold tail that real neurons do not
@@ -36,12 +40,14 @@ use s2act_ir::{
 use serde::Serialize;
 
 use crate::interp;
-use crate::passes::{Changed, Pass, PassContext, PassError};
+use crate::passes::{Changed, Pass, PassContext, PassDetail, PassError};
 use chain::{Chain, FloatLayer, read_chain};
 use fixed::*;
 pub use scale::percentile;
 
-/// How observations enter the chip.
+/// How observations enter the chip: the one definition of the choice, used by the quantizer,
+/// the command line (`--input-encoding`) and every report. (The program records the result
+/// with its data, as `s2act_ir::program::InputEncoding`.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum InputEncoding {
@@ -51,7 +57,37 @@ pub enum InputEncoding {
     Bias,
 }
 
-/// Quantisation options.
+impl InputEncoding {
+    /// Every encoding, in report order (bias input is the headline row).
+    pub const ALL: [InputEncoding; 2] = [InputEncoding::Bias, InputEncoding::Rate];
+
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            InputEncoding::Rate => "rate",
+            InputEncoding::Bias => "bias",
+        }
+    }
+}
+
+impl std::fmt::Display for InputEncoding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for InputEncoding {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<InputEncoding, String> {
+        InputEncoding::ALL
+            .into_iter()
+            .find(|e| e.name() == s)
+            .ok_or_else(|| format!("unknown input encoding `{s}`; the encodings are: rate, bias"))
+    }
+}
+
+/// Quantization options.
 #[derive(Clone, Debug)]
 pub struct QuantOptions {
     /// Time steps per inference.
@@ -101,7 +137,7 @@ impl Default for QuantOptions {
     }
 }
 
-/// Why quantisation failed.
+/// Why quantization failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum QuantizeError {
     /// Bad input: the graph is not a chain of supported layers.
@@ -137,7 +173,7 @@ pub struct RegisterBounds {
     pub v_overflow_possible: bool,
 }
 
-/// What quantisation chose for one layer, and what it cost.
+/// What quantization chose for one layer, and what it cost.
 #[derive(Clone, Debug, Serialize)]
 pub struct LayerReport {
     /// Layer name (the dense node's source name, or `encoder`).
@@ -165,9 +201,9 @@ pub struct LayerReport {
     pub refract_delay: u8,
     /// Weight exponent of the layer's synapse group (none for encoders and host input).
     pub wgt_exp: Option<i8>,
-    /// Largest |weight − dequantised weight|, in the trained network's units.
+    /// Largest |weight − dequantized weight|, in the trained network's units.
     pub max_weight_error: f64,
-    /// Largest |bias − dequantised bias|, in the trained network's units.
+    /// Largest |bias − dequantized bias|, in the trained network's units.
     pub max_bias_error: f64,
     /// Weights.
     pub n_weights: usize,
@@ -188,7 +224,7 @@ pub struct LayerReport {
     pub limited_by: &'static str,
 }
 
-/// The quantisation report.
+/// The quantization report.
 #[derive(Clone, Debug, Serialize)]
 pub struct QuantReport {
     /// `calibration` or `weights`.
@@ -207,7 +243,7 @@ pub struct QuantReport {
     pub warmup: u32,
     /// Per layer.
     pub layers: Vec<LayerReport>,
-    /// Largest |quantised − optimised| output over the check inputs.
+    /// Largest |quantized − optimized| output over the check inputs.
     pub max_output_error: f64,
     /// That, relative to the output scale (max(1, max |output|)).
     pub relative_output_error: f64,
@@ -215,17 +251,16 @@ pub struct QuantReport {
     pub check_inputs: usize,
 }
 
-/// The `quantize` pass (`optimized` → `quantized`).
+/// The `quantize` pass (`optimized` → `quantized`); its [`QuantReport`] is the pass's
+/// [`PassDetail::Quantize`](crate::passes::PassDetail::Quantize).
 pub struct Quantize {
     options: QuantOptions,
-    /// The report of the last run.
-    pub report: Option<QuantReport>,
 }
 
 impl Quantize {
     /// A pass with `options`.
     pub fn new(options: QuantOptions) -> Quantize {
-        Quantize { options, report: None }
+        Quantize { options }
     }
 }
 
@@ -239,7 +274,7 @@ impl Pass for Quantize {
     }
 
     fn run(&mut self, graph: &mut Graph, cx: &mut PassContext) -> Result<Changed, PassError> {
-        let (q, report) = quantize(graph, &self.options).map_err(|e| PassError::Stage(e.to_string()))?;
+        let (q, report) = quantize(graph, &self.options).map_err(PassError::Quantize)?;
         cx.notes.push(format!(
             "{} layers; scales from {}; output error {:.2e} ({:.2e} relative) over {} inputs",
             report.layers.len(),
@@ -249,7 +284,7 @@ impl Pass for Quantize {
             report.check_inputs
         ));
         *graph = q;
-        self.report = Some(report);
+        cx.detail = Some(PassDetail::Quantize(report));
         Ok(true)
     }
 }
@@ -267,7 +302,7 @@ impl QuantOptions {
     }
 }
 
-/// Quantises an optimised graph. The result is a new graph in the `quantized` phase.
+/// Quantizes an optimized graph. The result is a new graph in the `quantized` phase.
 pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport), QuantizeError> {
     check_options(o)?;
     let chain = read_chain(graph)?;
@@ -726,7 +761,7 @@ impl Builder<'_> {
         g.add_output(self.chain.output_name.clone(), cur);
         s2act_ir::verify(&g).map_err(|d| {
             QuantizeError::Structure(format!(
-                "internal error: the quantised graph does not verify:\n{}",
+                "internal error: the quantized graph does not verify:\n{}",
                 s2act_ir::render_diagnostics(&d)
             ))
         })?;
@@ -783,7 +818,7 @@ fn biases(bias: &[f64], scale: f64) -> (Tensor, Tensor, f64, usize) {
     (i32_tensor(mants), i32_tensor(exps), err, sat)
 }
 
-/// The largest output difference between the quantised and the optimised graph.
+/// The largest output difference between the quantized and the optimized graph.
 fn output_error(optimized: &Graph, quantized: &Graph, rows: &[Vec<f32>]) -> Result<(f64, f64), QuantizeError> {
     let run = |g: &Graph| -> Result<Vec<f64>, QuantizeError> {
         let input_ty = &g[g.inputs[0]].outputs[0];

@@ -21,7 +21,7 @@ pub fn fmt_f64(x: f64) -> String {
     fmt_finite(x.abs(), x.is_sign_negative(), || format!("{x}"), || format!("{x:e}"))
 }
 
-/// An `f64` attribute value: like [`fmt_f64`] but always recognisable as a float (`1.0`, not
+/// An `f64` attribute value: like [`fmt_f64`] but always recognizable as a float (`1.0`, not
 /// `1`), so the parser does not read it back as an integer.
 pub fn fmt_float_attr(x: f64) -> String {
     let s = fmt_f64(x);

@@ -2,7 +2,7 @@
 
 The program JSON (ir/src/program.rs) is translated into raw nengo-loihi objects, the way
 nengo-loihi's own emulator tests build models (emulator/tests/test_interface.py), without
-any of nengo's float-to-integer discretisation:
+any of nengo's float-to-integer discretization:
 
 * every core becomes one `LoihiBlock`; its `Compartment` gets integer arrays (int32) for
   `vth = vth_mant << 6`, `bias = bias_mant << bias_exp` (or the biases the caller passes,

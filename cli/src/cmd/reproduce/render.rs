@@ -1,0 +1,275 @@
+//! Rendering of `s2act reproduce`'s report: `report.md`, the terminal tables and the plots.
+
+use std::path::Path;
+
+use anyhow::Result;
+
+use super::report::{MeanStd, Report, ScenarioReport, SweepPoint};
+use crate::plot::{BarGroup, LineChart, Series, StackedBar, line_chart};
+use s2act_compiler::quantize::InputEncoding;
+use s2act_trainer::run::IterationMetrics;
+
+/// One scenario's stacked outcome bars: our rows, then the paper's.
+pub fn outcome_group(r: &ScenarioReport) -> BarGroup {
+    let mut bars: Vec<StackedBar> = r
+        .rows
+        .in_order()
+        .into_iter()
+        .map(|(label, row)| StackedBar {
+            label: label.to_string(),
+            parts: r
+                .outcome_names
+                .iter()
+                .map(|n| row.outcomes.iter().find(|(m, _)| m == n).map(|(_, v)| v.mean))
+                .collect(),
+        })
+        .collect();
+    for (p, label) in r.paper.iter().zip(["paper GPU", "paper Loihi"]) {
+        let parts = r.outcome_names.iter().map(|n| p.outcomes.iter().find(|(m, _)| m == n).map(|(_, v)| *v)).collect();
+        bars.push(StackedBar { label: label.to_string(), parts });
+    }
+    BarGroup {
+        title: r.scenario.to_string(),
+        categories: r.outcome_names.iter().map(|n| n.replace('_', " ")).collect(),
+        bars,
+    }
+}
+
+/// Training curves (mean ± one std over seeds, as the paper's Figure 5) and the sweep plots.
+pub fn scenario_plots(out: &Path, r: &ScenarioReport) -> Result<Vec<String>> {
+    let mut written = Vec::new();
+    let n_iter = r.seeds.iter().map(|s| s.metrics.len()).min().unwrap_or(0);
+    let band = |f: &dyn Fn(&IterationMetrics) -> Option<f64>| -> Series {
+        let mut points = Vec::new();
+        let mut band = Vec::new();
+        for i in 0..n_iter {
+            let vals: Vec<f64> = r.seeds.iter().filter_map(|s| f(&s.metrics[i])).collect();
+            if vals.len() == r.seeds.len() {
+                let x = r.seeds[0].metrics[i].env_steps as f64;
+                let m = MeanStd::of(vals);
+                points.push((x, m.mean));
+                band.push((x, m.mean - m.std, m.mean + m.std));
+            }
+        }
+        let name = format!("mean over {} seed(s), ± 1 std", r.seeds.len());
+        Series { name, points, band: Some(band) }
+    };
+    let curves: [(&str, &str, Series); 2] = [
+        ("return", "mean episodic return", band(&|m| m.mean_return)),
+        ("success", "success % (last 100 training episodes)", band(&|m| m.recent_success.map(|v| 100.0 * v))),
+    ];
+    for (key, y_label, series) in curves {
+        let file = format!("training-{key}-{}.png", r.scenario);
+        let title = format!("{}: training, {y_label}", r.scenario);
+        let chart = LineChart { title: &title, x_label: "environment steps", y_label, log_x: false };
+        line_chart(&out.join(&file), &chart, &[series])?;
+        written.push(file);
+    }
+    if !r.sweep.is_empty() {
+        let float_success = r.seeds[0].float.stats.outcomes[r.success] * 100.0;
+        let series_of = |f: &dyn Fn(&SweepPoint) -> f64, what: &str| -> Vec<Series> {
+            InputEncoding::ALL
+                .iter()
+                .map(|enc| Series {
+                    name: format!("{what}, {enc} input"),
+                    points: r
+                        .sweep
+                        .iter()
+                        .filter(|p| p.encoding == enc.name())
+                        .map(|p| (f64::from(p.timesteps), f(p)))
+                        .collect(),
+                    band: None,
+                })
+                .collect()
+        };
+        let mut success = series_of(&|p| p.success_pct, "chip");
+        let ts: Vec<f64> = r.sweep.iter().map(|p| f64::from(p.timesteps)).collect();
+        let (t0, t1) = ts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &t| (a.min(t), b.max(t)));
+        success.push(Series {
+            name: "float policy".into(),
+            points: vec![(t0, float_success), (t1, float_success)],
+            band: None,
+        });
+        let file = format!("sweep-success-{}.png", r.scenario);
+        let title = format!("{}: {} vs T (seed {} actor)", r.scenario, r.success.replace('_', " "), r.seeds[0].seed);
+        let chart =
+            LineChart { title: &title, x_label: "time steps per inference T", y_label: "success %", log_x: true };
+        line_chart(&out.join(&file), &chart, &success)?;
+        written.push(file);
+        let mut latency = series_of(&|p| p.chip_ms, "chip time (estimated)");
+        latency.extend(series_of(&|p| p.sim_wall_ms, "simulator wall time"));
+        let file = format!("sweep-latency-{}.png", r.scenario);
+        let title = format!("{}: time per inference vs T", r.scenario);
+        let chart = LineChart {
+            title: &title,
+            x_label: "time steps per inference T",
+            y_label: "ms per inference",
+            log_x: true,
+        };
+        line_chart(&out.join(&file), &chart, &latency)?;
+        written.push(file);
+    }
+    Ok(written)
+}
+
+fn fmt_ms(m: &MeanStd, digits: usize) -> String {
+    if m.std > 0.0 { format!("{:.digits$} ± {:.digits$}", m.mean, m.std) } else { format!("{:.digits$}", m.mean) }
+}
+
+fn fmt_energy(m: &MeanStd) -> String {
+    if m.std > 0.0 { format!("{:.2e} ± {:.1e}", m.mean, m.std) } else { format!("{:.2e}", m.mean) }
+}
+
+/// The table of one scenario, as Markdown.
+fn scenario_table(r: &ScenarioReport) -> String {
+    let mut s = String::new();
+    let heads: Vec<String> = r.outcome_names.iter().map(|n| format!("{} %", n.replace('_', " "))).collect();
+    s.push_str(&format!(
+        "| Method | Hardware | EpI [J/inf] | MInT [ms] | simulator wall [ms/inf] | MTrT [h] | {} |\n",
+        heads.join(" | ")
+    ));
+    s.push_str(&format!("|---|---|---|---|---|---|{}\n", "---|".repeat(heads.len())));
+    for (_, row) in r.rows.in_order() {
+        let outs: Vec<String> = row.outcomes.iter().map(|(_, m)| fmt_ms(m, 1)).collect();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            row.method,
+            row.hardware,
+            row.epi_j.as_ref().map_or("–".into(), fmt_energy),
+            fmt_ms(&row.mint_ms, 4),
+            row.sim_wall_ms.as_ref().map_or("–".into(), |m| fmt_ms(m, 4)),
+            row.mtrt_h.as_ref().map_or("–".into(), |m| fmt_ms(m, 3)),
+            outs.join(" | ")
+        ));
+    }
+    for p in &r.paper {
+        let outs: Vec<String> = r
+            .outcome_names
+            .iter()
+            .map(|n| p.outcomes.iter().find(|(m, _)| m == n).map_or("–".into(), |(_, v)| format!("{v:.1}")))
+            .collect();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | – | {} | {} |\n",
+            p.method,
+            p.hardware,
+            p.epi_j,
+            p.mint_ms,
+            p.mtrt_h.map_or("–".into(), |h| h.to_string()),
+            outs.join(" | ")
+        ));
+    }
+    s
+}
+
+/// Says how many runs this invocation found already trained, since its wall time then
+/// covers evaluation only (each run's own training time is the MTrT column).
+fn reused_note(rep: &Report) -> String {
+    let seeds = rep.scenarios.iter().flat_map(|r| &r.seeds);
+    let (total, reused) = seeds.fold((0, 0), |(t, r), s| (t + 1, r + usize::from(s.iterations_trained_now == 0)));
+    match reused {
+        0 => String::new(),
+        r if r == total => format!(" (all {total} runs were already trained in `runs/` and reused)"),
+        r => format!(" ({r} of {total} runs were already trained in `runs/` and reused)"),
+    }
+}
+
+/// `report.md`.
+pub fn markdown(rep: &Report) -> String {
+    let st = &rep.settings;
+    let mut s = String::new();
+    s.push_str("# s2act reproduce: the S2Act paper's Table I on this machine\n\n");
+    s.push_str(&format!(
+        "s2act {}, {} CPU(s), {:.0} s for this invocation{}. Training: the reported configurations (`trainer/configs/`){}, seeds {:?}. \
+         Evaluation: {} episodes per policy, environment seed {} (every policy meets the same episodes), greedy actions. \
+         Chip: board {}, T = {} time steps per inference, energy profile {}, programs compiled with each run's \
+         `calibration.json`.{}\n\n",
+        rep.version,
+        rep.cpus,
+        rep.wall_time_s,
+        reused_note(rep),
+        st.steps.map_or(String::new(), |n| format!(" with {n} training steps per run")),
+        st.seeds,
+        st.episodes,
+        st.eval_seed,
+        st.board,
+        st.timesteps,
+        st.profile,
+        if st.quick { " **This is the quick run** (`--quick`): short training, one seed, ctf-1v1." } else { "" }
+    ));
+    s.push_str(
+        "Columns: **EpI** energy per inference on the simulated chip (dynamic + static over the inference's \
+         modeled duration; not measured for the float row, where the paper used pyJoules on a GPU); **MInT** \
+         mean inference time: the chip's estimated time per inference (LOIHI.md §9) for chip rows, the reference \
+         interpreter's wall time per observation (batches of 16) for the float row; **simulator wall** the \
+         bit-accurate simulator's wall time per inference here; **MTrT** training wall time. ± is one standard \
+         deviation over seeds. Paper rows are METHOD.md §7 (Table I) for comparison; their EpI is a USB power \
+         meter on the whole Kapoho Bay and their MInT includes host I/O, so they are not like for like.\n\n\
+         Chip rows: **S2Act chip (simulated Loihi)** uses bias input (LOIHI.md §7.1: the host computes the first \
+         layer's input currents and writes them as biases, so those products are not on the chip or in EpI); \
+         **on-chip rate input** drives the first layer from rate-encoded input compartments, every product on the \
+         chip (the compiler's default).\n\n",
+    );
+    for r in &rep.scenarios {
+        s.push_str(&format!("## {}\n\n", r.scenario));
+        s.push_str(&scenario_table(r));
+        s.push_str(&format!(
+            "\nChip minus float ({}): {:+.1} points (bias input), {:+.1} points (on-chip rate input). \
+             {} training steps per run.\n\n",
+            r.success, r.chip_minus_float_pp, r.chip_rate_minus_float_pp, r.train_steps
+        ));
+        s.push_str("| seed | train [s] | train success (last 100) | float | chip, bias input | chip, rate input | quantized output error (bias / rate) |\n|---|---|---|---|---|---|---|\n");
+        for x in &r.seeds {
+            s.push_str(&format!(
+                "| {} | {:.0} | {} | {:.1} % | {:.1} % | {:.1} % | {:.2e} / {:.2e} |\n",
+                x.seed,
+                x.train_wall_s,
+                x.final_train_success.map_or("–".into(), |v| format!("{:.0} %", 100.0 * v)),
+                100.0 * x.float.stats.outcomes[r.success],
+                100.0 * x.chip_bias.eval.stats.outcomes[r.success],
+                100.0 * x.chip_rate.eval.stats.outcomes[r.success],
+                x.chip_bias.quant_error,
+                x.chip_rate.quant_error
+            ));
+        }
+        if !r.sweep.is_empty() {
+            s.push_str(&format!(
+                "\nT sweep (seed {} actor, {} episodes per point):\n\n| T | input | {} % | chip time [ms/inf] | simulator wall [ms/inf] | EpI [J/inf] |\n|---|---|---|---|---|---|\n",
+                r.seeds[0].seed, st.sweep_episodes, r.success
+            ));
+            for p in &r.sweep {
+                s.push_str(&format!(
+                    "| {} | {} | {:.1} | {:.4} | {:.4} | {:.2e} |\n",
+                    p.timesteps, p.encoding, p.success_pct, p.chip_ms, p.sim_wall_ms, p.energy_j
+                ));
+            }
+        }
+        s.push('\n');
+        for p in &r.plots {
+            s.push_str(&format!("![{p}]({p})\n"));
+        }
+        s.push('\n');
+    }
+    s.push_str("## Targets\n\n| target | measured | met |\n|---|---|---|\n");
+    for t in &rep.targets {
+        s.push_str(&format!("| {} | {} | {} |\n", t.target, t.measured, if t.met { "yes" } else { "**no**" }));
+    }
+    s.push('\n');
+    for p in &rep.plots {
+        s.push_str(&format!("![{p}]({p})\n"));
+    }
+    s
+}
+
+/// The tables for the terminal: the Markdown tables without the prose.
+pub fn tables(rep: &Report) -> String {
+    let mut s = String::new();
+    for r in &rep.scenarios {
+        s.push_str(&format!("\n{} ({} training steps, {} seed(s))\n", r.scenario, r.train_steps, r.seeds.len()));
+        s.push_str(&scenario_table(r));
+    }
+    s.push('\n');
+    for t in &rep.targets {
+        s.push_str(&format!("[{}] {}: {}\n", if t.met { "met" } else { "NOT MET" }, t.target, t.measured));
+    }
+    s
+}

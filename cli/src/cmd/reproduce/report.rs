@@ -1,0 +1,261 @@
+//! The report model of `s2act reproduce`: named rows and results that serialize to
+//! `report.json`, and the summaries computed from them (means over seeds, targets).
+
+use std::path::PathBuf;
+
+use s2act_trainer::run::IterationMetrics;
+use serde::Serialize;
+
+use super::Settings;
+use crate::cmd::eval::EvalReport;
+use crate::policy::ChipStats;
+
+/// One training seed of one scenario, trained and evaluated.
+#[derive(Serialize)]
+pub struct SeedResult {
+    /// The training seed.
+    pub seed: u64,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Environment steps trained.
+    pub env_steps: u64,
+    /// Training wall time, seconds (summed over resumed parts).
+    pub train_wall_s: f64,
+    /// Iterations this invocation trained (0 when the run directory already held the whole run).
+    pub iterations_trained_now: u64,
+    /// Success rate of the training episodes over the last 100 (sampled actions).
+    pub final_train_success: Option<f64>,
+    /// The float policy.
+    pub float: EvalReport,
+    /// The chip policy with bias input.
+    pub chip_bias: ChipResult,
+    /// The chip policy with on-chip rate-encoded input.
+    pub chip_rate: ChipResult,
+    /// The training curve (plotted, not serialized: it is the run's metrics.csv).
+    #[serde(skip)]
+    pub metrics: Vec<IterationMetrics>,
+}
+
+/// One chip evaluation of one seed: the closed-loop result and the compiler's own check.
+#[derive(Serialize)]
+pub struct ChipResult {
+    /// The closed-loop evaluation on the simulator.
+    #[serde(flatten)]
+    pub eval: EvalReport,
+    /// Relative output error of the quantized graph (the compiler's check).
+    pub quant_error: f64,
+}
+
+/// A mean and standard deviation over seeds (population std; 0 for one seed).
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation over seeds.
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// The mean and population standard deviation of `values` (0 and 0 for none).
+    pub fn of(values: impl IntoIterator<Item = f64>) -> MeanStd {
+        let v: Vec<f64> = values.into_iter().collect();
+        let n = v.len().max(1) as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        MeanStd { mean, std: var.sqrt() }
+    }
+}
+
+/// One row of the table (ours).
+#[derive(Serialize)]
+pub struct Row {
+    /// Row label.
+    pub method: String,
+    /// Where it ran.
+    pub hardware: String,
+    /// Energy per inference, joules (chip rows only).
+    pub epi_j: Option<MeanStd>,
+    /// Mean inference time, ms: the chip's estimated time for chip rows, the interpreter's
+    /// wall time for the float row.
+    pub mint_ms: MeanStd,
+    /// The simulator's wall time per inference on this machine, ms (chip rows).
+    pub sim_wall_ms: Option<MeanStd>,
+    /// Mean training time, hours (float row).
+    pub mtrt_h: Option<MeanStd>,
+    /// Outcome name to percentage of episodes.
+    pub outcomes: Vec<(&'static str, MeanStd)>,
+}
+
+/// Our rows of one scenario's table.
+#[derive(Serialize)]
+pub struct Rows {
+    /// The float policy.
+    pub float: Row,
+    /// The headline chip row: bias input.
+    pub chip_bias: Row,
+    /// The chip with on-chip rate-encoded input.
+    pub chip_rate: Row,
+}
+
+impl Rows {
+    /// The rows in table order.
+    pub fn in_order(&self) -> [(&'static str, &Row); 3] {
+        [("float", &self.float), ("chip bias-in", &self.chip_bias), ("chip rate-in", &self.chip_rate)]
+    }
+}
+
+impl Row {
+    /// The mean percentage of episodes that ended in `outcome`.
+    pub fn mean_pct(&self, outcome: &str) -> f64 {
+        self.outcomes.iter().find(|(n, _)| *n == outcome).map_or(0.0, |(_, m)| m.mean)
+    }
+}
+
+/// One point of the T sweep.
+#[derive(Serialize)]
+pub struct SweepPoint {
+    /// Time steps per inference.
+    pub timesteps: u32,
+    /// Input encoding.
+    pub encoding: &'static str,
+    /// Success percentage.
+    pub success_pct: f64,
+    /// Mean estimated chip time per inference, ms.
+    pub chip_ms: f64,
+    /// Mean simulator wall time per inference, ms.
+    pub sim_wall_ms: f64,
+    /// Mean energy per inference, joules.
+    pub energy_j: f64,
+}
+
+/// A row of the paper's Table I (METHOD.md §7), for comparison.
+#[derive(Serialize)]
+pub struct PaperRow {
+    /// Row label.
+    pub method: &'static str,
+    /// Where it ran.
+    pub hardware: &'static str,
+    /// EpI, J per inference.
+    pub epi_j: f64,
+    /// MInT, ms.
+    pub mint_ms: f64,
+    /// MTrT, hours.
+    pub mtrt_h: Option<f64>,
+    /// Outcome percentages by our outcome names; the paper does not break parking's rest down.
+    pub outcomes: Vec<(&'static str, f64)>,
+}
+
+/// Everything measured for one scenario.
+#[derive(Serialize)]
+pub struct ScenarioReport {
+    /// The scenario.
+    pub scenario: &'static str,
+    /// The name of the success outcome.
+    pub success: &'static str,
+    /// Every outcome, in table order.
+    pub outcome_names: Vec<&'static str>,
+    /// Training steps per run.
+    pub train_steps: u64,
+    /// Per seed.
+    pub seeds: Vec<SeedResult>,
+    /// Our rows.
+    pub rows: Rows,
+    /// The paper's S2Act rows.
+    pub paper: Vec<PaperRow>,
+    /// Success of the headline chip row minus the float row, percentage points (mean over seeds).
+    pub chip_minus_float_pp: f64,
+    /// The same for the rate-input chip row.
+    pub chip_rate_minus_float_pp: f64,
+    /// The T sweep (first seed's actor).
+    pub sweep: Vec<SweepPoint>,
+    /// Plots written, relative to the report directory.
+    pub plots: Vec<String>,
+}
+
+/// `report.json`.
+#[derive(Serialize)]
+pub struct Report {
+    /// s2act version.
+    pub version: &'static str,
+    /// The settings.
+    pub settings: Settings,
+    /// Logical CPUs of this machine.
+    pub cpus: usize,
+    /// Per scenario.
+    pub scenarios: Vec<ScenarioReport>,
+    /// Wall time of the whole command, seconds.
+    pub wall_time_s: f64,
+    /// The targets of issue 8, checked.
+    pub targets: Vec<Target>,
+    /// Plots not per scenario.
+    pub plots: Vec<String>,
+}
+
+/// A target and whether it was met.
+#[derive(Serialize)]
+pub struct Target {
+    /// What is asked.
+    pub target: String,
+    /// What was measured.
+    pub measured: String,
+    /// Met or not.
+    pub met: bool,
+}
+
+/// The table rows of a scenario: means and standard deviations over its seeds.
+pub fn summary_rows(seeds: &[SeedResult], names: &[&'static str], profile: &str) -> Rows {
+    let pct = |f: &dyn Fn(&SeedResult) -> &EvalReport| -> Vec<(&'static str, MeanStd)> {
+        names.iter().map(|&n| (n, MeanStd::of(seeds.iter().map(|r| 100.0 * f(r).stats.outcomes[n])))).collect()
+    };
+    let chip_row = |method: &str, f: &dyn Fn(&SeedResult) -> &EvalReport| {
+        let c = |g: &dyn Fn(&ChipStats) -> f64| {
+            MeanStd::of(seeds.iter().map(|r| g(f(r).chip.as_ref().expect("chip evaluations carry chip stats"))))
+        };
+        Row {
+            method: method.to_string(),
+            hardware: format!("simulated Loihi 1, {profile} energy"),
+            epi_j: Some(c(&|c| c.energy_j.total)),
+            mint_ms: c(&|c| 1e3 * c.chip_time_s),
+            sim_wall_ms: Some(c(&|c| 1e3 * c.wall_time_s)),
+            mtrt_h: None,
+            outcomes: pct(f),
+        }
+    };
+    Rows {
+        float: Row {
+            method: "S2Act float".into(),
+            hardware: "CPU (reference interpreter)".into(),
+            epi_j: None,
+            mint_ms: MeanStd::of(seeds.iter().map(|r| r.float.stats.mean_inference_ms)),
+            sim_wall_ms: None,
+            mtrt_h: Some(MeanStd::of(seeds.iter().map(|r| r.train_wall_s / 3600.0))),
+            outcomes: pct(&|r| &r.float),
+        },
+        chip_bias: chip_row("S2Act chip (simulated Loihi)", &|r| &r.chip_bias.eval),
+        chip_rate: chip_row("S2Act chip, on-chip rate input", &|r| &r.chip_rate.eval),
+    }
+}
+
+/// The targets of the reproduction, checked against what was measured.
+pub fn targets(reports: &[ScenarioReport], t: u32) -> Vec<Target> {
+    let mut v = Vec::new();
+    for r in reports {
+        let gap = r.chip_minus_float_pp;
+        v.push(Target {
+            target: format!("{}: chip within 2 points of float ({}, T = {t})", r.scenario, r.success),
+            measured: format!(
+                "{gap:+.1} points with bias input, {:+.1} with on-chip rate input",
+                r.chip_rate_minus_float_pp
+            ),
+            met: gap >= -2.0,
+        });
+        let wall = r.rows.chip_bias.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
+        let wall_rate = r.rows.chip_rate.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
+        v.push(Target {
+            target: format!("{}: simulator wall time under 0.1 ms per inference (T = {t})", r.scenario),
+            measured: format!("{wall:.4} ms with bias input, {wall_rate:.4} ms with on-chip rate input"),
+            met: wall < 0.1,
+        });
+    }
+    v
+}

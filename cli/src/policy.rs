@@ -1,0 +1,315 @@
+//! The float model and the chip program as [`Policy`]s of the evaluation harness
+//! (`s2act_envs::eval`), so `eval`, `reproduce` and tests run both through the same loop on the
+//! same episodes.
+//!
+//! [`FloatModel`] is the ONNX actor evaluated by the compiler's reference interpreter,
+//! greedily (argmax per head, or the Gaussian mean) or by sampling; [`ChipProgram`] is a
+//! placement program on the bit-accurate chip simulator, every decision one inference
+//! window, with its energy, chip time and simulator wall time, acting on the action the
+//! runtime decodes.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use s2act_envs::eval::{Policy, PolicyError};
+use s2act_envs::{Env, Scenario};
+use s2act_trainer::head::{Head, PolicyHead, head_for_space};
+use serde::Serialize;
+
+/// The float model, evaluated by `s2act_compiler::interp`.
+pub struct FloatModel {
+    graph: s2act_ir::Graph,
+    path: PathBuf,
+    head: Head,
+    clip: Option<(Vec<f32>, Vec<f32>)>,
+    sampling: Option<(ChaCha8Rng, Vec<f32>)>,
+    seconds: f64,
+    observations: u64,
+    calls: u64,
+}
+
+fn metadata_floats(graph: &s2act_ir::Graph, key: &str, path: &Path) -> Result<Option<Vec<f32>>> {
+    graph
+        .metadata
+        .get(key)
+        .map(|v| {
+            serde_json::from_str(v)
+                .with_context(|| format!("{}: metadata {key} is not a list of numbers", path.display()))
+        })
+        .transpose()
+}
+
+impl FloatModel {
+    /// Loads and optimizes `path` for `env`; `sample_seed` switches to sampled actions.
+    pub fn load(path: &Path, scenario: Scenario, env: &Env, sample_seed: Option<u64>) -> Result<FloatModel> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let graph = s2act_compiler::import(&bytes).with_context(|| format!("importing {}", path.display()))?;
+        if let Some(trained) = graph.metadata.get("s2act.env")
+            && trained != scenario.name()
+        {
+            bail!("{}: the model was trained on {trained}, not {scenario}", path.display());
+        }
+        if graph.inputs.len() != 1 {
+            bail!("{}: the actor must have exactly one input, it has {}", path.display(), graph.inputs.len());
+        }
+        let head = head_for_space(&env.action_space());
+        let clip = match (
+            metadata_floats(&graph, "s2act.obs_clip_low", path)?,
+            metadata_floats(&graph, "s2act.obs_clip_high", path)?,
+        ) {
+            (Some(lo), Some(hi)) => Some((lo, hi)),
+            _ => None,
+        };
+        let sampling = match sample_seed {
+            None => None,
+            Some(seed) => {
+                let log_std = match &head {
+                    Head::Continuous { .. } => metadata_floats(&graph, "s2act.log_std", path)?.with_context(|| {
+                        format!(
+                            "{}: sampling needs the log standard deviation (metadata s2act.log_std)",
+                            path.display()
+                        )
+                    })?,
+                    Head::Categorical { .. } | Head::MultiCategorical { .. } => Vec::new(),
+                };
+                Some((ChaCha8Rng::seed_from_u64(seed), log_std))
+            }
+        };
+        let mut model = FloatModel {
+            graph,
+            path: path.to_path_buf(),
+            head,
+            clip,
+            sampling,
+            seconds: 0.0,
+            observations: 0,
+            calls: 0,
+        };
+        // One evaluation up front, so a size mismatch is reported before any episode.
+        let mut probe = vec![vec![0.0; model.head.action_dim()]];
+        model.act_batch(&[vec![0.0; env.obs_dim()]], &mut probe)?;
+        (model.seconds, model.observations, model.calls) = (0.0, 0, 0);
+        Ok(model)
+    }
+
+    /// Acts on a batch of observations (the [`Policy`] method, with this crate's errors).
+    pub fn act_batch(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<()> {
+        let p = self.path.display();
+        let rows: Vec<Vec<f32>> = match &self.clip {
+            // METHOD.md §3.5: the ±10 clip of normalized observations is applied on the host.
+            Some((lo, hi)) => {
+                obs.iter().map(|o| o.iter().zip(lo).zip(hi).map(|((v, l), h)| v.clamp(*l, *h)).collect()).collect()
+            }
+            None => obs.to_vec(),
+        };
+        let start = Instant::now();
+        let outs = s2act_compiler::interp::eval_rows(&self.graph, &rows)
+            .with_context(|| format!("{p}: evaluating the actor on {}-value observations", obs[0].len()))?;
+        self.seconds += start.elapsed().as_secs_f64();
+        self.observations += obs.len() as u64;
+        self.calls += 1;
+        let Some(out) = outs.first() else { bail!("{p}: the actor has no output") };
+        for (row, action) in out.iter().zip(actions.iter_mut()) {
+            if row.len() != self.head.n_outputs() {
+                bail!(
+                    "{p}: the actor gives {} values per observation, the environment needs {}",
+                    row.len(),
+                    self.head.n_outputs()
+                );
+            }
+            match &mut self.sampling {
+                None => self.head.greedy(row, action),
+                Some((rng, log_std)) => {
+                    self.head.sample(row, log_std, rng, action);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Policy for FloatModel {
+    fn act(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<(), PolicyError> {
+        self.act_batch(obs, actions).map_err(PolicyError::from)
+    }
+
+    fn inference_time(&self) -> (f64, u64, u64) {
+        (self.seconds, self.observations, self.calls)
+    }
+
+    fn describe(&self) -> String {
+        let how = if self.sampling.is_some() { "sampled actions" } else { "greedy actions" };
+        format!("float model {} (reference interpreter), {how}", self.path.display())
+    }
+}
+
+/// Chip costs per inference, averaged over every decision of an evaluation.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ChipStats {
+    /// The energy profile.
+    pub profile: String,
+    /// The step duration assumption, in words.
+    pub step_timing: String,
+    /// Time steps per inference.
+    pub timesteps: u32,
+    /// Mean energy per inference, joules.
+    pub energy_j: EnergyMean,
+    /// Mean estimated chip time per inference, seconds.
+    pub chip_time_s: f64,
+    /// Mean simulator wall time per inference, seconds (this machine).
+    pub wall_time_s: f64,
+    /// Mean spikes per inference.
+    pub spikes: f64,
+    /// Mean synaptic operations per inference.
+    pub synaptic_ops: f64,
+    /// Overflow or saturation events over the whole evaluation.
+    pub overflow_events: u64,
+    /// Inferences run.
+    pub inferences: u64,
+}
+
+/// Mean energy per inference.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EnergyMean {
+    /// Dynamic energy.
+    pub dynamic: f64,
+    /// Static energy over the inference's duration.
+    pub r#static: f64,
+    /// Their sum.
+    pub total: f64,
+}
+
+/// A placement program on the chip simulator.
+pub struct ChipProgram {
+    sim: s2act_runtime::Simulator,
+    energy: s2act_runtime::EnergyModel,
+    path: PathBuf,
+    stats: ChipStats,
+    sums: [f64; 6],
+    seconds: f64,
+    observations: u64,
+    calls: u64,
+}
+
+impl ChipProgram {
+    /// Loads `path` for `env`, checking the program's input and output sizes against it.
+    pub fn load(
+        path: &Path,
+        env: &Env,
+        profile: s2act_runtime::Profile,
+        step_period: Option<f64>,
+    ) -> Result<ChipProgram> {
+        let program = crate::cmd::program::load_program(path)?;
+        ChipProgram::new(&program, path, env, profile, step_period)
+    }
+
+    /// `program` (read from `path`, which names it in messages) for `env`, checking its input
+    /// and output sizes against the environment.
+    pub fn new(
+        program: &s2act_ir::program::Program,
+        path: &Path,
+        env: &Env,
+        profile: s2act_runtime::Profile,
+        step_period: Option<f64>,
+    ) -> Result<ChipProgram> {
+        let head = head_for_space(&env.action_space());
+        if program.n_inputs() != env.obs_dim() {
+            bail!(
+                "{}: the program reads {} observation values, the environment gives {}",
+                path.display(),
+                program.n_inputs(),
+                env.obs_dim()
+            );
+        }
+        if program.n_outputs() != head.n_outputs() {
+            bail!(
+                "{}: the program gives {} outputs, the environment needs {}",
+                path.display(),
+                program.n_outputs(),
+                head.n_outputs()
+            );
+        }
+        let sim = s2act_runtime::Simulator::new(program).with_context(|| format!("loading {}", path.display()))?;
+        let mut energy = s2act_runtime::EnergyModel::new(profile);
+        if let Some(p) = step_period {
+            if !(p > 0.0 && p.is_finite()) {
+                bail!("--step-period {p} must be a positive number of seconds");
+            }
+            energy = energy.throttled(p);
+        }
+        let stats =
+            ChipStats { profile: profile.name().to_string(), timesteps: program.timesteps, ..ChipStats::default() };
+        Ok(ChipProgram {
+            sim,
+            energy,
+            path: path.to_path_buf(),
+            stats,
+            sums: [0.0; 6],
+            seconds: 0.0,
+            observations: 0,
+            calls: 0,
+        })
+    }
+
+    /// The chip costs so far, averaged per inference.
+    pub fn chip_stats(&self) -> ChipStats {
+        let n = self.stats.inferences.max(1) as f64;
+        let [dynamic, stat, chip, wall, spikes, synops] = self.sums.map(|x| x / n);
+        ChipStats {
+            energy_j: EnergyMean { dynamic, r#static: stat, total: dynamic + stat },
+            chip_time_s: chip,
+            wall_time_s: wall,
+            spikes,
+            synaptic_ops: synops,
+            ..self.stats.clone()
+        }
+    }
+
+    /// Acts on a batch of observations (the [`Policy`] method, with this crate's errors).
+    pub fn act_batch(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<()> {
+        let start = Instant::now();
+        for (o, action) in obs.iter().zip(actions.iter_mut()) {
+            let t0 = Instant::now();
+            let inference =
+                self.sim.infer(o).with_context(|| format!("{}: simulating an inference", self.path.display()))?;
+            let wall = t0.elapsed().as_secs_f64();
+            let e = inference.energy(&self.energy);
+            inference.action.write_values(action);
+            let c = &inference.counters.total;
+            for (s, v) in self.sums.iter_mut().zip([
+                e.energy_j.dynamic,
+                e.energy_j.static_,
+                e.chip_time_s,
+                wall,
+                c.spikes as f64,
+                c.synops as f64,
+            ]) {
+                *s += v;
+            }
+            self.stats.overflow_events += c.overflows.total();
+            self.stats.inferences += 1;
+            self.stats.step_timing.clone_from(&e.step_timing_text);
+        }
+        self.seconds += start.elapsed().as_secs_f64();
+        self.observations += obs.len() as u64;
+        self.calls += 1;
+        Ok(())
+    }
+}
+
+impl Policy for ChipProgram {
+    fn act(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<(), PolicyError> {
+        self.act_batch(obs, actions).map_err(PolicyError::from)
+    }
+
+    fn inference_time(&self) -> (f64, u64, u64) {
+        (self.seconds, self.observations, self.calls)
+    }
+
+    fn describe(&self) -> String {
+        format!("program {} on the chip simulator, greedy actions", self.path.display())
+    }
+}

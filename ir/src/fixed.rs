@@ -1,0 +1,74 @@
+//! The chip's fixed-point bias encoding (LOIHI.md §4.1, §4.4), one definition for the
+//! compiler, which stores biases in programs, and the runtime, whose host writes them at run
+//! time: both split an integer bias into mantissa and exponent exactly as nengo-loihi does.
+
+/// The largest bias mantissa the host writes, `2^12 − 1` (nengo-loihi `BIAS_MAN_MAX`, §4.1).
+pub const BIAS_MANT_MAX: i64 = 4095;
+/// The largest bias exponent (§4.1).
+pub const BIAS_EXP_MAX: u8 = 7;
+
+/// A compartment's bias, `bias_mant << bias_exp` (not shifted by 6, LOIHI.md §4.1).
+pub fn bias(bias_mant: i32, bias_exp: u8) -> i32 {
+    bias_mant * (1 << bias_exp)
+}
+
+/// A bias split into mantissa and exponent as the host writes it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BiasWrite {
+    /// Mantissa, `|mant| ≤ 4095`.
+    pub mant: i32,
+    /// Exponent, 0..=7.
+    pub exp: u8,
+    /// Whether the requested bias was beyond `4095 · 2^7 = 524,160` and was clamped.
+    pub saturated: bool,
+}
+
+impl BiasWrite {
+    /// The bias the compartment receives, `mant << exp`.
+    pub fn value(self) -> i32 {
+        bias(self.mant, self.exp)
+    }
+}
+
+/// Splits an integer bias into mantissa and exponent like nengo-loihi's `bias_to_manexp`
+/// (LOIHI.md §4.4): the smallest `exp` with `|b| ≤ 4095 · 2^exp`, then `mant = b / 2^exp`
+/// rounded half to even (numpy's `round`). Beyond `exp = 7` the mantissa saturates at ±4095
+/// and the write is flagged.
+pub fn bias_to_manexp(b: i64) -> BiasWrite {
+    let magnitude = b.unsigned_abs();
+    for exp in 0..=BIAS_EXP_MAX {
+        if magnitude <= (BIAS_MANT_MAX as u64) << exp {
+            return BiasWrite { mant: round_half_even_shift(b, exp) as i32, exp, saturated: false };
+        }
+    }
+    let mant = if b < 0 { -BIAS_MANT_MAX } else { BIAS_MANT_MAX };
+    BiasWrite { mant: mant as i32, exp: BIAS_EXP_MAX, saturated: true }
+}
+
+/// `b / 2^exp` rounded to the nearest integer, ties to even.
+fn round_half_even_shift(b: i64, exp: u8) -> i64 {
+    if exp == 0 {
+        return b;
+    }
+    let divisor = 1i64 << exp;
+    let floor = b.div_euclid(divisor);
+    let rest = b.rem_euclid(divisor);
+    let half = divisor / 2;
+    if rest > half || (rest == half && floor % 2 != 0) { floor + 1 } else { floor }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bias_split_uses_the_smallest_exponent_and_rounds_half_to_even() {
+        assert_eq!(bias_to_manexp(1000), BiasWrite { mant: 1000, exp: 0, saturated: false });
+        assert_eq!(bias_to_manexp(-4095), BiasWrite { mant: -4095, exp: 0, saturated: false });
+        // 4097 needs exp 1: 4097 / 2 = 2048.5 rounds to the even 2048.
+        assert_eq!(bias_to_manexp(4097), BiasWrite { mant: 2048, exp: 1, saturated: false });
+        assert_eq!(bias_to_manexp(4099), BiasWrite { mant: 2050, exp: 1, saturated: false });
+        assert_eq!(bias_to_manexp(10_000_000), BiasWrite { mant: 4095, exp: 7, saturated: true });
+        assert_eq!(bias_to_manexp(-10_000_000).value(), -4095 * 128);
+    }
+}
