@@ -110,3 +110,28 @@ fn bad_onnx_models_give_located_errors() {
         insta::assert_snapshot!(format!("onnx_error_{name}"), rendered);
     }
 }
+
+/// A one-layer model `y = x Wᵀ + b` with one weight replaced by `bad`.
+fn linear_with_weight(bad: f32) -> Vec<u8> {
+    let mut m = s2act_onnx::ModelBuilder::new("bad-weight", 18);
+    m.input("obs", s2act_ir::DType::F32, &[s2act_ir::Dim::Sym("batch".into()), s2act_ir::Dim::Fixed(3)]);
+    let mut weight = vec![0.5f32; 6];
+    weight[4] = bad;
+    let y = s2act_onnx::export::write_linear(&mut m, "fc", "obs", &weight, &[0.1, -0.1]);
+    m.output(&y, s2act_ir::DType::F32, &[s2act_ir::Dim::Sym("batch".into()), s2act_ir::Dim::Fixed(2)]);
+    m.to_bytes()
+}
+
+#[test]
+fn onnx_import_refuses_non_finite_weights_naming_tensor_node_and_element() {
+    for (bad, shown) in [(f32::NAN, "NaN"), (f32::INFINITY, "inf"), (f32::NEG_INFINITY, "-inf")] {
+        let err = import_onnx(&linear_with_weight(bad)).unwrap_err().to_string();
+        assert_eq!(
+            err,
+            format!(
+                "initializer `fc.weight` read by node `/fc/Gemm` (Gemm): element 4 [1, 1] is {shown}; weights and biases must be finite numbers"
+            )
+        );
+    }
+    assert!(import_onnx(&linear_with_weight(-1e6)).is_ok(), "a large finite weight is not refused at import");
+}

@@ -101,6 +101,40 @@ fn node_name(n: &NodeProto) -> String {
     }
 }
 
+/// The operators whose constant operands are a layer's weights or biases.
+const LAYER_OPS: [&str; 3] = ["Gemm", "MatMul", "Add"];
+
+/// Refuses an initializer that a layer reads (as weight or bias) if it holds a NaN or an
+/// infinity, naming the tensor, the first node that reads it and the first bad element.
+fn check_layer_parameter(name: &str, tensor: &Tensor, nodes: &[NodeProto]) -> Result<(), ImportError> {
+    let Some(reader) =
+        nodes.iter().find(|n| LAYER_OPS.contains(&n.op_type.as_str()) && n.input.iter().any(|i| i == name))
+    else {
+        return Ok(());
+    };
+    let first_bad = match tensor.data() {
+        TensorData::F32(v) => v.iter().position(|x| !x.is_finite()).map(|i| (i, f64::from(v[i]))),
+        TensorData::F64(v) => v.iter().position(|x| !x.is_finite()).map(|i| (i, v[i])),
+        _ => None,
+    };
+    let Some((flat, value)) = first_bad else { return Ok(()) };
+    let mut coords = Vec::with_capacity(tensor.shape().len());
+    let mut rest = flat;
+    for &d in tensor.shape().iter().rev() {
+        coords.push(rest % d.max(1));
+        rest /= d.max(1);
+    }
+    coords.reverse();
+    let coords: Vec<String> = coords.iter().map(usize::to_string).collect();
+    Err(ImportError::NonFinite {
+        tensor: name.to_string(),
+        node: if reader.name.is_empty() { reader.op_type.clone() } else { reader.name.clone() },
+        op_type: reader.op_type.clone(),
+        index: format!("{flat} [{}]", coords.join(", ")),
+        value: if value.is_nan() { "NaN".into() } else { value.to_string() },
+    })
+}
+
 /// Converts the graph `g` whose (function-inlined) nodes are `nodes`.
 pub(crate) fn convert_graph(g: &GraphProto, nodes: &[NodeProto]) -> Result<Graph, ImportError> {
     let declared = g.value_info.iter().chain(&g.output).chain(&g.input).map(|v| (v.name.as_str(), v)).collect();
@@ -115,6 +149,7 @@ pub(crate) fn convert_graph(g: &GraphProto, nodes: &[NodeProto]) -> Result<Graph
             name: init.name.clone(),
             reason,
         })?;
+        check_layer_parameter(&init.name, &tensor, nodes)?;
         cv.values.insert(init.name.clone(), Value::Const { tensor, name: init.name.clone(), node: None });
     }
     for input in &g.input {

@@ -109,6 +109,23 @@ pub enum ImportError {
         /// What is wrong.
         reason: String,
     },
+    /// Bad input: a layer's weight or bias holds a NaN or an infinity (a corrupted or badly
+    /// edited export); compiling it would silently drop or saturate the value.
+    #[error(
+        "initializer `{tensor}` read by node `{node}` ({op_type}): element {index} is {value}; weights and biases must be finite numbers"
+    )]
+    NonFinite {
+        /// The initializer.
+        tensor: String,
+        /// The first node that reads it.
+        node: String,
+        /// That node's op type.
+        op_type: String,
+        /// The first bad element, as a row-major index with its coordinates (`17 [2, 1]`).
+        index: String,
+        /// The value (`NaN`, `inf`, `-inf`).
+        value: String,
+    },
     /// Bad input: model-local functions call each other too deeply (or recursively).
     #[error("model-local function `{function}` is nested more than {depth} levels deep (recursive?)")]
     FunctionDepth {
