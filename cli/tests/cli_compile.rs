@@ -170,3 +170,23 @@ fn an_invalid_program_lists_every_problem() {
     assert!(err.contains("timesteps must be at least 1"), "{err}");
     assert!(err.contains("vth_mant 200000, outside 1..=131071"), "{err}");
 }
+
+#[test]
+fn compile_refuses_an_output_error_above_max_error_and_writes_nothing() {
+    let out = tmp("max-error.program.json");
+    let _ = std::fs::remove_file(&out);
+    // Every quantized graph has some error, so a bound of 1e-12 always refuses.
+    let o = compile(&[&onnx("matmul-add-relu"), "--max-error", "1e-12", "-o", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = text(&o.stderr);
+    assert!(err.contains("the quantized graph's output error is"), "{err}");
+    assert!(err.contains("above --max-error 0.000000000001"), "{err}");
+    assert!(!out.exists(), "a refused compile must not leave an output file");
+    // The default bound (0.1) passes the same model.
+    let o = compile(&[&onnx("matmul-add-relu"), "-o", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(out.exists());
+    let o = compile(&[&onnx("matmul-add-relu"), "--max-error", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("is not a positive relative error"), "{}", text(&o.stderr));
+}

@@ -107,12 +107,21 @@ fn golden_programs_load_validate_and_run() {
 
 /// An MLP of the given sizes with ReLU, as ONNX bytes.
 fn mlp(sizes: &[usize]) -> Vec<u8> {
+    mlp_with_outlier(sizes, None)
+}
+
+/// [`mlp`] with the first weight of layer `fc1` replaced by the given value.
+fn mlp_with_outlier(sizes: &[usize], outlier: Option<f32>) -> Vec<u8> {
     let mut m = ModelBuilder::new("mlp", 17);
     m.input("obs", DType::F32, &[Dim::Sym("batch".into()), Dim::Fixed(sizes[0])]);
     let mut x = "obs".to_string();
     for l in 0..sizes.len() - 1 {
         let (i, o) = (sizes[l], sizes[l + 1]);
-        let w: Vec<f32> = (0..i * o).map(|k| ((k * 7919 % 1000) as f32 / 1000.0 - 0.5) / (i as f32).sqrt()).collect();
+        let mut w: Vec<f32> =
+            (0..i * o).map(|k| ((k * 7919 % 1000) as f32 / 1000.0 - 0.5) / (i as f32).sqrt()).collect();
+        if let (0, Some(v)) = (l, outlier) {
+            w[0] = v;
+        }
         x = write_linear(&mut m, &format!("fc{}", l + 1), &x, &w, &vec![0.1; o]);
         if l + 2 < sizes.len() {
             let y = format!("/act{l}/Relu_output_0");
@@ -172,4 +181,16 @@ fn networks_that_do_not_fit_say_why_and_what_to_try() {
     // More cores than the board has: a one-tile board of 4 cores, six parts without packing.
     let tiny = Board { name: "one-tile".into(), chips_x: 1, chips_y: 1, tiles_x: 1, tiles_y: 1, cores_per_tile: 4 };
     insta::assert_snapshot!("does_not_fit_cores", fail(&mlp(&[4, 1025, 1025, 2]), tiny));
+}
+
+#[test]
+fn quantize_warns_when_outliers_set_a_layers_weight_scale() {
+    let clean = compile(&mlp(&[8, 64, 4]), &CompileOptions::default(), |_, _| {}).unwrap();
+    assert_eq!(clean.quant.warnings, Vec::<String>::new());
+    assert!(clean.quant.layers.iter().all(|l| l.weight_outlier_ratio < 16.0), "{:?}", clean.quant.layers);
+    let bad = compile(&mlp_with_outlier(&[8, 64, 4], Some(-1e6)), &CompileOptions::default(), |_, _| {}).unwrap();
+    assert_eq!(bad.quant.warnings.len(), 1, "{:?}", bad.quant.warnings);
+    let w = &bad.quant.warnings[0];
+    assert!(w.starts_with("layer `/fc1/Gemm`: its largest |weight| is"), "{w}");
+    assert!(w.contains("round to zero"), "{w}");
 }

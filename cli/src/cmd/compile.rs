@@ -105,6 +105,11 @@ pub struct Options {
     /// Print per-pass timings to standard error.
     #[arg(long)]
     pub timings: bool,
+    /// Refuse (exit status 2, nothing written) a program whose quantized graph's output error,
+    /// relative to the output scale, exceeds this bound: one outlier weight or a wrong scale
+    /// gives errors near 1, a good conversion about 1e-2.
+    #[arg(long, value_name = "RELATIVE", default_value_t = 0.1, value_parser = parse_max_error)]
+    pub max_error: f64,
 }
 
 /// A synaptic filter setting.
@@ -198,6 +203,19 @@ pub fn run(o: &Options) -> Result<Status> {
     let lowered = lower_with(&optimized, &options, dump).with_context(|| format!("compiling {}", o.model.display()))?;
     passes.extend(lowered.passes);
     print_timings(o, &passes);
+    for warning in &lowered.quant.warnings {
+        eprintln!("warning: {warning}");
+    }
+    let error = lowered.quant.relative_output_error;
+    // A NaN error (a broken conversion) is refused too.
+    if error.is_nan() || error > o.max_error {
+        bail!(
+            "{}: the quantized graph's output error is {error:.2e} of the output scale, above --max-error {}; \
+             see the per-layer scales with --report (an outlier weight or a calibration set unlike the inputs?)",
+            o.model.display(),
+            o.max_error
+        );
+    }
     let table = PlacementTable::of(&lowered.program);
     if o.emit == Emit::PlacedIr {
         write_atomic(&out, s2act_ir::print(&lowered.placed, Form::Full).as_bytes())?;
@@ -225,6 +243,13 @@ pub fn run(o: &Options) -> Result<Status> {
         lowered.quant.relative_output_error
     );
     Ok(0)
+}
+
+fn parse_max_error(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(e) if e > 0.0 => Ok(e),
+        _ => Err(format!("`{s}` is not a positive relative error (e.g. 0.1)")),
+    }
 }
 
 /// With `--timings`, one line per pass on standard error.

@@ -211,6 +211,9 @@ pub struct LayerReport {
     pub weights_zeroed: usize,
     /// Weights whose sign changed.
     pub weights_sign_changed: usize,
+    /// The largest |weight| over the 99th percentile of the non-zero |weights| (1 for none):
+    /// well above 1, a few outliers set the layer's weight scale and flatten the rest.
+    pub weight_outlier_ratio: f64,
     /// Biases that saturated the 13-bit mantissa with exponent 7.
     pub biases_saturated: usize,
     /// Fraction of calibration inputs with some unit above the scale point.
@@ -249,6 +252,8 @@ pub struct QuantReport {
     pub relative_output_error: f64,
     /// Check inputs used for the error (calibration or random).
     pub check_inputs: usize,
+    /// What a user should look at: layers whose weight scale a few outliers set.
+    pub warnings: Vec<String>,
 }
 
 /// The `quantize` pass (`optimized` → `quantized`); its [`QuantReport`] is the pass's
@@ -370,6 +375,7 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
         timesteps: o.timesteps,
         max_rate: o.rate(),
         warmup,
+        warnings: outlier_warnings(&layer_reports),
         layers: layer_reports,
         max_output_error: max_err,
         relative_output_error: rel_err,
@@ -482,6 +488,7 @@ impl Builder<'_> {
             n_weights: 0,
             weights_zeroed: 0,
             weights_sign_changed: 0,
+            weight_outlier_ratio: 1.0,
             biases_saturated: 0,
             above_scale: 0.0,
             saturated: 0.0,
@@ -585,7 +592,7 @@ impl Builder<'_> {
                 weight: layer.dense.weight.clone(),
                 bias: layer.dense.bias.clone().unwrap_or_else(|| Tensor::from_f32(vec![out], vec![0.0; out])),
             };
-            (LifInput::HostAffine(h), WeightStats::default())
+            (LifInput::HostAffine(h), WeightStats { outlier_ratio: 1.0, ..WeightStats::default() })
         } else {
             let (syn, stats) = synapses(&w, w_scale, out, fan_in);
             (LifInput::Synapses(syn), stats)
@@ -635,6 +642,7 @@ impl Builder<'_> {
             max_bias_error: bias_err,
             n_weights: w.len(),
             weights_zeroed: stats.zeroed,
+            weight_outlier_ratio: stats.outlier_ratio,
             weights_sign_changed: stats.sign_changed,
             biases_saturated: saturated_biases,
             above_scale: above,
@@ -723,6 +731,7 @@ impl Builder<'_> {
             max_bias_error: bias_err,
             n_weights: w.len(),
             weights_zeroed: stats.zeroed,
+            weight_outlier_ratio: stats.outlier_ratio,
             weights_sign_changed: stats.sign_changed,
             biases_saturated: saturated_biases,
             above_scale: 0.0,
@@ -780,12 +789,13 @@ struct WeightStats {
     max_error: f64,
     zeroed: usize,
     sign_changed: usize,
+    outlier_ratio: f64,
 }
 
 fn synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (Synapses, WeightStats) {
     let eff: Vec<f64> = w.iter().map(|x| x * w_scale).collect();
     let (mant, exp) = weight_mantissas(&eff);
-    let mut stats = WeightStats { exp: Some(exp), ..WeightStats::default() };
+    let mut stats = WeightStats { exp: Some(exp), outlier_ratio: outlier_ratio(w), ..WeightStats::default() };
     for (&x, &m) in w.iter().zip(&mant) {
         let back = weight_value(m, exp) / w_scale;
         stats.max_error = stats.max_error.max((x - back).abs());
@@ -798,6 +808,35 @@ fn synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (Synapses, We
     }
     let syn = Synapses { weight_mant: Tensor::from_i32(vec![out, fan_in], mant), wgt_exp: exp, weight_bits: 8 };
     (syn, stats)
+}
+
+/// The largest |w| over the 99th percentile of the non-zero |w| (1 when there are none).
+fn outlier_ratio(w: &[f64]) -> f64 {
+    let mut mags: Vec<f64> = w.iter().map(|x| x.abs()).filter(|&a| a > 0.0).collect();
+    if mags.is_empty() {
+        return 1.0;
+    }
+    mags.sort_by(f64::total_cmp);
+    let p99 = mags[((mags.len() - 1) as f64 * 0.99).floor() as usize];
+    mags[mags.len() - 1] / p99
+}
+
+/// Layers whose weight scale a few outliers set: above this ratio of the largest |weight| to
+/// the 99th percentile, most weights use less than 1/16 of the 8-bit mantissa (under 4 bits).
+pub const OUTLIER_RATIO_WARNING: f64 = 16.0;
+
+/// One warning per layer whose weight scale is set by outliers, naming the layer.
+fn outlier_warnings(layers: &[LayerReport]) -> Vec<String> {
+    layers
+        .iter()
+        .filter(|l| l.weight_outlier_ratio > OUTLIER_RATIO_WARNING)
+        .map(|l| {
+            format!(
+                "layer `{}`: its largest |weight| is {:.3e} times the 99th percentile, so a few outliers set the layer's weight scale and {} of its {} weights round to zero (clip or retrain the outliers)",
+                l.name, l.weight_outlier_ratio, l.weights_zeroed, l.n_weights
+            )
+        })
+        .collect()
 }
 
 /// Bias mantissas and exponents for `bias · scale`, the largest error in float units, and how
