@@ -7,6 +7,7 @@
 
 pub mod args;
 pub mod cmd;
+pub mod fidelity;
 pub mod interrupt;
 pub mod io;
 pub mod plot;

@@ -665,6 +665,19 @@ impl Program {
             .sum()
     }
 
+    /// Per observation value, the bounds the host clamps it to before encoding (±∞ where the
+    /// port has no clip), in port order.
+    pub fn observation_clip(&self) -> Vec<(f32, f32)> {
+        let mut clip = Vec::new();
+        for port in &self.inputs {
+            match &port.clip {
+                Some(c) => clip.extend(c.low.iter().copied().zip(c.high.iter().copied())),
+                None => clip.extend(std::iter::repeat_n((f32::NEG_INFINITY, f32::INFINITY), port.size as usize)),
+            }
+        }
+        clip
+    }
+
     /// Number of output values.
     pub fn n_outputs(&self) -> usize {
         self.outputs.iter().map(|o| o.targets.len()).sum()

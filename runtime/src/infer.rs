@@ -111,12 +111,8 @@ impl Io {
         };
         let mut offset = 0;
         let mut ports = Vec::new();
-        let mut clip = Vec::new();
+        let clip = program.observation_clip();
         for port in &program.inputs {
-            match &port.clip {
-                Some(c) => clip.extend(c.low.iter().copied().zip(c.high.iter().copied())),
-                None => clip.extend(std::iter::repeat_n((f32::NEG_INFINITY, f32::INFINITY), port.size as usize)),
-            }
             ports.push(match &port.encoding {
                 InputEncoding::Rate { scale, targets } => Port::Rate {
                     name: port.name.clone(),

@@ -42,6 +42,10 @@ enum Command {
     /// simulator (--program): outcome fractions, mean return and length, speed, and per
     /// inference the energy, chip time and simulator wall time
     Eval(cmd::eval::Options),
+    /// Compare a placement program with its float model on the same observations: per output
+    /// the gain and offset of chip on float, relative RMSE and argmax agreement; per layer the
+    /// chip's rate against the float activation, spikes per neuron, silent and saturated units
+    Fidelity(cmd::fidelity::Options),
     /// The whole pipeline for the paper's Table I: train each scenario with 3 seeds, compile
     /// the actors, evaluate float and on-chip policies over 1000 episodes, sweep T, and write
     /// report/ (report.md, report.json, plots); --quick is a few-minute version
@@ -56,6 +60,7 @@ fn main() -> ExitCode {
         Command::Run(o) => cmd::run::run(o),
         Command::Train(o) => cmd::train::run(o),
         Command::Eval(o) => cmd::eval::run(o),
+        Command::Fidelity(o) => cmd::fidelity::run(o),
         Command::Reproduce(o) => cmd::reproduce::run(o),
         Command::Program(c) => cmd::program::run(c),
     };

@@ -3,6 +3,7 @@
 pub mod compile;
 pub mod env;
 pub mod eval;
+pub mod fidelity;
 pub mod ir;
 pub mod program;
 pub mod reproduce;
