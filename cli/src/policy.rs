@@ -47,6 +47,18 @@ impl FloatModel {
     pub fn load(path: &Path, scenario: Scenario, env: &Env, sample_seed: Option<u64>) -> Result<FloatModel> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         let graph = s2act_compiler::import(&bytes).with_context(|| format!("importing {}", path.display()))?;
+        FloatModel::from_graph(graph, path, scenario, env, sample_seed)
+    }
+
+    /// The model of an already imported (optimized) `graph`, read from `path`, which names
+    /// it in messages.
+    pub fn from_graph(
+        graph: s2act_ir::Graph,
+        path: &Path,
+        scenario: Scenario,
+        env: &Env,
+        sample_seed: Option<u64>,
+    ) -> Result<FloatModel> {
         if let Some(trained) = graph.metadata.get("s2act.env")
             && trained != scenario.name()
         {

@@ -176,18 +176,7 @@ impl ModelPolicy {
                 self.space.n_outputs()
             );
         }
-        match &self.space {
-            ActionSpace::Discrete(heads) => {
-                let mut start = 0;
-                for (slot, n) in out.iter_mut().zip(heads) {
-                    let logits = &row[start..start + n];
-                    let best = s2act_ir::program::argmax(logits);
-                    *slot = best as f32;
-                    start += n;
-                }
-            }
-            ActionSpace::Continuous(_) => out.copy_from_slice(&row[..out.len()]),
-        }
+        s2act_trainer::head::head_for_space(&self.space).greedy(row, out);
         Ok(())
     }
 }

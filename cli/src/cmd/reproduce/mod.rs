@@ -306,7 +306,7 @@ fn run_seed(o: &Options, s: &Settings, config: &TrainConfig, dir: &Path, board: 
         bar
     };
     let bar = eval_bar("float", s.episodes);
-    let mut float = FloatModel::load(&files.actor, scenario, &probe, None)?;
+    let mut float = FloatModel::from_graph(actor.graph.clone(), &files.actor, scenario, &probe, None)?;
     let float_stats = EvalReport {
         stats: evaluate_with_bar(&env_config, &mut float, s.episodes, 16, s.eval_seed, &bar)?,
         chip: None,
