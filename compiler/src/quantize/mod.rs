@@ -43,7 +43,7 @@ use crate::interp;
 use crate::passes::{Changed, Pass, PassContext, PassDetail, PassError};
 use chain::{Chain, FloatLayer, read_chain};
 use fixed::*;
-pub use scale::percentile;
+pub use scale::{box_rows, percentile};
 
 /// How observations enter the chip: the one definition of the choice, used by the quantizer,
 /// the command line (`--input-encoding`) and every report. (The program records the result
@@ -117,6 +117,44 @@ pub struct QuantOptions {
     /// Synaptic filter of the first hidden layer under rate encoding, in steps (smooths the
     /// input compartments' periodic spike trains); `None` uses `tau_syn`.
     pub input_tau_syn: Option<f64>,
+    /// Per-neuron corrections measured on the simulator, one per layer of the chain (hidden
+    /// layers and the readout, first to last), or empty for none. Scale points still come
+    /// from the uncorrected network, so a correction changes what a neuron is driven with,
+    /// not the layer's scale.
+    pub corrections: Vec<LayerCorrection>,
+}
+
+/// A correction of one layer's pre-activation: neuron `j` computes
+/// `gain[j] · (W x + b)[j] + offset[j]` instead of `(W x + b)[j]`, in the trained network's
+/// units. The closed-loop calibration fits these from the chip's measured rates, so that
+/// each layer's spike rates track its float activations despite the losses of the
+/// conversion (reset to zero, the start-up transient, rounding).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LayerCorrection {
+    /// Per neuron (output) factor on the whole row and its bias.
+    pub gain: Vec<f64>,
+    /// Per neuron term added after the factor.
+    pub offset: Vec<f64>,
+}
+
+impl LayerCorrection {
+    /// The identity correction of a layer of `n` neurons.
+    pub fn identity(n: usize) -> LayerCorrection {
+        LayerCorrection { gain: vec![1.0; n], offset: vec![0.0; n] }
+    }
+
+    /// Applies the correction to a dense layer.
+    fn apply(&self, dense: &s2act_ir::Dense) -> s2act_ir::Dense {
+        let (out, inp) = (dense.out_features(), dense.in_features());
+        let w = dense.weight.to_f64_vec();
+        let b = dense.bias.as_ref().map_or_else(|| vec![0.0; out], Tensor::to_f64_vec);
+        let weight: Vec<f32> = (0..out * inp).map(|k| (w[k] * self.gain[k / inp]) as f32).collect();
+        let bias: Vec<f32> = (0..out).map(|j| (b[j] * self.gain[j] + self.offset[j]) as f32).collect();
+        s2act_ir::Dense {
+            weight: Tensor::from_f32(vec![out, inp], weight),
+            bias: Some(Tensor::from_f32(vec![out], bias)),
+        }
+    }
 }
 
 impl Default for QuantOptions {
@@ -133,6 +171,7 @@ impl Default for QuantOptions {
             input_bound: 1.0,
             input_rate: None,
             input_tau_syn: None,
+            corrections: Vec::new(),
         }
     }
 }
@@ -327,36 +366,38 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
         Some(rows) => rows.iter().flatten().fold(0.0f64, |m, &x| m.max(f64::from(x).abs())).max(1e-6),
         None => o.input_bound,
     };
-    let mut b =
-        Builder { o, chain: &chain, rows: calibration.as_deref(), x_max, reports: Vec::new(), layers: Vec::new() };
     // Scale points: from calibration percentiles, or bounds propagated through the weights.
-    let points = match &activity {
+    let points: Vec<f64> = match &activity {
         Some(a) => {
             a.iter().map(|act| scale::percentile(act.samples.iter().flatten().map(|v| v.abs()), o.percentile)).collect()
         }
         None => scale::bound_points(&chain, x_max),
     };
     let points: Vec<f64> = points.into_iter().map(|p: f64| if p > 1e-9 { p } else { 1.0 }).collect();
-    let mut gain_prev = match o.input_encoding {
-        InputEncoding::Rate => b.encoder(x_max, signed),
-        InputEncoding::Bias => f64::NAN,
+    let scales = Scales { rows: calibration.as_deref(), x_max, signed, points: &points, activity: activity.as_deref() };
+    let (q, layer_reports, warmup) = if o.corrections.is_empty() {
+        build(graph, o, &chain, &scales)?
+    } else {
+        if o.corrections.len() != chain.layers.len() {
+            return Err(QuantizeError::Options(format!(
+                "{} layer corrections for a network of {} layers",
+                o.corrections.len(),
+                chain.layers.len()
+            )));
+        }
+        let mut corrected = chain.clone();
+        for (l, (layer, c)) in corrected.layers.iter_mut().zip(&o.corrections).enumerate() {
+            let n = layer.dense.out_features();
+            if c.gain.len() != n || c.offset.len() != n || c.gain.iter().chain(&c.offset).any(|v| !v.is_finite()) {
+                return Err(QuantizeError::Options(format!(
+                    "the correction of layer {l} (`{}`) must have {n} finite gains and offsets",
+                    layer.name
+                )));
+            }
+            layer.dense = c.apply(&layer.dense);
+        }
+        build(graph, o, &corrected, &scales)?
     };
-    let n = chain.layers.len();
-    for (l, layer) in chain.layers.iter().enumerate() {
-        let samples = activity.as_ref().map(|a| &a[l].samples);
-        gain_prev = if l + 1 == n {
-            let y_max = match samples {
-                Some(s) => s.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs())),
-                None => points[l],
-            };
-            b.readout(layer, gain_prev, signed && l == 0, y_max.max(1e-6))?
-        } else {
-            b.hidden(layer, l, gain_prev, signed && l == 0, points[l], samples)?
-        };
-    }
-    let warmup = o.warmup.unwrap_or((b.layers.len() as u32).saturating_sub(1)).min(o.timesteps - 1);
-    let q = b.build_graph(graph, warmup)?;
-    let layer_reports = b.reports;
     // The error check evaluates both graphs; its sample count shrinks with the network so that
     // compiling stays fast (about 250 k multiply-adds per graph: 30 samples for a 64-64
     // actor, 8 for a million-weight network).
@@ -366,7 +407,10 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
         Some(rows) => rows.iter().step_by(rows.len().div_ceil(n_check).max(1)).cloned().collect(),
         None => scale::box_rows(chain.obs_dim, x_max, signed, n_check),
     };
-    let (max_err, rel_err) = output_error(graph, &q, &check_rows)?;
+    // The error of rounding alone: with corrections, the quantized graph differs from the
+    // float one on purpose, so the check runs on the uncorrected conversion.
+    let plain = if o.corrections.is_empty() { None } else { Some(build(graph, o, &chain, &scales)?.0) };
+    let (max_err, rel_err) = output_error(graph, plain.as_ref().unwrap_or(&q), &check_rows)?;
     let report = QuantReport {
         scale_source: if o.calibration.is_some() { "calibration" } else { "weights" },
         calibration_inputs: o.calibration.as_ref().map_or(0, Vec::len),
@@ -382,6 +426,46 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
         check_inputs: check_rows.len(),
     };
     Ok((q, report))
+}
+
+/// What every build of one network shares: the calibration rows and the scale points.
+struct Scales<'a> {
+    rows: Option<&'a [Vec<f32>]>,
+    x_max: f64,
+    signed: bool,
+    points: &'a [f64],
+    activity: Option<&'a [Activity]>,
+}
+
+/// Converts `chain` (possibly corrected) layer by layer into the quantized graph, its layer
+/// reports and the warm-up.
+fn build(
+    graph: &Graph,
+    o: &QuantOptions,
+    chain: &Chain,
+    sc: &Scales<'_>,
+) -> Result<(Graph, Vec<LayerReport>, u32), QuantizeError> {
+    let mut b = Builder { o, chain, rows: sc.rows, x_max: sc.x_max, reports: Vec::new(), layers: Vec::new() };
+    let mut gain_prev = match o.input_encoding {
+        InputEncoding::Rate => b.encoder(sc.x_max, sc.signed),
+        InputEncoding::Bias => f64::NAN,
+    };
+    let n = chain.layers.len();
+    for (l, layer) in chain.layers.iter().enumerate() {
+        let samples = sc.activity.map(|a| &a[l].samples);
+        gain_prev = if l + 1 == n {
+            let y_max = match samples {
+                Some(s) => s.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs())),
+                None => sc.points[l],
+            };
+            b.readout(layer, gain_prev, sc.signed && l == 0, y_max.max(1e-6))?
+        } else {
+            b.hidden(layer, l, gain_prev, sc.signed && l == 0, sc.points[l], samples)?
+        };
+    }
+    let warmup = o.warmup.unwrap_or((b.layers.len() as u32).saturating_sub(1)).min(o.timesteps - 1);
+    let q = b.build_graph(graph, warmup)?;
+    Ok((q, b.reports, warmup))
 }
 
 fn check_options(o: &QuantOptions) -> Result<(), QuantizeError> {
@@ -449,9 +533,16 @@ impl Builder<'_> {
         // The largest value gets the largest exact bias mantissa, and fires `max_rate`.
         let b_scale = 4095.0 / x_max;
         let rate = self.o.input_rate.unwrap_or_else(|| self.o.rate());
-        let vth_mant = ((4095.0 / rate) / 64.0).round().clamp(1.0, f64::from(VTH_MANT_MAX)) as u32;
+        // The compartment integrates its bias b without leak, spikes when v > vth and resets
+        // to zero, so it fires every floor(vth / b) + 1 steps. The largest value must fire
+        // exactly every P = 1 / rate steps: vth just below P · 4095 (a threshold rounded up
+        // from 4095 / rate made it fire a step late, −20 % at T = 64). The gain is exact at
+        // the largest value; below it the rate steps down to 1 / (floor(vth / b) + 1), which
+        // the closed-loop calibration measures.
+        let period = (1.0 / rate).round().max(1.0);
+        let vth_mant = ((period * 4095.0 - 1.0) / 64.0).floor().clamp(1.0, f64::from(VTH_MANT_MAX)) as u32;
         let vth = f64::from(vth_mant) * 64.0;
-        let gain = b_scale / vth;
+        let gain = 1.0 / (period * x_max);
         let layer = LifLayer {
             role: LifRole::Encoder,
             size: n,
