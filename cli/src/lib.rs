@@ -6,6 +6,7 @@
 #![allow(clippy::print_stdout, clippy::print_stderr)] // a command-line tool prints by design
 
 pub mod args;
+pub mod calibrate;
 pub mod cmd;
 pub mod fidelity;
 pub mod interrupt;

@@ -1,13 +1,13 @@
-//! `s2act fidelity` on a small compiled network (the 6-64-64-5 ReLU actor case, rate input,
-//! T = 64) with held-out observations: the report's structure, and bounds on what it
-//! measures, so a conversion that gets worse fails here.
+//! `s2act fidelity` on a small compiled network (the 6-64-64-5 ReLU actor case, T = 64)
+//! with held-out observations: the report's structure, and bounds on what it measures, so a
+//! conversion that gets worse fails here.
 //!
-//! The bounds are today's conversion with some margin. Measured on this test's observations:
-//! mean output gain 0.578, relative RMSE 0.197, argmax agreement 100 %, hidden-layer R² 0.958
-//! and 0.972. That is issue 13's systematic loss (gain well below 1), and far from
-//! its targets (gain 1 ± 0.03, relative RMSE ≤ 0.08): raise the bounds as the conversion
-//! improves. (The 30-input soft-ReLLIF case is a poor probe of gain: its outputs barely vary
-//! with the input, so chip-on-float slopes there are mostly noise.)
+//! The bounds are today's conversion with some margin. Measured on this test's observations
+//! with the closed-loop calibration (the default): rate input, mean output gain 0.990 and
+//! relative RMSE 0.072; bias input 0.975 and 0.077; argmax agreement 100 %. Without it
+//! (`--no-chip-calibration`) the gain was 0.567 and the relative RMSE 0.200, issue 13's
+//! systematic loss. (The 30-input soft-ReLLIF case is a poor probe of gain: its outputs barely
+//! vary with the input, so chip-on-float slopes there are mostly noise.)
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -44,7 +44,9 @@ fn fidelity_report_of_a_small_network_stays_within_its_bounds() {
     let (model, cal, held, program) =
         (model.to_str().unwrap(), cal.to_str().unwrap(), held.to_str().unwrap(), program.to_str().unwrap());
     let o = run(env!("CARGO_BIN_EXE_s2act-compile"), &[model, "--calibration", cal, "-o", program]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("chip error on 51 held-out calibration observations: gain"), "{stderr}");
     let o =
         run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held, "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -53,16 +55,16 @@ fn fidelity_report_of_a_small_network_stays_within_its_bounds() {
     assert_eq!(r["outputs"].as_array().unwrap().len(), 5);
     assert!(r["argmax_agreement"].as_f64().unwrap() >= 0.9, "{r}");
     let (gain, rmse) = (r["mean_gain"].as_f64().unwrap(), r["relative_rmse"].as_f64().unwrap());
-    assert!(gain > 0.45 && gain < 1.2, "mean gain {gain}");
-    assert!(rmse < 0.3, "relative RMSE {rmse}");
+    assert!((gain - 1.0).abs() < 0.06, "mean gain {gain}");
+    assert!(rmse < 0.1, "relative RMSE {rmse}");
     for out in r["outputs"].as_array().unwrap() {
-        assert!(out["gain"].as_f64().unwrap() > 0.3, "{out}");
+        assert!((out["gain"].as_f64().unwrap() - 1.0).abs() < 0.12, "{out}");
     }
     let layers = r["layers"].as_array().unwrap();
     let roles: Vec<&str> = layers.iter().map(|l| l["role"].as_str().unwrap()).collect();
     assert_eq!(roles, ["encoder", "hidden", "hidden", "readout"]);
     for hidden in layers.iter().filter(|l| l["role"] == "hidden") {
-        assert!(hidden["rate_fit"]["r2"].as_f64().unwrap() > 0.9, "{hidden}");
+        assert!(hidden["rate_fit"]["r2"].as_f64().unwrap() > 0.95, "{hidden}");
         assert!(hidden["rate_fit"]["slope"].as_f64().unwrap() > 0.0, "{hidden}");
         assert!(hidden["spikes"]["silent"].as_f64().unwrap() < 0.5, "{hidden}");
     }
@@ -70,5 +72,30 @@ fn fidelity_report_of_a_small_network_stays_within_its_bounds() {
     let text = run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held]);
     let text = String::from_utf8_lossy(&text.stdout).into_owned();
     assert!(text.starts_with("100 observations, T = 64: mean output gain"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Without a calibration set the compiler calibrates on observations spread over the declared
+/// input range, so the program tracks the float model there instead of being silent (before,
+/// every output equalled the readout bias).
+#[test]
+fn without_calibration_the_program_tracks_the_float_model_over_the_input_range() {
+    let dir = std::env::temp_dir().join(format!("s2act-cli-fidelity-nocal-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (held, program) = (dir.join("held.json"), dir.join("actor.program.json"));
+    std::fs::write(&held, observations(100, 3)).unwrap();
+    let model = root().join("tests/cases/onnx/actor-relu-6-64-64-5.onnx");
+    let (model, held, program) = (model.to_str().unwrap(), held.to_str().unwrap(), program.to_str().unwrap());
+    let o = run(env!("CARGO_BIN_EXE_s2act-compile"), &[model, "--input-encoding", "bias", "-o", program]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("no --calibration"), "the user is told where the scales come from: {stderr}");
+    let o =
+        run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held, "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (gain, rmse) = (r["mean_gain"].as_f64().unwrap(), r["relative_rmse"].as_f64().unwrap());
+    assert!((gain - 1.0).abs() < 0.1, "mean gain {gain}");
+    assert!(rmse < 0.15, "relative RMSE {rmse}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,13 +6,14 @@ use anyhow::{Context, Result, bail};
 use clap::builder::TypedValueParser;
 use clap::{Parser, ValueEnum};
 use s2act_compiler::pipeline::pass_names;
-use s2act_compiler::quantize::{InputEncoding, QuantOptions};
+use s2act_compiler::quantize::{InputEncoding, QuantOptions, box_rows};
 use s2act_compiler::{LowerOptions, OptimizeOptions, Source, import_with, lower_with};
 use s2act_ir::program::Board;
 use s2act_ir::{Form, PlacementTable};
 
 use crate::Status;
 use crate::args::board_name;
+use crate::calibrate::calibrate;
 use crate::io::{load_observations, to_json_pretty, write_atomic};
 
 /// What `s2act-compile` writes.
@@ -56,10 +57,15 @@ pub struct Options {
     #[arg(long)]
     pub warmup: Option<u32>,
     /// Calibration observations (a JSON array of observation vectors; `s2act train` writes
-    /// one next to the model): layer scales come from a high percentile of their activations.
-    /// Without it, scales come from bounds propagated through the weights (inputs in ±1).
+    /// one next to the model): layer scales come from a high percentile of their activations,
+    /// and the closed-loop calibration fits the chip to the float model on them. Without it,
+    /// 256 observations spread uniformly over ±--input-range stand in for them.
     #[arg(long, value_name = "FILE.json")]
     pub calibration: Option<PathBuf>,
+    /// Largest |observation| the network is compiled for when there is no --calibration set;
+    /// beyond it the chip's outputs stop tracking the float model's.
+    #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = parse_input_range)]
+    pub input_range: f64,
     /// How observations enter the chip: `rate` (input compartments whose spike rate is
     /// proportional to the value; all products on chip) or `bias` (the host computes the first
     /// layer's W x + b and writes it into its bias).
@@ -110,6 +116,12 @@ pub struct Options {
     /// gives errors near 1, a good conversion about 1e-2.
     #[arg(long, value_name = "RELATIVE", default_value_t = 0.1, value_parser = parse_max_error)]
     pub max_error: f64,
+    /// Skip the closed-loop calibration: by default the program is run on the simulator on
+    /// the calibration observations and every layer is corrected, neuron by neuron, until its
+    /// spike rates track the float activations; every fifth observation is held out to
+    /// measure the chip's error before and after.
+    #[arg(long)]
+    pub no_chip_calibration: bool,
 }
 
 /// A synaptic filter setting.
@@ -181,6 +193,22 @@ pub fn run(o: &Options) -> Result<Status> {
     };
     let (optimized, mut passes) = import_with(&bytes, &OptimizeOptions::default(), dump)
         .with_context(|| format!("compiling {}", o.model.display()))?;
+    let mut options = options;
+    if options.quant.calibration.is_none() && o.emit != Emit::Ir {
+        // Scales from bounds propagated through the weights are so loose that the network is
+        // silent; observations spread over the declared range give real activations.
+        let width = optimized
+            .inputs
+            .first()
+            .map_or(0, |&i| optimized[i].outputs[0].shape.iter().skip(1).filter_map(|d| d.fixed()).product::<usize>());
+        let signed = options.quant.signed_inputs.unwrap_or(true);
+        eprintln!(
+            "note: no --calibration: scales and the chip calibration come from 256 observations spread uniformly \
+             over {} (--input-range); for observations beyond it the outputs are not calibrated",
+            if signed { format!("[−{0}, {0}]", o.input_range) } else { format!("[0, {}]", o.input_range) }
+        );
+        options.quant.calibration = Some(box_rows(width, o.input_range, signed, 256));
+    }
     let default_ext = if o.emit == Emit::Program { "program.json" } else { "s2ir" };
     let out = o.output.clone().unwrap_or_else(|| o.model.with_extension(default_ext));
     if o.emit == Emit::Ir {
@@ -200,7 +228,29 @@ pub fn run(o: &Options) -> Result<Status> {
         eprintln!("wrote {}: the optimized graph, {} nodes", out.display(), optimized.len());
         return Ok(0);
     }
-    let lowered = lower_with(&optimized, &options, dump).with_context(|| format!("compiling {}", o.model.display()))?;
+    let mut lowered =
+        lower_with(&optimized, &options, dump).with_context(|| format!("compiling {}", o.model.display()))?;
+    let calibration = match (&options.quant.calibration, o.no_chip_calibration) {
+        (Some(rows), false) => {
+            let c = calibrate(&optimized, &options, rows).with_context(|| {
+                format!("calibrating {} on the simulator (--no-chip-calibration skips it)", o.model.display())
+            })?;
+            let r = &c.report;
+            eprintln!(
+                "chip error on {} held-out calibration observations: {} (uncorrected: {}){}",
+                r.held_out_observations,
+                r.after,
+                r.before,
+                if r.applied { "" } else { "; the corrections did not help, so the program is uncorrected" }
+            );
+            // The lowering the calibration kept; the pass reports are the first lowering's.
+            let passes = std::mem::take(&mut lowered.passes);
+            lowered = c.lowered;
+            lowered.passes = passes;
+            Some(c.report)
+        }
+        _ => None,
+    };
     passes.extend(lowered.passes);
     print_timings(o, &passes);
     for warning in &lowered.quant.warnings {
@@ -230,6 +280,7 @@ pub fn run(o: &Options) -> Result<Status> {
             "passes": passes,
             "total_micros": passes.iter().map(|r| r.micros).sum::<u64>(),
             "quantization": lowered.quant,
+            "chip_calibration": calibration,
             "placement": table,
         });
         write_atomic(path, to_json_pretty(&report)?.as_bytes())?;
@@ -243,6 +294,13 @@ pub fn run(o: &Options) -> Result<Status> {
         lowered.quant.relative_output_error
     );
     Ok(0)
+}
+
+fn parse_input_range(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
+        _ => Err(format!("`{s}` is not a positive number")),
+    }
 }
 
 fn parse_max_error(s: &str) -> Result<f64, String> {
