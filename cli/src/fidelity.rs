@@ -32,6 +32,10 @@ pub struct FidelityReport {
     pub argmax_agreement: Option<f64>,
     /// Per layer of the program, in program order.
     pub layers: Vec<LayerFidelity>,
+    /// Per observation, the chip's and the float model's outputs (for the scatter plot; not
+    /// serialized, the JSON stays a summary).
+    #[serde(skip)]
+    pub values: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
 /// One output value.
@@ -170,6 +174,7 @@ pub fn measure(program: &Program, graph: &Graph, observations: &[Vec<f32>]) -> R
         relative_rmse: relative_rmse(&all_chip, &all_float),
         argmax_agreement: argmax_agreement(&program.head, &chip_out, &float_out),
         layers,
+        values: chip_out.into_iter().zip(float_out).collect(),
     })
 }
 

@@ -356,6 +356,65 @@ pub fn spike_raster(path: &Path, title: &str, n_steps: u32, layers: &[RasterLaye
     finish_png(&tmp, path)
 }
 
+/// One colored set of points of a scatter plot.
+pub struct Scatter {
+    /// Legend label.
+    pub name: String,
+    /// `(x, y)` points.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Draws `y` against `x` for every set into a PNG at `path` (written atomically), with the
+/// identity line `y = x` dashed in gray: points on it are exact.
+pub fn scatter_identity(path: &Path, title: &str, x_desc: &str, y_desc: &str, sets: &[Scatter]) -> Result<()> {
+    ensure_font();
+    let all = || sets.iter().flat_map(|s| s.points.iter()).flat_map(|&(x, y)| [x, y]).filter(|v| v.is_finite());
+    let (lo, hi) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = if lo < hi { (lo, hi) } else { (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0) };
+    let pad = 0.04 * (hi - lo);
+    let range = (lo - pad)..(hi + pad);
+    let tmp = png_temp_path(path)?;
+    {
+        let root = BitMapBackend::new(&tmp, (760, 720)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(42)
+            .y_label_area_size(64)
+            .build_cartesian_2d(range.clone(), range.clone())
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            // Ticks computed as sums land a rounding error off zero; print that as 0.
+            .x_label_formatter(&|v| tick_label(if v.abs() < 1e-9 * pad { 0.0 } else { *v }))
+            .y_label_formatter(&|v| tick_label(if v.abs() < 1e-9 * pad { 0.0 } else { *v }))
+            .label_style(("sans-serif", 14))
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(plot_err)?;
+        let (a, b) = (range.start, range.end);
+        chart
+            .draw_series(DashedLineSeries::new([(a, a), (b, b)], 6, 4, RGBColor(120, 120, 120).stroke_width(2)))
+            .map_err(plot_err)?
+            .label("identity (exact)")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RGBColor(120, 120, 120)));
+        for (i, set) in sets.iter().enumerate() {
+            let color = palette(i);
+            chart
+                .draw_series(set.points.iter().map(|&(x, y)| Circle::new((x, y), 2, color.mix(0.6).filled())))
+                .map_err(plot_err)?
+                .label(set.name.clone())
+                .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+        }
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, 14)?;
+        root.present().map_err(plot_err)?;
+    }
+    finish_png(&tmp, path)
+}
+
 /// A temporary path next to `path` that still ends in `.png` (plotters picks the encoder from
 /// the extension); the drawing goes there and [`finish_png`] renames it into place, so a
 /// failed plot never leaves a half-written file.

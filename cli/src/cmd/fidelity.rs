@@ -10,6 +10,7 @@ use crate::Status;
 use crate::cmd::program::load_program;
 use crate::fidelity::{FidelityReport, measure};
 use crate::io::{load_observations, to_json_pretty};
+use crate::plot::{Scatter, scatter_identity};
 
 /// Options of `s2act fidelity`.
 #[derive(Args)]
@@ -28,6 +29,10 @@ pub struct Options {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also draw the chip's outputs against the float model's (one color per output, with
+    /// the identity line) into this PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
 }
 
 /// Runs `s2act fidelity`.
@@ -37,12 +42,33 @@ pub fn run(o: &Options) -> Result<Status> {
     let graph = s2act_compiler::import(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
     let rows = load_observations(&o.observations, Some(program.n_inputs()))?.rows;
     let report = measure(&program, &graph, &rows).with_context(|| format!("measuring {}", o.program.display()))?;
+    if let Some(path) = &o.plot {
+        let what = o.program.file_name().map_or_else(|| "program".into(), |n| n.to_string_lossy().into_owned());
+        scatter_plot(path, &what, &report)?;
+    }
     if o.json {
         print!("{}", to_json_pretty(&report)?);
     } else {
         print!("{}", text(&report));
     }
     Ok(0)
+}
+
+/// Chip against float, per output, into `path`; `what` names the program in the title.
+pub fn scatter_plot(path: &std::path::Path, what: &str, r: &FidelityReport) -> Result<()> {
+    let sets: Vec<Scatter> = r
+        .outputs
+        .iter()
+        .map(|out| Scatter {
+            name: format!("output {} (gain {})", out.index, opt(out.gain, 3)),
+            points: r.values.iter().map(|(chip, float)| (float[out.index], chip[out.index])).collect(),
+        })
+        .collect();
+    let title = format!(
+        "{what}, T = {}: gain {:.3}, relative RMSE {:.3} ({} observations)",
+        r.timesteps, r.mean_gain, r.relative_rmse, r.observations
+    );
+    scatter_identity(path, &title, "float output", "chip output", &sets)
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
