@@ -65,6 +65,14 @@ pub fn scenario_plots(out: &Path, r: &ScenarioReport) -> Result<Vec<String>> {
         line_chart(&out.join(&file), &chart, &[series])?;
         written.push(file);
     }
+    if let Some(first) = r.seeds.first() {
+        for (name, chip) in [("bias", &first.chip_bias), ("rate", &first.chip_rate)] {
+            let file = format!("fidelity-{}-{name}.png", r.scenario);
+            let what = format!("{} seed {}, {name} input, chip on float", r.scenario, first.seed);
+            crate::cmd::fidelity::scatter_plot(&out.join(&file), &what, &chip.fidelity)?;
+            written.push(file);
+        }
+    }
     if !r.sweep.is_empty() {
         let float_success = r.seeds[0].float.stats.outcomes[r.success] * 100.0;
         let series_of = |f: &dyn Fn(&SweepPoint) -> f64, what: &str| -> Vec<Series> {
@@ -217,10 +225,14 @@ pub fn markdown(rep: &Report) -> String {
              {} training steps per run.\n\n",
             r.success, r.chip_minus_float_pp, r.chip_rate_minus_float_pp, r.train_steps
         ));
-        s.push_str("| seed | train [s] | train success (last 100) | float | chip, bias input | chip, rate input | quantized output error (bias / rate) |\n|---|---|---|---|---|---|---|\n");
+        s.push_str("| seed | train [s] | train success (last 100) | float | chip, bias input | chip, rate input | quantized output error (bias / rate) | chip output gain, rel. RMSE, bias input | rate input |\n|---|---|---|---|---|---|---|---|---|\n");
+        let chip_error = |c: &super::report::ChipResult| {
+            let (b, a) = (c.calibration.before, c.calibration.after);
+            format!("{:.3}, {:.3} (uncorrected {:.3}, {:.3})", a.gain, a.relative_rmse, b.gain, b.relative_rmse)
+        };
         for x in &r.seeds {
             s.push_str(&format!(
-                "| {} | {:.0} | {} | {:.1} % | {:.1} % | {:.1} % | {:.2e} / {:.2e} |\n",
+                "| {} | {:.0} | {} | {:.1} % | {:.1} % | {:.1} % | {:.2e} / {:.2e} | {} | {} |\n",
                 x.seed,
                 x.train_wall_s,
                 x.final_train_success.map_or("–".into(), |v| format!("{:.0} %", 100.0 * v)),
@@ -228,7 +240,9 @@ pub fn markdown(rep: &Report) -> String {
                 100.0 * x.chip_bias.eval.stats.outcomes[r.success],
                 100.0 * x.chip_rate.eval.stats.outcomes[r.success],
                 x.chip_bias.quant_error,
-                x.chip_rate.quant_error
+                x.chip_rate.quant_error,
+                chip_error(&x.chip_bias),
+                chip_error(&x.chip_rate)
             ));
         }
         if !r.sweep.is_empty() {

@@ -7,7 +7,9 @@ use s2act_trainer::run::IterationMetrics;
 use serde::Serialize;
 
 use super::Settings;
+use crate::calibrate::CalibrationReport;
 use crate::cmd::eval::EvalReport;
+use crate::fidelity::FidelityReport;
 use crate::policy::ChipStats;
 
 /// One training seed of one scenario, trained and evaluated.
@@ -44,6 +46,13 @@ pub struct ChipResult {
     pub eval: EvalReport,
     /// Relative output error of the quantized graph (the compiler's check).
     pub quant_error: f64,
+    /// The closed-loop calibration: the chip's output gain and relative RMSE on held-out
+    /// calibration observations, before and after correction.
+    pub calibration: CalibrationReport,
+    /// The program measured on the held-out calibration observations (plotted, not
+    /// serialized: the calibration report carries its summary).
+    #[serde(skip)]
+    pub fidelity: FidelityReport,
 }
 
 /// A mean and standard deviation over seeds (population std; 0 for one seed).
@@ -237,18 +246,52 @@ pub fn summary_rows(seeds: &[SeedResult], names: &[&'static str], profile: &str)
 }
 
 /// The targets of the reproduction, checked against what was measured.
-pub fn targets(reports: &[ScenarioReport], t: u32) -> Vec<Target> {
+pub fn targets(reports: &[ScenarioReport], t: u32, sweep_episodes: u64) -> Vec<Target> {
     let mut v = Vec::new();
     for r in reports {
-        let gap = r.chip_minus_float_pp;
+        // The default encoding (on-chip rate input) is what a user gets, so it is what the
+        // target judges; the bias-input row is printed beside it.
+        let gap = r.chip_rate_minus_float_pp;
         v.push(Target {
-            target: format!("{}: chip within 2 points of float ({}, T = {t})", r.scenario, r.success),
-            measured: format!(
-                "{gap:+.1} points with bias input, {:+.1} with on-chip rate input",
-                r.chip_rate_minus_float_pp
+            target: format!(
+                "{}: chip within 2 points of float with the default (on-chip rate) input ({}, T = {t})",
+                r.scenario, r.success
             ),
+            measured: format!("{gap:+.1} points with rate input, {:+.1} with bias input", r.chip_minus_float_pp),
             met: gap >= -2.0,
         });
+        for encoding in ["rate", "bias"] {
+            // The target covers T from 32 up: below, the window is too short for any rate code.
+            let points: Vec<&SweepPoint> =
+                r.sweep.iter().filter(|p| p.encoding == encoding && p.timesteps >= 32).collect();
+            if points.len() < 2 {
+                continue;
+            }
+            // A step down counts as a fall when it exceeds twice the episodes' own noise (the
+            // standard error of the difference of two success fractions).
+            let n = sweep_episodes as f64;
+            let (mut worst, mut noise) = (0.0f64, 0.0f64);
+            let mut fell = false;
+            for w in points.windows(2) {
+                let (a, b) = (w[0].success_pct / 100.0, w[1].success_pct / 100.0);
+                let sigma = 100.0 * ((a * (1.0 - a) + b * (1.0 - b)) / n).sqrt();
+                let down = w[0].success_pct - w[1].success_pct;
+                if down > worst {
+                    (worst, noise) = (down, 2.0 * sigma);
+                }
+                fell |= down > 2.0 * sigma;
+            }
+            let series: Vec<String> = points.iter().map(|p| format!("{:.1}", p.success_pct)).collect();
+            v.push(Target {
+                target: format!("{}: {encoding} input success does not fall as T grows from 32", r.scenario),
+                measured: format!(
+                    "T = {}: {} % (largest step down {worst:.1} points; twice the episode noise there {noise:.1})",
+                    points.iter().map(|p| p.timesteps.to_string()).collect::<Vec<_>>().join("/"),
+                    series.join(" / "),
+                ),
+                met: !fell,
+            });
+        }
         let wall = r.rows.chip_bias.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
         let wall_rate = r.rows.chip_rate.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
         v.push(Target {
