@@ -77,7 +77,18 @@ fn reproduce_writes_a_consistent_report_and_reuses_its_runs() {
     }
     assert!(rows[0]["epi_j"].is_null() && rows[0]["mtrt_h"]["mean"].as_f64().unwrap() > 0.0);
     let sweep = sc["sweep"].as_array().unwrap();
-    assert_eq!(sweep.len(), 4, "two T values × two encodings");
+    assert_eq!(sweep.len(), 6, "two T values × three encodings (bias, rate, host spikes)");
+    // Every chip program was calibrated on the simulator, and its held-out error is reported.
+    for k in ["chip_bias", "chip_rate"] {
+        let c = &sc["seeds"][0][k]["calibration"];
+        assert!(c["held_out_observations"].as_u64().unwrap() > 0, "{c}");
+        for when in ["before", "after"] {
+            assert!(c[when]["gain"].as_f64().unwrap().is_finite(), "{c}");
+            assert!(c[when]["relative_rmse"].as_f64().unwrap() >= 0.0, "{c}");
+        }
+    }
+    let plots: Vec<&str> = sc["plots"].as_array().unwrap().iter().map(|p| p.as_str().unwrap()).collect();
+    assert!(plots.contains(&"fidelity-ctf-1v1-rate.png") && plots.contains(&"fidelity-ctf-1v1-bias.png"), "{plots:?}");
     let chip_ms =
         |t: u64| sweep.iter().find(|p| p["timesteps"] == t && p["encoding"] == "bias").unwrap()["chip_ms"].as_f64();
     assert!(chip_ms(32).unwrap() > chip_ms(8).unwrap(), "a longer window takes longer");

@@ -141,3 +141,40 @@ fn run_rejects_invalid_programs_and_bad_observations_with_status_2() {
     assert!(stderr(&o).contains("no layer `nope` (layers: hidden0, hidden1, readout)"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--input-spikes` drives one inference with given host spike trains on a program compiled
+/// with `--input-encoding spike`; the spikes are counted, and a program without a spike port
+/// or trains of the wrong length are refused with status 2.
+#[test]
+fn run_takes_host_spike_trains() {
+    let dir = std::env::temp_dir().join(format!("s2act-cli-run-spikes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/cases/onnx/actor-relu-6-64-64-5.onnx");
+    let program = dir.join("spike.program.json").to_string_lossy().into_owned();
+    let o = Command::new(env!("CARGO_BIN_EXE_s2act-compile"))
+        .args([model.to_str().unwrap(), "--input-encoding", "spike", "--timesteps", "16", "-o", &program])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Channel 0 (value 0's positive part) every other step, channel 3 every fourth.
+    let steps: Vec<Vec<u32>> =
+        (0..16).map(|t| [(0, 2), (3, 4)].iter().filter(|(_, p)| t % p == 0).map(|&(c, _)| c).collect()).collect();
+    let spikes = write(&dir, "spikes.json", &serde_json::to_string(&steps).unwrap());
+    let o = s2act(&["run", &program, "--input-spikes", &spikes, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["outputs"].as_array().unwrap().len(), 5);
+    // 8 + 4 spikes, each to the first hidden layer's one core.
+    assert_eq!(r["counters"]["total"]["host_spikes"], 12, "{}", r["counters"]["total"]);
+    let text = s2act(&["run", &program, "--input-spikes", &spikes]);
+    assert!(String::from_utf8_lossy(&text.stdout).contains("12 host spikes in"));
+    let short = write(&dir, "short.json", "[[0], [1]]");
+    let o = s2act(&["run", &program, "--input-spikes", &short]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cover 2 steps but the program runs 16"), "{}", stderr(&o));
+    let (_, rate) = setup("spikes-rate");
+    let o = s2act(&["run", &rate, "--input-spikes", &spikes]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no host spike input port"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -8,13 +8,13 @@
 use std::collections::BTreeMap;
 
 use s2act_ir::program::{
-    Board, Compartment, CompartmentRef, Core, CxProfile, Decode, FORMAT_VERSION, Head, InputAxon, InputEncoding,
-    InputPort, Layer, LayerPart, ObsClip, OutputAxon, OutputProbe, Program, Provenance, RateTarget, SynapseFormat,
-    SynapseList,
+    AxonRef, Board, Compartment, CompartmentRef, Core, CxProfile, Decode, FORMAT_VERSION, Head, InputAxon,
+    InputEncoding, InputPort, Layer, LayerPart, ObsClip, OutputAxon, OutputProbe, Program, Provenance, RateTarget,
+    SpikeChannel, SynapseFormat, SynapseList,
 };
 use s2act_ir::{Graph, LifInput, LifLayer, LifRole, NodeId, Op};
 
-use crate::partition::{dense_format, layer_nodes};
+use crate::partition::{dense_format, is_on_host, layer_nodes};
 
 /// Why a program could not be emitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -109,8 +109,10 @@ pub fn emit_program(
     for (l, p) in lifs.iter().zip(&placed) {
         add_compartments(&mut cores, l, p);
     }
-    // Synapses: the axons into layer i + 1 from every neuron of layer i.
+    // Synapses: the axons into layer i + 1 from every neuron of layer i. Host spike channels
+    // have no compartment and so no output axon: the host sends to the axons directly.
     let mut outgoing: Vec<(u32, OutputAxon)> = Vec::new();
+    let mut channels: Vec<Vec<AxonRef>> = vec![Vec::new(); lifs.first().map_or(0, |l| l.size)];
     for i in 1..lifs.len() {
         let LifInput::Synapses(syn) = &lifs[i].input else { continue };
         let fmt = dense_format(syn.wgt_exp);
@@ -123,6 +125,10 @@ pub fn emit_program(
                 let wgt_mant = (start..start + len).map(|j| mant[j as usize * fan_in + src] as i16).collect();
                 let axon = c.input_axons.len() as u32;
                 c.input_axons.push(InputAxon { format: f, synapses: SynapseList::Dense { base: first, wgt_mant } });
+                if i == 1 && is_on_host(lifs[0]) {
+                    channels[src].push(AxonRef { core, axon });
+                    continue;
+                }
                 let from = placed[i - 1].at[src];
                 outgoing.push((from.core, OutputAxon { source: from.compartment, dest_core: core, dest_axon: axon }));
             }
@@ -131,8 +137,12 @@ pub fn emit_program(
     for (core, axon) in outgoing {
         cores.get_mut(&core).expect("core exists").output_axons.push(axon);
     }
-    let layers = lifs.iter().zip(&placed).map(|(l, p)| layer_entry(graph, l, p)).collect();
-    let inputs = vec![input_port(graph, &lifs, &placed)?];
+    // Host spike channels are not a layer of the chip: the port describes them.
+    let layers =
+        lifs.iter().zip(&placed).filter(|(l, _)| !is_on_host(l)).map(|(l, p)| layer_entry(graph, l, p)).collect();
+    let inputs = vec![input_port(graph, &lifs, &placed, channels)?];
+    // The oldest format that holds the program, so older readers keep running what they can.
+    let uses_host_spikes = inputs.iter().any(|p| matches!(p.encoding, InputEncoding::HostSpikes { .. }));
     let last = lifs.last().ok_or_else(|| EmitError::NotPlaced("no populations".into()))?;
     if last.role != LifRole::Readout {
         return Err(EmitError::NotPlaced("the last population is not a readout".into()));
@@ -146,7 +156,7 @@ pub fn emit_program(
     }];
     let head = head(graph, last.size as u32, out_name, override_head)?;
     Ok(Program {
-        format_version: FORMAT_VERSION,
+        format_version: if uses_host_spikes { FORMAT_VERSION } else { 1 },
         provenance,
         board: board.clone(),
         timesteps,
@@ -217,7 +227,12 @@ fn layer_entry(graph: &Graph, l: &LifLayer, p: &Placed) -> Layer {
     }
 }
 
-fn input_port(graph: &Graph, lifs: &[&LifLayer], placed: &[Placed]) -> Result<InputPort, EmitError> {
+fn input_port(
+    graph: &Graph,
+    lifs: &[&LifLayer],
+    placed: &[Placed],
+    channels: Vec<Vec<AxonRef>>,
+) -> Result<InputPort, EmitError> {
     let input = graph.inputs.first().ok_or_else(|| EmitError::NotPlaced("no input".into()))?;
     let Op::Input { name } = &graph[*input].op else { unreachable!("an input node") };
     let first = lifs.first().ok_or_else(|| EmitError::NotPlaced("no populations".into()))?;
@@ -232,6 +247,19 @@ fn input_port(graph: &Graph, lifs: &[&LifLayer], placed: &[Placed]) -> Result<In
                 })
                 .collect();
             InputEncoding::Rate { scale: first.b_scale, targets }
+        }
+        LifInput::HostSpikes { on_off } => {
+            let per = if *on_off { 2 } else { 1 };
+            let targets = channels
+                .into_iter()
+                .enumerate()
+                .map(|(j, axons)| SpikeChannel {
+                    index: (j / per) as u32,
+                    sign: if j % per == 0 { 1 } else { -1 },
+                    axons,
+                })
+                .collect();
+            InputEncoding::HostSpikes { gain: first.gain, targets }
         }
         LifInput::HostAffine(h) => InputEncoding::HostAffine {
             scale: first.b_scale,

@@ -410,6 +410,18 @@ fn lif(l: &LifLayer, x: &Tensor) -> Result<Tensor, String> {
                 }
             }
         }
+        LifInput::HostSpikes { on_off } => {
+            // The host's spike trains carry the value itself, up to one spike per step.
+            let per = if *on_off { 2 } else { 1 };
+            if width * per != l.size {
+                return Err(format!("the encoder has {} channels for {width} values", l.size));
+            }
+            let top = 1.0 / l.gain;
+            for v in &xs {
+                let parts: &[f64] = if *on_off { &[v.max(0.0), (-v).max(0.0)] } else { &[v.max(0.0)] };
+                y.extend(parts.iter().map(|p| p.min(top)));
+            }
+        }
         LifInput::Synapses(s) => {
             let mant = s.weight_mant.as_i32().ok_or("weight mantissas must be i32")?;
             if width != l.fan_in() {
@@ -441,7 +453,9 @@ fn lif(l: &LifLayer, x: &Tensor) -> Result<Tensor, String> {
             }
         }
     }
-    debug_assert!(l.role != LifRole::Encoder || matches!(l.input, LifInput::Observation { .. }));
+    debug_assert!(
+        l.role != LifRole::Encoder || matches!(l.input, LifInput::Observation { .. } | LifInput::HostSpikes { .. })
+    );
     let mut out_shape = shape;
     *out_shape.last_mut().expect("rank >= 1") = l.size;
     Tensor::new(out_shape, TensorData::F32(y.iter().map(|&v| v as f32).collect()))

@@ -53,7 +53,7 @@ pub struct PartCost {
 pub fn fan_in_axons(layer: &LifLayer) -> u64 {
     match &layer.input {
         LifInput::Synapses(_) => layer.fan_in() as u64,
-        LifInput::Observation { .. } | LifInput::HostAffine(_) => 0,
+        LifInput::Observation { .. } | LifInput::HostSpikes { .. } | LifInput::HostAffine(_) => 0,
     }
 }
 
@@ -65,6 +65,11 @@ pub fn part_cost(layer: &LifLayer, m: u64, next_parts: u64) -> PartCost {
         _ => 0,
     };
     PartCost { compartments: m, input_axons: axons, output_axons: m * next_parts, synapse_bits: bits }
+}
+
+/// Whether a population lives on the host (host spike channels): it takes no core.
+pub fn is_on_host(layer: &LifLayer) -> bool {
+    matches!(layer.input, LifInput::HostSpikes { .. })
 }
 
 /// The populations of a quantized graph in chain order.
@@ -135,12 +140,15 @@ fn split(graph: &Graph, n: NodeId, next_parts: u64) -> Result<u64, PartitionErro
 /// Splits every population; returns the number of parts per population, in chain order.
 pub fn partition(graph: &mut Graph) -> Result<Vec<u64>, PartitionError> {
     let nodes = layer_nodes(graph);
-    let mut parts = vec![1u64; nodes.len()];
+    let mut parts: Vec<u64> = nodes.iter().map(|&n| u64::from(!is_on_host(lif(graph, n)))).collect();
     // Output axons of a layer depend on the next layer's split: iterate to a fixpoint (parts
     // only grow, and are bounded by the layer size, so this terminates).
     loop {
         let mut changed = false;
         for i in (0..nodes.len()).rev() {
+            if is_on_host(lif(graph, nodes[i])) {
+                continue;
+            }
             let next = if i + 1 < nodes.len() { parts[i + 1] } else { 0 };
             let p = split(graph, nodes[i], next)?.max(parts[i]);
             if p != parts[i] {
@@ -154,6 +162,10 @@ pub fn partition(graph: &mut Graph) -> Result<Vec<u64>, PartitionError> {
     }
     for (&n, &p) in nodes.iter().zip(&parts) {
         let Op::Lif(l) = &mut graph[n].op else { unreachable!("a lif node") };
+        if is_on_host(l) {
+            l.parts.clear();
+            continue;
+        }
         let size = l.size as u64;
         let m = size.div_ceil(p);
         l.parts = (0..p)

@@ -198,6 +198,8 @@ pub fn lower_with(
         options: record,
     };
     let program = emit_program(&placed, &options.board, provenance, options.head.as_deref())?;
+    // A program the runtime would refuse is our bug, never written.
+    program.validate().map_err(|e| EmitError::NotPlaced(format!("the emitted program does not validate: {e}")))?;
     Ok(Lowered { program, placed, passes, quant })
 }
 

@@ -113,6 +113,13 @@ pub enum LifInput {
         /// Whether signed values use on/off pairs.
         on_off: bool,
     },
+    /// The observation, turned into on/off spike trains by the host and injected into the
+    /// next population's input axons (`--input-encoding spike`): a population with no
+    /// compartments on chip, one channel per value (two with `on_off`).
+    HostSpikes {
+        /// Whether signed values use on/off pairs.
+        on_off: bool,
+    },
     /// Spikes of the previous population through synapses.
     Synapses(Synapses),
     /// Bias written by the host (`--input-encoding bias`).
@@ -179,7 +186,7 @@ impl LifLayer {
     /// Fan-in: the width of the input this population reads.
     pub fn fan_in(&self) -> usize {
         match &self.input {
-            LifInput::Observation { on_off } => {
+            LifInput::Observation { on_off } | LifInput::HostSpikes { on_off } => {
                 if *on_off {
                     self.size / 2
                 } else {
@@ -262,6 +269,9 @@ fn input_attr(input: &LifInput) -> AttrValue {
         LifInput::Observation { on_off } => {
             AttrValue::Struct("observation".into(), vec![("on_off".into(), AttrValue::Bool(*on_off))])
         }
+        LifInput::HostSpikes { on_off } => {
+            AttrValue::Struct("host_spikes".into(), vec![("on_off".into(), AttrValue::Bool(*on_off))])
+        }
         LifInput::Synapses(s) => AttrValue::Struct(
             "synapses".into(),
             vec![
@@ -284,6 +294,7 @@ fn input_from_record(name: &str, fields: Vec<Attr>) -> Result<LifInput, String> 
     let mut r = AttrReader::new(name, fields);
     let input = match name {
         "observation" => LifInput::Observation { on_off: r.bool_or("on_off", false)? },
+        "host_spikes" => LifInput::HostSpikes { on_off: r.bool_or("on_off", false)? },
         "synapses" => LifInput::Synapses(Synapses {
             weight_mant: r.tensor("weight_mant")?,
             wgt_exp: r.int("wgt_exp", -128, 127)? as i8,
@@ -291,7 +302,9 @@ fn input_from_record(name: &str, fields: Vec<Attr>) -> Result<LifInput, String> 
         }),
         "host_affine" => LifInput::HostAffine(HostAffine { weight: r.tensor("weight")?, bias: r.tensor("bias")? }),
         other => {
-            return Err(format!("unknown LIF input `{other}` (expected observation, synapses or host_affine)"));
+            return Err(format!(
+                "unknown LIF input `{other}` (expected observation, host_spikes, synapses or host_affine)"
+            ));
         }
     };
     r.finish()?;

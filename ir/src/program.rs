@@ -16,8 +16,13 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-/// The program format this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The newest program format this build writes and reads. Version 2 adds host spike input
+/// ([`InputEncoding::HostSpikes`]); a program that does not use it is written as version 1,
+/// so builds that read only version 1 keep running it.
+pub const FORMAT_VERSION: u32 = 2;
+
+/// The oldest program format this build reads.
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
 
 /// Hardware limits per core (LOIHI.md §3.1, §3.2, with s2act's conservative choices).
 pub mod limits {
@@ -430,6 +435,19 @@ pub enum InputEncoding {
         /// One entry per input compartment.
         targets: Vec<RateTarget>,
     },
+    /// Host spike encoding (format version 2; nengo-loihi's default path for host input):
+    /// the host turns each value's positive part (and, with a `−1` channel, its negative part)
+    /// into a deterministic spike train by error diffusion. Each step it adds
+    /// `min(1, gain · max(0, sign · x[index]))` to the channel's accumulator (which starts
+    /// each inference at ½) and, when the accumulator reaches 1, subtracts 1 and sends one
+    /// spike to every axon of the channel, to arrive one step later. Over any `n` steps the
+    /// count is within one spike of `n · gain · x`: no staircase, no reset loss.
+    HostSpikes {
+        /// Spikes per step per unit of observation.
+        gain: f64,
+        /// One entry per channel.
+        targets: Vec<SpikeChannel>,
+    },
     /// Bias encoding: the host computes `J = W x + b` and writes `bias = round(scale · J_i)`
     /// into target `i` (the first layer's compartments) before the window.
     HostAffine {
@@ -442,6 +460,27 @@ pub enum InputEncoding {
         /// The compartments that receive `J`, in row order.
         targets: Vec<CompartmentRef>,
     },
+}
+
+/// One host spike channel: an observation value's positive or negative part.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SpikeChannel {
+    /// Which observation value.
+    pub index: u32,
+    /// +1 for the value (or its positive part), −1 for the negative part of an on/off pair.
+    pub sign: i8,
+    /// The input axons each of the channel's spikes is sent to (one per core of the first
+    /// layer's parts).
+    pub axons: Vec<AxonRef>,
+}
+
+/// An input axon of a core.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AxonRef {
+    /// Core id.
+    pub core: u32,
+    /// Input axon index on that core.
+    pub axon: u32,
 }
 
 /// One rate-encoded input compartment.
@@ -612,11 +651,13 @@ pub enum ProgramError {
     #[error("not a valid program file: {0}")]
     Json(String),
     /// Bad input: the file was written by a format this build does not read.
-    #[error("program format version {found} is not supported (this build reads version {supported})")]
+    #[error(
+        "program format version {found} is not supported (this build reads versions {OLDEST_FORMAT_VERSION} to {supported})"
+    )]
     Version {
         /// The file's version.
         found: u32,
-        /// The version this build reads.
+        /// The newest version this build reads.
         supported: u32,
     },
     /// Bad input: the program breaks indices or hardware limits; every problem is listed.
@@ -632,7 +673,7 @@ impl Program {
             format_version: u32,
         }
         let version: VersionOnly = serde_json::from_str(text).map_err(|e| ProgramError::Json(e.to_string()))?;
-        if version.format_version != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version.format_version) {
             return Err(ProgramError::Version { found: version.format_version, supported: FORMAT_VERSION });
         }
         let program: Program = serde_json::from_str(text).map_err(|e| ProgramError::Json(e.to_string()))?;
@@ -943,6 +984,41 @@ impl Validator<'_> {
                             ));
                         }
                         self.check_ref(&format!("input `{}`", port.name), t.target);
+                    }
+                }
+                InputEncoding::HostSpikes { gain, targets } => {
+                    if p.format_version < 2 {
+                        self.bad(format!(
+                            "input `{}`: host spike input needs program format version 2, the file says {}",
+                            port.name, p.format_version
+                        ));
+                    }
+                    if !(gain.is_finite() && *gain > 0.0) {
+                        self.bad(format!("input `{}`: gain {gain} must be finite and positive", port.name));
+                    }
+                    for t in targets {
+                        if t.index >= port.size || !(t.sign == 1 || t.sign == -1) {
+                            self.bad(format!(
+                                "input `{}`: channel for value {} (sign {}) is out of range",
+                                port.name, t.index, t.sign
+                            ));
+                        }
+                        for a in &t.axons {
+                            match p.core(a.core) {
+                                None => self.bad(format!(
+                                    "input `{}` sends spikes to core {}, which the program does not use",
+                                    port.name, a.core
+                                )),
+                                Some(c) if a.axon as usize >= c.input_axons.len() => self.bad(format!(
+                                    "input `{}` sends spikes to input axon {} of core {}, which has {}",
+                                    port.name,
+                                    a.axon,
+                                    a.core,
+                                    c.input_axons.len()
+                                )),
+                                Some(_) => {}
+                            }
+                        }
                     }
                 }
                 InputEncoding::HostAffine { scale, weight, bias, targets } => {

@@ -273,7 +273,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
         }
     }
     match (&l.role, &l.input, &l.rate) {
-        (LifRole::Encoder, LifInput::Observation { on_off }, RateModel::Identity) => {
+        (LifRole::Encoder, LifInput::Observation { on_off } | LifInput::HostSpikes { on_off }, RateModel::Identity) => {
             if *on_off && !l.size.is_multiple_of(2) {
                 p.push(format!("an on/off encoder needs an even size, found {}", l.size));
             }
@@ -301,7 +301,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
                 p.push(format!("host-affine bias must be f32[{}], found {}", l.size, h.bias.tensor_type()));
             }
         }
-        LifInput::Observation { .. } => {}
+        LifInput::Observation { .. } | LifInput::HostSpikes { .. } => {}
     }
     if phase >= Phase::Partitioned {
         check_parts(&mut p, l, phase);
@@ -350,6 +350,13 @@ fn check_int_vector(p: &mut Vec<String>, what: &str, t: &Tensor, size: usize, lo
 }
 
 fn check_parts(p: &mut Vec<String>, l: &LifLayer, phase: Phase) {
+    // Host spike channels live on the host: they take no compartments, so no parts.
+    if matches!(l.input, LifInput::HostSpikes { .. }) {
+        if !l.parts.is_empty() {
+            p.push("a host spike encoder lives on the host and has no parts on chip".into());
+        }
+        return;
+    }
     let mut next = 0u64;
     for part in &l.parts {
         if u64::from(part.start) != next {
@@ -371,6 +378,7 @@ fn check_parts(p: &mut Vec<String>, l: &LifLayer, phase: Phase) {
 fn input_name(i: &LifInput) -> &'static str {
     match i {
         LifInput::Observation { .. } => "observation",
+        LifInput::HostSpikes { .. } => "host_spikes",
         LifInput::Synapses(_) => "synapses",
         LifInput::HostAffine(_) => "host_affine",
     }

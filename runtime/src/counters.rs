@@ -53,8 +53,8 @@ pub struct Counts {
     pub spikes: u64,
     /// Spike messages sent on the mesh: one per output axon of a fired compartment.
     pub spike_msgs: u64,
-    /// Spikes injected by the host (not chip messages; not costed by the energy models;
-    /// counted per core only, since axons belong to no layer).
+    /// Spikes injected by the host, one per receiving axon (costed by the energy models as a
+    /// spike message without hops; counted per core only, since axons belong to no layer).
     pub host_spikes: u64,
     /// East-west tile hops summed over messages (dimension-order routes, `Board::route`).
     pub hops_ew: u64,

@@ -162,7 +162,9 @@ impl EnergyModel {
         EnergyModel { timing: StepTiming::Throttled { period_s }, ..self }
     }
 
-    /// Dynamic energy of the counted events, by kind (LOIHI.md §9.4).
+    /// Dynamic energy of the counted events, by kind (LOIHI.md §9.4). A host spike costs
+    /// what a spike message costs, without hops: it enters the mesh at the receiving core's
+    /// router (a modeling choice; the profiles price no host I/O).
     pub fn dynamic(&self, c: &Counts) -> DynamicBreakdown {
         let f = |n: u64| n as f64;
         match self.profile {
@@ -170,13 +172,13 @@ impl EnergyModel {
                 synapse: f(c.synops) * 23.6 * PJ,
                 compartment: (f(c.cx_active) * 81.0 + f(c.cx_inactive) * 52.0) * PJ,
                 spike: 0.0,
-                network: (f(c.spike_msgs) * 1.7 + f(c.hops_ew) * 3.0 + f(c.hops_ns) * 4.0) * PJ,
+                network: (f(c.spike_msgs + c.host_spikes) * 1.7 + f(c.hops_ew) * 3.0 + f(c.hops_ns) * 4.0) * PJ,
             },
             Profile::SanaFe => DynamicBreakdown {
                 synapse: f(c.synops) * 35.5 * PJ,
                 compartment: f(c.cx_updates()) * (51.2 + 21.6) * PJ,
                 spike: f(c.spikes) * 69.3 * PJ,
-                network: (f(c.spike_msgs) * 111.0 + f(c.hops_ew) * 3.0 + f(c.hops_ns) * 4.2) * PJ,
+                network: (f(c.spike_msgs + c.host_spikes) * 111.0 + f(c.hops_ew) * 3.0 + f(c.hops_ns) * 4.2) * PJ,
             },
         }
     }

@@ -66,6 +66,27 @@ pub enum SimError {
         /// Why it was rejected.
         source: Box<SimError>,
     },
+    /// Bad input: spike trains were given for a program without a host spike input port.
+    #[error("the program has no host spike input port (compile with --input-encoding spike)")]
+    NoSpikeInput,
+    /// Bad input: the spike trains do not cover exactly the program's time steps.
+    #[error("the spike trains cover {found} steps but the program runs {expected} per inference")]
+    SpikeTrainLength {
+        /// The program's time steps.
+        expected: usize,
+        /// Steps given.
+        found: usize,
+    },
+    /// Bad input: a spike names a channel the program's spike ports do not have.
+    #[error("step {step}: spike channel {channel} does not exist (the program has {count} channels)")]
+    NoSuchChannel {
+        /// The step.
+        step: usize,
+        /// The channel asked for.
+        channel: u32,
+        /// How many channels the spike ports have together.
+        count: usize,
+    },
     /// Bad input: a simulator option is out of range.
     #[error("invalid option: {0}")]
     Option(String),

@@ -1,5 +1,5 @@
-//! Inference: observations in through the program's input ports (host bias writes), the
-//! program's `timesteps` steps, outputs decoded from voltage probes, and the action the
+//! Inference: observations in through the program's input ports (host bias writes, or host
+//! spike trains injected every step), the program's `timesteps` steps, outputs decoded from voltage probes, and the action the
 //! program's head picks.
 //!
 //! **Reset semantics.** By default every inference starts from zero state: `u`, `v`, `q`,
@@ -87,13 +87,39 @@ enum Port {
         bias: Vec<f64>,
         targets: Vec<Slot>,
     },
+    /// Host spike channels: per channel the value it reads, its sign and its axons by core
+    /// index.
+    Spikes {
+        offset: usize,
+        gain: f64,
+        channels: Vec<Channel>,
+    },
 }
+
+/// One host spike channel: the observation value it reads, its sign, and its axons as
+/// (core index, input axon).
+type Channel = (usize, i8, Vec<(usize, u32)>);
+
+/// The host's spike encoder state: per channel of every spike port (in port order), the
+/// drive (spikes per step) of the current observation and the error-diffusion accumulator.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct HostEncoder {
+    drive: Vec<f64>,
+    acc: Vec<f64>,
+    /// The axons of this step's spikes (scratch).
+    pending: Vec<(usize, u32)>,
+}
+
+/// Where each accumulator starts an inference: halfway, so counts round to nearest.
+const ACC_START: f64 = 0.5;
 
 /// The program's inputs and outputs, resolved once at load, with scratch space so that an
 /// inference allocates only its result.
 #[derive(Clone, Debug)]
 pub(crate) struct Io {
     ports: Vec<Port>,
+    /// The host spike encoder (empty without spike ports).
+    encoder: HostEncoder,
     n_inputs: usize,
     outputs: Vec<(f64, Slot)>,
     writes: Vec<(Slot, BiasWrite)>,
@@ -123,6 +149,17 @@ impl Io {
                         .map(|t| (t.index as usize, t.sign, slot(t.target.core, t.target.compartment)))
                         .collect(),
                 },
+                InputEncoding::HostSpikes { gain, targets } => Port::Spikes {
+                    offset,
+                    gain: *gain,
+                    channels: targets
+                        .iter()
+                        .map(|t| {
+                            let axons = t.axons.iter().map(|a| (slot(a.core, 0).0, a.axon)).collect();
+                            (t.index as usize, t.sign, axons)
+                        })
+                        .collect(),
+                },
                 InputEncoding::HostAffine { scale, weight, bias, targets } => Port::Affine {
                     name: port.name.clone(),
                     offset,
@@ -148,9 +185,17 @@ impl Io {
             .map(|p| match p {
                 Port::Rate { targets, .. } => targets.len(),
                 Port::Affine { targets, .. } => targets.len(),
+                Port::Spikes { .. } => 0,
             })
             .sum();
+        let n_channels: usize =
+            ports.iter().map(|p| if let Port::Spikes { channels, .. } = p { channels.len() } else { 0 }).sum();
         Io {
+            encoder: HostEncoder {
+                drive: vec![0.0; n_channels],
+                acc: vec![ACC_START; n_channels],
+                pending: Vec::new(),
+            },
             ports,
             n_inputs: offset,
             baseline: vec![0; outputs.len()],
@@ -175,8 +220,17 @@ impl Io {
         self.clamped.extend(observation.iter().zip(&self.clip).map(|(x, (lo, hi))| x.clamp(*lo, *hi)));
         let observation = &self.clamped;
         self.writes.clear();
+        let mut channel = 0;
         for port in &self.ports {
             match port {
+                Port::Spikes { offset, gain, channels } => {
+                    // At most one spike per step: values beyond 1 / gain saturate.
+                    for &(index, sign, _) in channels {
+                        let x = f64::from(observation[offset + index]) * f64::from(sign);
+                        self.encoder.drive[channel] = (gain * x.max(0.0)).min(1.0);
+                        channel += 1;
+                    }
+                }
                 Port::Rate { name, offset, scale, targets } => {
                     for (i, &(index, sign, slot)) in targets.iter().enumerate() {
                         let x = f64::from(observation[offset + index]) * f64::from(sign);
@@ -208,7 +262,51 @@ fn host_bias(port: &str, target: usize, value: f64) -> Result<BiasWrite, SimErro
     Ok(lif::bias_to_manexp(rounded))
 }
 
+impl Io {
+    /// Whether any port sends host spikes (then every step needs the host).
+    fn has_host_spikes(&self) -> bool {
+        !self.encoder.acc.is_empty()
+    }
+}
+
 impl Simulator {
+    /// The host's part of one step of spike input: every channel adds its drive to its
+    /// accumulator and, on reaching 1, sends a spike to each of its axons.
+    fn host_spike_step(&mut self) {
+        let Io { ports, encoder, .. } = &mut self.io;
+        encoder.pending.clear();
+        let mut channel = 0;
+        for port in ports.iter() {
+            let Port::Spikes { channels, .. } = port else { continue };
+            for (_, _, axons) in channels {
+                let acc = &mut encoder.acc[channel];
+                *acc += encoder.drive[channel];
+                channel += 1;
+                if *acc >= 1.0 {
+                    *acc -= 1.0;
+                    encoder.pending.extend_from_slice(axons);
+                }
+            }
+        }
+        for i in 0..self.io.encoder.pending.len() {
+            let (core_idx, axon) = self.io.encoder.pending[i];
+            self.inject_at(core_idx, axon);
+        }
+    }
+
+    /// Runs `n_steps` steps, with the host's spike input before each when the program has
+    /// spike ports (stepping on the calling thread then, since the host acts every step).
+    fn advance(&mut self, n_steps: u32) {
+        if self.io.has_host_spikes() {
+            for _ in 0..n_steps {
+                self.host_spike_step();
+                self.step();
+            }
+        } else {
+            self.run(n_steps);
+        }
+    }
+
     /// Writes the biases that encode `observation` (the host's management writes before an
     /// inference window). Nothing is written if the observation is rejected.
     pub fn encode(&mut self, observation: &[f32]) -> Result<(), SimError> {
@@ -233,9 +331,9 @@ impl Simulator {
     pub fn infer(&mut self, observation: &[f32]) -> Result<Inference, SimError> {
         self.begin(observation)?;
         let (t_total, warmup) = (self.program.timesteps, self.program.warmup);
-        self.run(warmup);
+        self.advance(warmup);
         self.snapshot_baseline(warmup);
-        self.run(t_total - warmup);
+        self.advance(t_total - warmup);
         Ok(self.finish())
     }
 
@@ -249,11 +347,65 @@ impl Simulator {
         self.begin(observation)?;
         let (t_total, warmup) = (self.program.timesteps, self.program.warmup);
         self.snapshot_baseline(0);
+        let host_spikes = self.io.has_host_spikes();
         for t in 0..t_total {
+            if host_spikes {
+                self.host_spike_step();
+            }
             self.step();
             observer(t, self);
             if t + 1 == warmup {
                 self.snapshot_baseline(warmup);
+            }
+        }
+        Ok(self.finish())
+    }
+
+    /// Runs one inference driven by given host spike trains instead of an observation:
+    /// `trains[t]` lists the channels (numbered across the program's spike ports, in port
+    /// order) that spike at step `t`, one entry per time step. Everything else is as in
+    /// [`Simulator::infer`]: state reset (unless carried), the window, decoding, the head;
+    /// the injected spikes are counted and costed.
+    pub fn infer_spike_trains<S: AsRef<[u32]>>(&mut self, trains: &[S]) -> Result<Inference, SimError> {
+        let axons: Vec<&[(usize, u32)]> = self
+            .io
+            .ports
+            .iter()
+            .flat_map(|p| match p {
+                Port::Spikes { channels, .. } => channels.iter().map(|(_, _, a)| a.as_slice()).collect(),
+                _ => Vec::new(),
+            })
+            .collect();
+        if axons.is_empty() {
+            return Err(SimError::NoSpikeInput);
+        }
+        let t_total = self.program.timesteps as usize;
+        if trains.len() != t_total {
+            return Err(SimError::SpikeTrainLength { expected: t_total, found: trains.len() });
+        }
+        for (step, spikes) in trains.iter().enumerate() {
+            if let Some(&channel) = spikes.as_ref().iter().find(|&&c| c as usize >= axons.len()) {
+                return Err(SimError::NoSuchChannel { step, channel, count: axons.len() });
+            }
+        }
+        let plan: Vec<Vec<(usize, u32)>> = trains
+            .iter()
+            .map(|spikes| spikes.as_ref().iter().flat_map(|&c| axons[c as usize].iter().copied()).collect())
+            .collect();
+        if !self.options.carry_state {
+            self.reset();
+            self.io.encoder.acc.fill(ACC_START);
+        }
+        self.reset_counters();
+        let warmup = self.program.warmup as usize;
+        self.snapshot_baseline(0);
+        for (t, step) in plan.iter().enumerate() {
+            for &(core_idx, axon) in step {
+                self.inject_at(core_idx, axon);
+            }
+            self.step();
+            if t + 1 == warmup {
+                self.snapshot_baseline(self.program.warmup);
             }
         }
         Ok(self.finish())
@@ -274,6 +426,7 @@ impl Simulator {
         self.io.plan(observation)?;
         if !self.options.carry_state {
             self.reset();
+            self.io.encoder.acc.fill(ACC_START);
         }
         self.reset_counters();
         self.apply_writes();

@@ -516,6 +516,17 @@ impl Simulator {
         Ok(())
     }
 
+    /// Queues a host spike by core index (into the program's core list) and axon, both
+    /// already validated (the input ports' resolved targets).
+    pub(crate) fn inject_at(&mut self, core_idx: usize, axon: u32) {
+        let s = &mut self.states[core_idx];
+        let flag = &mut s.host_flag[axon as usize];
+        if !*flag {
+            *flag = true;
+            s.host.push(axon);
+        }
+    }
+
     /// Runs one time step on the calling thread.
     pub fn step(&mut self) {
         for ((t, s), f) in self.tables.iter().zip(&mut self.states).zip(&mut self.fired) {

@@ -82,11 +82,7 @@ fn set_option(option: &str, lower: &mut LowerOptions) -> Result<(), String> {
         "timesteps" => lower.quant.timesteps = value.parse().map_err(|_| bad())?,
         "warmup" => lower.quant.warmup = Some(value.parse().map_err(|_| bad())?),
         "input-encoding" => {
-            lower.quant.input_encoding = match value {
-                "rate" => InputEncoding::Rate,
-                "bias" => InputEncoding::Bias,
-                _ => return Err(bad()),
-            }
+            lower.quant.input_encoding = value.parse::<InputEncoding>().map_err(|_| bad())?;
         }
         "signed-inputs" => lower.quant.signed_inputs = Some(value.parse().map_err(|_| bad())?),
         "board" => {

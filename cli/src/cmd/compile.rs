@@ -67,9 +67,11 @@ pub struct Options {
     #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = parse_input_range)]
     pub input_range: f64,
     /// How observations enter the chip: `rate` (input compartments whose spike rate is
-    /// proportional to the value; all products on chip) or `bias` (the host computes the first
-    /// layer's W x + b and writes it into its bias).
-    #[arg(long, default_value = "rate", value_parser = clap::builder::PossibleValuesParser::new(["rate", "bias"]).map(|s| s.parse::<InputEncoding>().expect("a listed value")))]
+    /// proportional to the value; all products on chip), `spike` (the host turns each value
+    /// into on/off spike trains by error diffusion and sends them to the first layer's axons;
+    /// the first layer's products stay on chip, and the injected spikes are counted) or `bias`
+    /// (the host computes the first layer's W x + b and writes it into its bias).
+    #[arg(long, default_value = "rate", value_parser = clap::builder::PossibleValuesParser::new(["rate", "bias", "spike"]).map(|s| s.parse::<InputEncoding>().expect("a listed value")))]
     pub input_encoding: InputEncoding,
     /// Spikes per step at each layer's scale point (default: 2/√timesteps, within 0.05–0.5).
     #[arg(long)]

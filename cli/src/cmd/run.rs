@@ -31,8 +31,20 @@ pub struct Options {
     /// validation is rejected with the full list of problems (exit status 2).
     pub program: PathBuf,
     /// Observations: one JSON array of numbers, or a batch (an array of such arrays).
-    #[arg(long, value_name = "OBS.json", required_unless_present = "random", conflicts_with = "random")]
+    #[arg(
+        long,
+        value_name = "OBS.json",
+        required_unless_present_any = ["random", "input_spikes"],
+        conflicts_with_all = ["random", "input_spikes"]
+    )]
     pub input: Option<PathBuf>,
+    /// Drive one inference with these host spike trains instead of an observation (a program
+    /// compiled with `--input-encoding spike`): a JSON array with one entry per time step,
+    /// each the list of channels that spike at that step. Channel `2i` carries value `i`'s
+    /// positive part and `2i + 1` its negative part (on/off pairs; unsigned inputs have one
+    /// channel per value).
+    #[arg(long, value_name = "SPIKES.json", conflicts_with = "random")]
+    pub input_spikes: Option<PathBuf>,
     /// Run N random observations instead, every value uniform in [0, 1) from `--seed`, and
     /// print a summary with inferences/s, simulated steps/s and synaptic events/s.
     #[arg(long, value_name = "N")]
@@ -87,10 +99,19 @@ pub fn run(o: &Options) -> Result<Status> {
     if let Some(period) = o.step_period {
         model = model.throttled(period);
     }
+    if let Some(path) = &o.input_spikes {
+        let trains = read_spike_trains(path)?;
+        let start = Instant::now();
+        let inference = sim.infer_spike_trains(&trains).with_context(|| format!("{}", path.display()))?;
+        let wall = start.elapsed().as_secs_f64();
+        let report = inference.energy(&model);
+        print_results(o, &[Outcome { inference, report, wall }], false)?;
+        return Ok(0);
+    }
     let (observations, batch) = match (&o.input, o.random) {
         (Some(path), _) => read_observations(path)?,
         (None, Some(n)) => (synth::random_observations(o.seed, n, program.n_inputs()), true),
-        (None, None) => bail!("give --input OBS.json or --random N"),
+        (None, None) => bail!("give --input OBS.json, --input-spikes SPIKES.json or --random N"),
     };
     let probe = match &o.probe {
         Some(name) => Some(Probe::new(&sim, name)?),
@@ -170,6 +191,14 @@ fn read_observations(path: &Path) -> Result<(Vec<Vec<f32>>, bool)> {
     }
 }
 
+/// Spike trains: per step, the channels that spike.
+fn read_spike_trains(path: &Path) -> Result<Vec<Vec<u32>>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str::<Vec<Vec<u32>>>(&text).with_context(|| {
+        format!("{}: expected an array with one array of channel numbers per time step", path.display())
+    })
+}
+
 struct Outcome {
     inference: Inference,
     report: EnergyReport,
@@ -203,13 +232,14 @@ fn print_results(o: &Options, results: &[Outcome], batch: bool) -> Result<()> {
         println!("observation {i}: action {}", serde_json::to_string(&inf.action)?);
         println!("  outputs {}", serde_json::to_string(&inf.outputs)?);
         println!(
-            "  {} steps: {} spikes, {} synaptic ops, {} spike messages ({} E-W + {} N-S hops), {} of {} compartment updates active, {} overflow events",
+            "  {} steps: {} spikes, {} synaptic ops, {} spike messages ({} E-W + {} N-S hops){}, {} of {} compartment updates active, {} overflow events",
             inf.counters.steps,
             c.spikes,
             c.synops,
             c.spike_msgs,
             c.hops_ew,
             c.hops_ns,
+            if c.host_spikes > 0 { format!(", {} host spikes in", c.host_spikes) } else { String::new() },
             c.cx_active,
             c.cx_updates(),
             c.overflows.total()

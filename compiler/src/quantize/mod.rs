@@ -7,8 +7,10 @@
 //! Each layer of the optimized chain becomes a [`LifLayer`]:
 //!
 //! * **Inputs** enter through rate-encoded input compartments (non-leaky integrate-and-fire,
-//!   bias proportional to the value, on/off pairs for signed values), or, with
-//!   `InputEncoding::Bias`, through the first hidden layer's bias written by the host.
+//!   bias proportional to the value, on/off pairs for signed values); with
+//!   `InputEncoding::Spike`, as spike trains the host computes by error diffusion and sends
+//!   to the first hidden layer's axons; or, with `InputEncoding::Bias`, through the first
+//!   hidden layer's bias written by the host.
 //! * **Hidden layers** become CUBA LIF compartments: soft-ReLLIF layers leak with a time
 //!   constant `τ'` chosen so that a unit at the layer's scale point `a_max` fires `max_rate`
 //!   spikes per step (`p = a · τ_m / (A τ')`, METHOD.md §3.1–§3.2); ReLU layers are
@@ -55,17 +57,21 @@ pub enum InputEncoding {
     Rate,
     /// The host computes the first layer's `W x + b` and writes it into its bias.
     Bias,
+    /// The host turns each value into on/off spike trains (error diffusion) and sends them
+    /// to the first layer's input axons; the first layer's products stay on chip.
+    Spike,
 }
 
 impl InputEncoding {
     /// Every encoding, in report order (bias input is the headline row).
-    pub const ALL: [InputEncoding; 2] = [InputEncoding::Bias, InputEncoding::Rate];
+    pub const ALL: [InputEncoding; 3] = [InputEncoding::Bias, InputEncoding::Rate, InputEncoding::Spike];
 
     /// The name on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             InputEncoding::Rate => "rate",
             InputEncoding::Bias => "bias",
+            InputEncoding::Spike => "spike",
         }
     }
 }
@@ -83,7 +89,7 @@ impl std::str::FromStr for InputEncoding {
         InputEncoding::ALL
             .into_iter()
             .find(|e| e.name() == s)
-            .ok_or_else(|| format!("unknown input encoding `{s}`; the encodings are: rate, bias"))
+            .ok_or_else(|| format!("unknown input encoding `{s}`; the encodings are: rate, bias, spike"))
     }
 }
 
@@ -448,6 +454,7 @@ fn build(
     let mut b = Builder { o, chain, rows: sc.rows, x_max: sc.x_max, reports: Vec::new(), layers: Vec::new() };
     let mut gain_prev = match o.input_encoding {
         InputEncoding::Rate => b.encoder(sc.x_max, sc.signed),
+        InputEncoding::Spike => b.host_spike_encoder(sc.x_max, sc.signed),
         InputEncoding::Bias => f64::NAN,
     };
     let n = chain.layers.len();
@@ -597,6 +604,68 @@ impl Builder<'_> {
         gain
     }
 
+    /// The host spike encoder: channels on the host, none on chip; returns its gain (spikes
+    /// per step per unit of observation), exact because the host's error diffusion keeps
+    /// the residual that a chip compartment's reset to zero loses.
+    fn host_spike_encoder(&mut self, x_max: f64, signed: bool) -> f64 {
+        let n = self.chain.obs_dim * if signed { 2 } else { 1 };
+        let rate = self.o.input_rate.unwrap_or_else(|| self.o.rate());
+        let gain = rate / x_max;
+        let layer = LifLayer {
+            role: LifRole::Encoder,
+            size: n,
+            input: LifInput::HostSpikes { on_off: signed },
+            rate: RateModel::Identity,
+            bias_mant: i32_tensor(vec![0; n]),
+            bias_exp: i32_tensor(vec![0; n]),
+            // Register settings are unused: the channels have no compartments.
+            decay_u: 4095,
+            decay_v: 0,
+            vth_mant: 1,
+            refract_delay: 1,
+            neg_vm_limit: 0,
+            pos_vm_limit: 7,
+            w_scale: 1.0,
+            b_scale: 1.0,
+            gain,
+            parts: vec![],
+        };
+        self.reports.push(LayerReport {
+            name: "encoder".into(),
+            role: "encoder",
+            size: n,
+            fan_in: self.chain.obs_dim,
+            scale_point: x_max,
+            gain,
+            tau_steps: f64::INFINITY,
+            decay_u: 4095,
+            decay_v: 0,
+            vth_mant: 0,
+            refract_delay: 1,
+            wgt_exp: None,
+            max_weight_error: 0.0,
+            max_bias_error: 0.0,
+            n_weights: 0,
+            weights_zeroed: 0,
+            weights_sign_changed: 0,
+            weight_outlier_ratio: 1.0,
+            biases_saturated: 0,
+            above_scale: 0.0,
+            saturated: 0.0,
+            bounds: RegisterBounds {
+                q_max: 0.0,
+                u_max: 0.0,
+                v_max: 0.0,
+                q_overflow_possible: false,
+                u_overflow_possible: false,
+                v_overflow_possible: false,
+            },
+            limited_by: "host",
+        });
+        self.layers.push((layer, Some("encoder".into())));
+        gain
+    }
+
     /// Expands a first layer's weights for on/off input pairs: column `2i` reads `x⁺`, column
     /// `2i + 1` reads `x⁻`, so its weight is `−W`.
     fn input_weights(layer: &FloatLayer, on_off: bool) -> (Vec<f64>, usize) {
@@ -647,7 +716,7 @@ impl Builder<'_> {
             _ => (0, f64::INFINITY, o.rate() / a_max, 1.0, 1),
         };
         let tau_syn =
-            if l == 0 && o.input_encoding == InputEncoding::Rate { o.input_tau_syn.or(o.tau_syn) } else { o.tau_syn };
+            if l == 0 && o.input_encoding != InputEncoding::Bias { o.input_tau_syn.or(o.tau_syn) } else { o.tau_syn };
         let decay_u = if host { 4095 } else { decay_u_for(tau_syn) };
         let one_minus_beta = 1.0 - beta(decay_u);
         // Current per step per unit of the trained current I: k = (1 − α) vth / V_th for a

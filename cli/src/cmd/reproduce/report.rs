@@ -260,7 +260,7 @@ pub fn targets(reports: &[ScenarioReport], t: u32, sweep_episodes: u64) -> Vec<T
             measured: format!("{gap:+.1} points with rate input, {:+.1} with bias input", r.chip_minus_float_pp),
             met: gap >= -2.0,
         });
-        for encoding in ["rate", "bias"] {
+        for encoding in ["rate", "bias", "spike"] {
             // The target covers T from 32 up: below, the window is too short for any rate code.
             let points: Vec<&SweepPoint> =
                 r.sweep.iter().filter(|p| p.encoding == encoding && p.timesteps >= 32).collect();
