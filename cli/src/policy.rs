@@ -197,6 +197,8 @@ pub struct EnergyMean {
 /// A placement program on the chip simulator.
 pub struct ChipProgram {
     sim: s2act_runtime::Simulator,
+    /// With carried state: one chip per environment, by the environment's index.
+    per_env: Option<Vec<s2act_runtime::Simulator>>,
     energy: s2act_runtime::EnergyModel,
     path: PathBuf,
     stats: ChipStats,
@@ -256,6 +258,7 @@ impl ChipProgram {
             ChipStats { profile: profile.name().to_string(), timesteps: program.timesteps, ..ChipStats::default() };
         Ok(ChipProgram {
             sim,
+            per_env: None,
             energy,
             path: path.to_path_buf(),
             stats,
@@ -280,13 +283,47 @@ impl ChipProgram {
         }
     }
 
+    /// Keeps the spiking layers' state through each episode, one simulated chip per
+    /// environment (never shared between parallel environments), reset when its
+    /// environment starts an episode; the readout restarts every decision. Without it every
+    /// decision starts from zero state.
+    pub fn with_carry_state(mut self) -> Result<ChipProgram> {
+        let options = s2act_runtime::SimOptions { carry_state: true, ..self.sim.options() };
+        self.sim.set_options(options).with_context(|| format!("{}: carrying state", self.path.display()))?;
+        self.per_env = Some(Vec::new());
+        Ok(self)
+    }
+
     /// Acts on a batch of observations (the [`Policy`] method, with this crate's errors).
     pub fn act_batch(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<()> {
         let start = Instant::now();
         for (o, action) in obs.iter().zip(actions.iter_mut()) {
+            self.infer_for(None, o, action)?;
+        }
+        self.seconds += start.elapsed().as_secs_f64();
+        self.observations += obs.len() as u64;
+        self.calls += 1;
+        Ok(())
+    }
+
+    /// One decision, on environment `env`'s chip when state is carried (else the shared,
+    /// reset one), with its costs added up.
+    fn infer_for(&mut self, env: Option<usize>, o: &[f32], action: &mut [f32]) -> Result<()> {
+        {
             let t0 = Instant::now();
+            let sim = match (env, &mut self.per_env) {
+                (Some(i), Some(chips)) => {
+                    while chips.len() <= i {
+                        // A fresh chip per environment: a clone starts from the template's
+                        // state, which is never stepped in this mode.
+                        chips.push(self.sim.clone());
+                    }
+                    &mut chips[i]
+                }
+                _ => &mut self.sim,
+            };
             let inference =
-                self.sim.infer(o).with_context(|| format!("{}: simulating an inference", self.path.display()))?;
+                sim.infer(o).with_context(|| format!("{}: simulating an inference", self.path.display()))?;
             let wall = t0.elapsed().as_secs_f64();
             let e = inference.energy(&self.energy);
             inference.action.write_values(action);
@@ -305,9 +342,6 @@ impl ChipProgram {
             self.stats.inferences += 1;
             self.stats.step_timing.clone_from(&e.step_timing_text);
         }
-        self.seconds += start.elapsed().as_secs_f64();
-        self.observations += obs.len() as u64;
-        self.calls += 1;
         Ok(())
     }
 }
@@ -317,11 +351,86 @@ impl Policy for ChipProgram {
         self.act_batch(obs, actions).map_err(PolicyError::from)
     }
 
+    fn act_envs(&mut self, envs: &[usize], obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<(), PolicyError> {
+        if self.per_env.is_none() {
+            return self.act_batch(obs, actions).map_err(PolicyError::from);
+        }
+        let start = Instant::now();
+        for ((&env, o), action) in envs.iter().zip(obs).zip(actions.iter_mut()) {
+            self.infer_for(Some(env), o, action).map_err(PolicyError::from)?;
+        }
+        self.seconds += start.elapsed().as_secs_f64();
+        self.observations += obs.len() as u64;
+        self.calls += 1;
+        Ok(())
+    }
+
+    fn episode_start(&mut self, env: usize) {
+        if let Some(chips) = &mut self.per_env
+            && let Some(chip) = chips.get_mut(env)
+        {
+            chip.reset();
+        }
+    }
+
     fn inference_time(&self) -> (f64, u64, u64) {
         (self.seconds, self.observations, self.calls)
     }
 
     fn describe(&self) -> String {
         format!("program {} on the chip simulator, greedy actions", self.path.display())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use s2act_envs::Scenario;
+    use s2act_runtime::synth::{self, RandomOptions};
+
+    /// A random chip program for the 1v1 capture-the-flag environment, and the environment.
+    fn chip(carry: bool) -> ChipProgram {
+        let env = Scenario::Ctf1v1.config().build(0).unwrap();
+        let head = head_for_space(&env.action_space());
+        let opts = RandomOptions::mlp(env.obs_dim(), &[24, 24], head.n_outputs());
+        let program = synth::build(&synth::random_network(3, &opts)).unwrap();
+        let c =
+            ChipProgram::new(&program, Path::new("random.json"), &env, s2act_runtime::Profile::SanaFe, None).unwrap();
+        if carry { c.with_carry_state().unwrap() } else { c }
+    }
+
+    fn observations(n: usize, seed: u64) -> Vec<Vec<f32>> {
+        let width = Scenario::Ctf1v1.config().build(0).unwrap().obs_dim();
+        synth::random_observations(seed, n, width)
+    }
+
+    fn act(c: &mut ChipProgram, env: usize, o: &[f32]) -> Vec<f32> {
+        let mut a = vec![vec![0.0f32; 1]];
+        c.act_envs(&[env], std::slice::from_ref(&o.to_vec()), &mut a).unwrap();
+        a.remove(0)
+    }
+
+    /// Two environments interleaved on one policy act as each would on a policy of its own:
+    /// carried state is kept per environment, never shared; an episode start clears it.
+    #[test]
+    fn carried_state_is_kept_per_environment_and_cleared_at_episode_start() {
+        let (xs, ys) = (observations(30, 1), observations(30, 2));
+        let mut both = chip(true);
+        let (mut alone_x, mut alone_y) = (chip(true), chip(true));
+        let mut reset_each = chip(false);
+        let (mut differs_from_reset, mut n) = (0, 0);
+        for (x, y) in xs.iter().zip(&ys) {
+            let (ax, ay) = (act(&mut both, 0, x), act(&mut both, 1, y));
+            assert_eq!(ax, act(&mut alone_x, 0, x));
+            assert_eq!(ay, act(&mut alone_y, 0, y));
+            differs_from_reset += usize::from(ax != act(&mut reset_each, 0, x));
+            n += 1;
+        }
+        assert!(differs_from_reset > 0, "carried state changes some of {n} decisions");
+        both.episode_start(0);
+        let mut fresh = chip(true);
+        for x in &xs[..5] {
+            assert_eq!(act(&mut both, 0, x), act(&mut fresh, 0, x), "an episode start clears the state");
+        }
     }
 }

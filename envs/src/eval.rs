@@ -23,6 +23,18 @@ pub trait Policy {
     /// Writes the action for `obs[i]` into `actions[i]` (each already sized to the action
     /// dimension).
     fn act(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<(), PolicyError>;
+    /// [`Policy::act`] for the environments `envs` (each observation's environment, by its
+    /// index in the evaluation). A policy with state per environment (a chip that carries
+    /// its state through an episode) keeps it by index; the default ignores the indices.
+    fn act_envs(&mut self, envs: &[usize], obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<(), PolicyError> {
+        let _ = envs;
+        self.act(obs, actions)
+    }
+    /// Environment `env` starts an episode: state kept for it is cleared. The default does
+    /// nothing.
+    fn episode_start(&mut self, env: usize) {
+        let _ = env;
+    }
     /// Seconds spent inside the model, and the number of observations and calls so far.
     fn inference_time(&self) -> (f64, u64, u64);
     /// How actions are chosen, for the report.
@@ -92,8 +104,9 @@ pub fn evaluate(
     let action_dim = envs[0].action_space().dim();
     let mut quota: Vec<u64> = (0..n as u64).map(|i| episodes / n as u64 + u64::from(i < episodes % n as u64)).collect();
     let mut obs: Vec<Vec<f32>> = vec![vec![0.0; obs_dim]; n];
-    for (env, o) in envs.iter_mut().zip(&mut obs) {
+    for (i, (env, o)) in envs.iter_mut().zip(&mut obs).enumerate() {
         env.reset(o);
+        policy.episode_start(i);
     }
     let mut running = vec![(0.0f64, 0u64); n];
     let mut counts: BTreeMap<Outcome, u64> = BTreeMap::new();
@@ -104,7 +117,7 @@ pub fn evaluate(
         let active: Vec<usize> = (0..n).filter(|&i| quota[i] > 0).collect();
         let batch: Vec<Vec<f32>> = active.iter().map(|&i| obs[i].clone()).collect();
         let mut acts: Vec<Vec<f32>> = active.iter().map(|&i| std::mem::take(&mut actions[i])).collect();
-        policy.act(&batch, &mut acts).map_err(EvalError::Policy)?;
+        policy.act_envs(&active, &batch, &mut acts).map_err(EvalError::Policy)?;
         for (&i, a) in active.iter().zip(acts) {
             let step = envs[i].step(&a, &mut obs[i])?;
             actions[i] = a;
@@ -120,6 +133,7 @@ pub fn evaluate(
                 quota[i] -= 1;
                 if quota[i] > 0 {
                     envs[i].reset(&mut obs[i]);
+                    policy.episode_start(i);
                 }
             }
         }

@@ -6,8 +6,8 @@
 //! refractory counters and spikes in flight are cleared and every bias is restored to the
 //! program's value before the input writes (LOIHI.md §7.5; on the chip, one management write
 //! per compartment). With [`SimOptions::carry_state`](crate::SimOptions::carry_state) the
-//! state of the previous inference carries over; only the biases the input ports target are
-//! rewritten. Counters always cover exactly one inference.
+//! spiking layers' state of the previous inference carries over, the readout restarts, and
+//! only the biases the input ports target are rewritten. Counters always cover exactly one inference.
 
 use serde::Serialize;
 
@@ -263,6 +263,11 @@ fn host_bias(port: &str, target: usize, value: f64) -> Result<BiasWrite, SimErro
 }
 
 impl Io {
+    /// Restarts the host spike encoder's accumulators.
+    pub(crate) fn reset_host_encoder(&mut self) {
+        self.encoder.acc.fill(ACC_START);
+    }
+
     /// Whether any port sends host spikes (then every step needs the host).
     fn has_host_spikes(&self) -> bool {
         !self.encoder.acc.is_empty()
@@ -392,9 +397,10 @@ impl Simulator {
             .iter()
             .map(|spikes| spikes.as_ref().iter().flat_map(|&c| axons[c as usize].iter().copied()).collect())
             .collect();
-        if !self.options.carry_state {
+        if self.options.carry_state {
+            self.restart_readouts();
+        } else {
             self.reset();
-            self.io.encoder.acc.fill(ACC_START);
         }
         self.reset_counters();
         let warmup = self.program.warmup as usize;
@@ -424,9 +430,10 @@ impl Simulator {
     fn begin(&mut self, observation: &[f32]) -> Result<(), SimError> {
         // Check first, so that a rejected observation leaves the simulator untouched.
         self.io.plan(observation)?;
-        if !self.options.carry_state {
+        if self.options.carry_state {
+            self.restart_readouts();
+        } else {
             self.reset();
-            self.io.encoder.acc.fill(ACC_START);
         }
         self.reset_counters();
         self.apply_writes();

@@ -27,9 +27,11 @@ pub struct SimOptions {
     /// thread. Results are bit-identical for every value. Threads pay off only for programs
     /// whose steps take tens of microseconds (hundreds of thousands of synaptic operations).
     pub threads: usize,
-    /// Keep `u`, `v`, refractory counters and spikes in flight from one inference to the next
-    /// instead of resetting them to zero (LOIHI.md §7.5). Off by default: every inference then
-    /// starts from the same state, as one management write per compartment does on the chip.
+    /// Keep `u`, `v`, refractory counters and spikes in flight of the spiking layers (and the
+    /// host spike encoder's accumulators) from one inference to the next instead of resetting
+    /// them to zero (LOIHI.md §7.5); the readout restarts at every inference, so each window
+    /// accumulates one decision. Off by default: every inference then starts from the same
+    /// state, as one management write per compartment does on the chip.
     pub carry_state: bool,
 }
 
@@ -120,6 +122,18 @@ impl CoreState {
             log: Vec::with_capacity(log_capacity),
             log_truncated: false,
         }
+    }
+
+    /// Zeroes `u`, `v`, `q` and the refractory counters of compartments `range` (a readout
+    /// restarting while the layers feeding it keep their state).
+    fn restart(&mut self, range: std::ops::Range<usize>) {
+        self.u[range.clone()].fill(0);
+        self.v[range.clone()].fill(0);
+        match &mut self.q {
+            QBuf::Narrow(q) => q[range.clone()].fill(0),
+            QBuf::Wide(q) => q[range.clone()].fill(0),
+        }
+        self.refc[range].fill(0);
     }
 
     fn reset_state(&mut self, t: &CoreTables) {
@@ -461,15 +475,33 @@ impl Simulator {
         self.footprint
     }
 
-    /// Resets `u`, `v`, `q`, refractory counters and spikes in flight to zero and restores
-    /// every bias to the program's value (the management writes of LOIHI.md §7.5). Counters
-    /// are kept; see [`Simulator::reset_counters`].
+    /// Resets `u`, `v`, `q`, refractory counters and spikes in flight to zero, restores
+    /// every bias to the program's value (the management writes of LOIHI.md §7.5) and
+    /// restarts the host spike encoder. Counters are kept; see [`Simulator::reset_counters`].
     pub fn reset(&mut self) {
         for (s, t) in self.states.iter_mut().zip(self.tables.iter()) {
             s.reset_state(t);
         }
+        self.io.reset_host_encoder();
         for f in &mut self.fired {
             f.clear();
+        }
+    }
+
+    /// Restarts the readout layers' compartments (`u`, `v`, `q`, refractory counters) and
+    /// nothing else: with [`SimOptions::carry_state`] each decision's window then accumulates
+    /// from zero while the hidden layers keep their state.
+    pub fn restart_readouts(&mut self) {
+        for l in 0..self.program.layers.len() {
+            if self.program.layers[l].role != "readout" {
+                continue;
+            }
+            for p in 0..self.program.layers[l].parts.len() {
+                let part = &self.program.layers[l].parts[p];
+                let (first, len) = (usize::from(part.first_compartment), usize::from(part.len));
+                let core_idx = self.core_index(part.core).expect("a validated program's part names a used core");
+                self.states[core_idx].restart(first..first + len);
+            }
         }
     }
 

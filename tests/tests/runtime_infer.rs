@@ -298,3 +298,43 @@ fn threads_give_bit_identical_results() {
     }
     assert!(Simulator::with_options(&program, SimOptions { threads: 0, ..SimOptions::default() }).is_err());
 }
+
+/// With carried state the readout restarts every inference while the hidden layers keep
+/// theirs: after the first step of a later decision its voltages are those of a fresh
+/// inference's first step (its bias alone; nothing has reached it yet), and over many
+/// decisions on the same observation the outputs stay those of one decision.
+#[test]
+fn carried_state_restarts_the_readout_every_decision() {
+    let program = synth::build(&synth::random_network(5, &RandomOptions::mlp(4, &[16, 16], 3))).unwrap();
+    let obs = [0.9, 0.1, 0.5, 0.3];
+    let readout = program.layers.iter().position(|l| l.role == "readout").unwrap();
+    let cells: Vec<CompartmentRef> = program.layers[readout]
+        .parts
+        .iter()
+        .flat_map(|p| {
+            (p.first_compartment..p.first_compartment + p.len).map(|c| CompartmentRef { core: p.core, compartment: c })
+        })
+        .collect();
+    let first_step = |sim: &mut Simulator| {
+        let mut v = Vec::new();
+        let out = sim
+            .infer_observed(&obs, |t, s| {
+                if t == 0 {
+                    v = cells.iter().map(|&r| s.voltage(r).unwrap()).collect();
+                }
+            })
+            .unwrap()
+            .outputs;
+        (v, out)
+    };
+    let (fresh_v, fresh) = first_step(&mut Simulator::new(&program).unwrap());
+    let scale = fresh.iter().fold(1e-9f64, |m, v| m.max(v.abs()));
+    let carry = SimOptions { carry_state: true, ..SimOptions::default() };
+    let mut sim = Simulator::with_options(&program, carry).unwrap();
+    for k in 0..20 {
+        let (v, out) = first_step(&mut sim);
+        assert_eq!(v, fresh_v, "decision {k}: the readout starts from zero");
+        let worst = out.iter().zip(&fresh).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(worst <= 0.5 * scale, "decision {k}: {out:?} strays from {fresh:?}");
+    }
+}

@@ -39,6 +39,12 @@ pub struct Options {
     /// period); default: each step lasts its modeled chip time.
     #[arg(long, value_name = "SECONDS", value_parser = parse_period)]
     pub step_period: Option<f64>,
+    /// With --program: keep the spiking layers' state from one decision to the next within
+    /// an episode (one simulated chip per parallel environment, never shared; reset at each
+    /// episode's start), while the readout restarts every decision. Without it every decision
+    /// starts from zero state.
+    #[arg(long, requires = "program")]
+    pub carry_state: bool,
     /// The environment: ctf-1v1, ctf-2v2 or parking (must be the one the model was trained
     /// on, when the model records it).
     #[arg(long = "env", value_parser = parse_scenario)]
@@ -109,6 +115,9 @@ pub fn run(o: &Options) -> Result<Status> {
     let report = match (&o.model, &o.program) {
         (_, Some(program)) => {
             let mut policy = ChipProgram::load(program, &probe, o.profile, o.step_period)?;
+            if o.carry_state {
+                policy = policy.with_carry_state()?;
+            }
             let stats = evaluate_with_bar(&config, &mut policy, o.episodes, o.parallel, o.seed, &bar)?;
             EvalReport { stats, chip: Some(policy.chip_stats()) }
         }
