@@ -26,10 +26,10 @@ use anyhow::{Context, Result, bail};
 use s2act_compiler::quantize::LayerCorrection;
 use s2act_compiler::quantize::chain::read_chain;
 use s2act_compiler::{LowerOptions, Lowered, lower};
-use s2act_ir::{Graph, Outlet, RateModel, Tensor};
+use s2act_ir::{Graph, Outlet, RateModel};
 use serde::Serialize;
 
-use crate::fidelity::{FidelityReport, fit, measure};
+use crate::fidelity::{FidelityReport, fit, input_batch, measure};
 
 /// Fits per layer: enough for the threshold choice to settle after a correction.
 const ROUNDS_PER_LAYER: usize = 3;
@@ -155,9 +155,8 @@ struct FloatValues {
 
 fn float_values(graph: &Graph, rows: &[Vec<f32>]) -> Result<(FloatValues, Vec<Option<RateModel>>)> {
     let chain = read_chain(graph).context("reading the network as a chain of layers")?;
-    let width = rows.first().map_or(0, Vec::len);
-    let batch = Tensor::from_f32(vec![rows.len(), width], rows.concat());
-    let values = s2act_compiler::interp::eval_values(graph, &[batch]).context("evaluating the float model")?;
+    let values =
+        s2act_compiler::interp::eval_values(graph, &[input_batch(graph, rows)?]).context("evaluating the float model")?;
     let per_row = |node| -> Vec<Vec<f64>> {
         let v = values[&Outlet { node, port: 0 }].to_f64_vec();
         v.chunks(v.len() / rows.len().max(1)).map(<[f64]>::to_vec).collect()

@@ -125,9 +125,8 @@ pub fn measure(program: &Program, graph: &Graph, observations: &[Vec<f32>]) -> R
     let clip = program.observation_clip();
     let rows: Vec<Vec<f32>> =
         observations.iter().map(|o| o.iter().zip(&clip).map(|(v, (lo, hi))| v.clamp(*lo, *hi)).collect()).collect();
-    let width = rows[0].len();
-    let batch = Tensor::from_f32(vec![rows.len(), width], rows.iter().flatten().copied().collect());
-    let values = s2act_compiler::interp::eval_values(graph, &[batch]).context("evaluating the float model")?;
+    let values = s2act_compiler::interp::eval_values(graph, &[input_batch(graph, &rows)?])
+        .context("evaluating the float model")?;
     let float_out = graph_output(graph, &values, rows.len())?;
     let mut sim = s2act_runtime::Simulator::new(program).context("loading the program")?;
     let n_layers = program.layers.len();
@@ -176,6 +175,21 @@ pub fn measure(program: &Program, graph: &Graph, observations: &[Vec<f32>]) -> R
         layers,
         values: chip_out.into_iter().zip(float_out).collect(),
     })
+}
+
+/// `rows` as one batch in the shape of the model's input (`[N, 2, 3]` for an input the
+/// model flattens itself; each row is the flattened observation).
+pub fn input_batch(graph: &Graph, rows: &[Vec<f32>]) -> Result<Tensor> {
+    let input = *graph.inputs.first().context("the model has no input")?;
+    let mut shape = vec![rows.len()];
+    for d in graph[input].outputs[0].shape.iter().skip(1) {
+        shape.push(d.fixed().context("the model's input has a symbolic dimension after the batch")?);
+    }
+    let width: usize = shape[1..].iter().product();
+    if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != width) {
+        bail!("observation {i} has {} values, the model's input takes {width}", r.len());
+    }
+    Ok(Tensor::from_f32(shape, rows.concat()))
 }
 
 /// The model's (single) output per observation.

@@ -99,3 +99,24 @@ fn without_calibration_the_program_tracks_the_float_model_over_the_input_range()
     assert!(rmse < 0.15, "relative RMSE {rmse}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A model whose input is not flat (`[N, 2, 3]`, flattened inside the model) is calibrated
+/// and measured with each observation reshaped to the model's input.
+#[test]
+fn models_with_a_shaped_input_are_calibrated_and_measured() {
+    let dir = std::env::temp_dir().join(format!("s2act-cli-fidelity-shaped-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cal, program) = (dir.join("cal.json"), dir.join("p.program.json"));
+    std::fs::write(&cal, observations(100, 4)).unwrap();
+    let model = root().join("tests/cases/onnx/py-flatten-reshape-opset13.onnx");
+    let (model, cal, program) = (model.to_str().unwrap(), cal.to_str().unwrap(), program.to_str().unwrap());
+    let o = run(env!("CARGO_BIN_EXE_s2act-compile"), &[model, "--calibration", cal, "-o", program]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("chip error on 20 held-out calibration observations"), "{stderr}");
+    let o = run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", cal, "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["observations"], 100);
+    let _ = std::fs::remove_dir_all(&dir);
+}

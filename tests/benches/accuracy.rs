@@ -8,7 +8,8 @@
 //! calibration on the simulator (`s2act_cli::calibrate`), and both programs are measured on
 //! the test observations with the fidelity report: mean output gain (least-squares slope of
 //! chip on float; 1 is exact), relative RMSE of the outputs, and argmax agreement. Argmax
-//! alone is blind to a gain error, which is why the values come first.
+//! alone is blind to a gain error, which is why the values come first. Arguments filter the
+//! cases by name: `cargo bench -p s2act-tests --bench accuracy -- relu`.
 
 #![allow(clippy::print_stdout)] // a bench command prints its table
 
@@ -27,6 +28,12 @@ fn main() {
         .filter(|p| p.extension().is_some_and(|e| e == "onnx"))
         .collect();
     cases.sort();
+    // Arguments that are not flags filter the cases by name (`-- relu` runs the ReLU cases).
+    let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    cases.retain(|p| {
+        let name = p.file_stem().unwrap().to_string_lossy();
+        filters.is_empty() || filters.iter().any(|f| name.contains(f.as_str()))
+    });
     println!(
         "{:<38} {:>5} {:>4} | {:>6} {:>7} {:>7} | {:>6} {:>7} {:>7}",
         "case", "input", "T", "gain", "RMSE", "argmax", "gain", "RMSE", "argmax"

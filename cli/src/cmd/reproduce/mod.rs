@@ -3,7 +3,8 @@
 //! For every scenario and seed: train with the reported configuration
 //! (`trainer/configs/<scenario>.toml`), take the exported `actor.onnx` and its
 //! `calibration.json`, compile it for the chip at the chosen T with both input encodings,
-//! then evaluate the float policy (the compiler's reference interpreter) and the on-chip
+//! each calibrated in closed loop on the simulator (`crate::calibrate`; the held-out output
+//! gain and relative RMSE go into the report, with a chip-on-float scatter), then evaluate the float policy (the compiler's reference interpreter) and the on-chip
 //! policies (every decision one inference on the bit-accurate simulator) on the same
 //! evaluation episodes. A sweep over T on the first seed's actor shows the trade-off between
 //! success, latency and energy. Everything lands in `--out`: `report.md`, `report.json`, the
@@ -18,7 +19,9 @@
 //! compiler's default; every product on the chip) and bias input (LOIHI.md §7.1's
 //! recommendation: the host computes the first layer's input currents and writes them as
 //! biases, as the SNN toolbox and NengoLoihi's off-chip first layers do). The headline row
-//! "S2Act chip (simulated Loihi)" is the bias-input one; the other is reported beside it.
+//! "S2Act chip (simulated Loihi)" is the bias-input one; the other is reported beside it, and
+//! the target "chip within 2 points of float" judges the default (rate) one. The T sweep also
+//! runs host spike input (`--input-encoding spike`).
 
 mod paper;
 mod render;

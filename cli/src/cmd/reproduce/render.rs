@@ -215,7 +215,10 @@ pub fn markdown(rep: &Report) -> String {
          Chip rows: **S2Act chip (simulated Loihi)** uses bias input (LOIHI.md §7.1: the host computes the first \
          layer's input currents and writes them as biases, so those products are not on the chip or in EpI); \
          **on-chip rate input** drives the first layer from rate-encoded input compartments, every product on the \
-         chip (the compiler's default).\n\n",
+         chip (the compiler's default). Every chip program is calibrated in closed loop on the simulator \
+         (each layer's rates fitted to the float activations on the run's calibration observations); the \
+         per-seed table gives the chip's output gain (1 is exact) and relative RMSE on the fifth of them held \
+         out, after and before that calibration, and `fidelity-*.png` plots chip against float.\n\n",
     );
     for r in &rep.scenarios {
         s.push_str(&format!("## {}\n\n", r.scenario));
