@@ -520,6 +520,14 @@ fn activations(graph: &Graph, chain: &Chain, rows: &[Vec<f32>]) -> Result<Vec<Ac
         .collect())
 }
 
+/// An encoder's register choices.
+struct EncoderRegs {
+    vth_mant: u32,
+    b_scale: f64,
+    gain: f64,
+    v_max: f64,
+}
+
 struct Builder<'a> {
     o: &'a QuantOptions,
     chain: &'a Chain,
@@ -536,7 +544,6 @@ fn i32_tensor(v: Vec<i32>) -> Tensor {
 impl Builder<'_> {
     /// The rate encoder; returns its gain (spikes per step per unit of observation).
     fn encoder(&mut self, x_max: f64, signed: bool) -> f64 {
-        let n = self.chain.obs_dim * if signed { 2 } else { 1 };
         // The largest value gets the largest exact bias mantissa, and fires `max_rate`.
         let b_scale = 4095.0 / x_max;
         let rate = self.o.input_rate.unwrap_or_else(|| self.o.rate());
@@ -550,84 +557,42 @@ impl Builder<'_> {
         let vth_mant = ((period * 4095.0 - 1.0) / 64.0).floor().clamp(1.0, f64::from(VTH_MANT_MAX)) as u32;
         let vth = f64::from(vth_mant) * 64.0;
         let gain = 1.0 / (period * x_max);
-        let layer = LifLayer {
-            role: LifRole::Encoder,
-            size: n,
-            input: LifInput::Observation { on_off: signed },
-            rate: RateModel::Identity,
-            bias_mant: i32_tensor(vec![0; n]),
-            bias_exp: i32_tensor(vec![0; n]),
-            decay_u: 4095,
-            decay_v: 0,
-            vth_mant,
-            refract_delay: 1,
-            neg_vm_limit: 0,
-            pos_vm_limit: 7,
-            w_scale: 1.0,
-            b_scale,
-            gain,
-            parts: vec![],
-        };
-        self.reports.push(LayerReport {
-            name: "encoder".into(),
-            role: "encoder",
-            size: n,
-            fan_in: self.chain.obs_dim,
-            scale_point: x_max,
-            gain,
-            tau_steps: f64::INFINITY,
-            decay_u: 4095,
-            decay_v: 0,
-            vth_mant,
-            refract_delay: 1,
-            wgt_exp: None,
-            max_weight_error: 0.0,
-            max_bias_error: 0.5 / b_scale,
-            n_weights: 0,
-            weights_zeroed: 0,
-            weights_sign_changed: 0,
-            weight_outlier_ratio: 1.0,
-            biases_saturated: 0,
-            above_scale: 0.0,
-            saturated: 0.0,
-            bounds: RegisterBounds {
-                q_max: 0.0,
-                u_max: 0.0,
-                v_max: vth + 4095.0,
-                q_overflow_possible: false,
-                u_overflow_possible: false,
-                v_overflow_possible: false,
-            },
-            limited_by: "mantissa",
-        });
-        self.layers.push((layer, Some("encoder".into())));
-        gain
+        let input = LifInput::Observation { on_off: signed };
+        self.push_encoder(input, x_max, EncoderRegs { vth_mant, b_scale, gain, v_max: vth + 4095.0 }, "mantissa")
     }
 
     /// The host spike encoder: channels on the host, none on chip; returns its gain (spikes
     /// per step per unit of observation), exact because the host's error diffusion keeps
     /// the residual that a chip compartment's reset to zero loses.
     fn host_spike_encoder(&mut self, x_max: f64, signed: bool) -> f64 {
-        let n = self.chain.obs_dim * if signed { 2 } else { 1 };
         let rate = self.o.input_rate.unwrap_or_else(|| self.o.rate());
         let gain = rate / x_max;
+        // Register settings are unused: the channels have no compartments.
+        let regs = EncoderRegs { vth_mant: 1, b_scale: 1.0, gain, v_max: 0.0 };
+        self.push_encoder(LifInput::HostSpikes { on_off: signed }, x_max, regs, "host")
+    }
+
+    /// Adds an encoder layer reading the observation through `input`, and its report.
+    fn push_encoder(&mut self, input: LifInput, x_max: f64, r: EncoderRegs, limited_by: &'static str) -> f64 {
+        let on_off = matches!(input, LifInput::Observation { on_off: true } | LifInput::HostSpikes { on_off: true });
+        let n = self.chain.obs_dim * if on_off { 2 } else { 1 };
+        let on_chip = matches!(input, LifInput::Observation { .. });
         let layer = LifLayer {
             role: LifRole::Encoder,
             size: n,
-            input: LifInput::HostSpikes { on_off: signed },
+            input,
             rate: RateModel::Identity,
             bias_mant: i32_tensor(vec![0; n]),
             bias_exp: i32_tensor(vec![0; n]),
-            // Register settings are unused: the channels have no compartments.
             decay_u: 4095,
             decay_v: 0,
-            vth_mant: 1,
+            vth_mant: r.vth_mant,
             refract_delay: 1,
             neg_vm_limit: 0,
             pos_vm_limit: 7,
             w_scale: 1.0,
-            b_scale: 1.0,
-            gain,
+            b_scale: r.b_scale,
+            gain: r.gain,
             parts: vec![],
         };
         self.reports.push(LayerReport {
@@ -636,15 +601,15 @@ impl Builder<'_> {
             size: n,
             fan_in: self.chain.obs_dim,
             scale_point: x_max,
-            gain,
+            gain: r.gain,
             tau_steps: f64::INFINITY,
             decay_u: 4095,
             decay_v: 0,
-            vth_mant: 0,
+            vth_mant: if on_chip { r.vth_mant } else { 0 },
             refract_delay: 1,
             wgt_exp: None,
             max_weight_error: 0.0,
-            max_bias_error: 0.0,
+            max_bias_error: if on_chip { 0.5 / r.b_scale } else { 0.0 },
             n_weights: 0,
             weights_zeroed: 0,
             weights_sign_changed: 0,
@@ -655,15 +620,15 @@ impl Builder<'_> {
             bounds: RegisterBounds {
                 q_max: 0.0,
                 u_max: 0.0,
-                v_max: 0.0,
+                v_max: r.v_max,
                 q_overflow_possible: false,
                 u_overflow_possible: false,
                 v_overflow_possible: false,
             },
-            limited_by: "host",
+            limited_by,
         });
         self.layers.push((layer, Some("encoder".into())));
-        gain
+        r.gain
     }
 
     /// Expands a first layer's weights for on/off input pairs: column `2i` reads `x⁺`, column
