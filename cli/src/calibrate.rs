@@ -155,8 +155,8 @@ struct FloatValues {
 
 fn float_values(graph: &Graph, rows: &[Vec<f32>]) -> Result<(FloatValues, Vec<Option<RateModel>>)> {
     let chain = read_chain(graph).context("reading the network as a chain of layers")?;
-    let values =
-        s2act_compiler::interp::eval_values(graph, &[input_batch(graph, rows)?]).context("evaluating the float model")?;
+    let values = s2act_compiler::interp::eval_values(graph, &[input_batch(graph, rows)?])
+        .context("evaluating the float model")?;
     let per_row = |node| -> Vec<Vec<f64>> {
         let v = values[&Outlet { node, port: 0 }].to_f64_vec();
         v.chunks(v.len() / rows.len().max(1)).map(<[f64]>::to_vec).collect()
