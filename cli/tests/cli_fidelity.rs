@@ -120,3 +120,47 @@ fn models_with_a_shaped_input_are_calibrated_and_measured() {
     assert_eq!(r["observations"], 100);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--input-scale per-value` records the host's factors in the program (format version 2)
+/// and the chip still tracks the float model: the first layer takes the inverse factors.
+#[test]
+fn a_per_value_input_scale_is_applied_on_the_host() {
+    let dir = std::env::temp_dir().join(format!("s2act-cli-fidelity-scale-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cal, held, program) = (dir.join("cal.json"), dir.join("held.json"), dir.join("p.program.json"));
+    // Value 0 spans ±1, the others a tenth of that.
+    let shrink = |text: String| -> String {
+        let mut rows: Vec<Vec<f64>> = serde_json::from_str(&text).unwrap();
+        for r in &mut rows {
+            for v in r.iter_mut().skip(1) {
+                *v *= 0.1;
+            }
+        }
+        serde_json::to_string(&rows).unwrap()
+    };
+    std::fs::write(&cal, shrink(observations(256, 1))).unwrap();
+    std::fs::write(&held, shrink(observations(100, 2))).unwrap();
+    let model = root().join("tests/cases/onnx/actor-relu-6-64-64-5.onnx");
+    let (model, cal, held, program) =
+        (model.to_str().unwrap(), cal.to_str().unwrap(), held.to_str().unwrap(), program.to_str().unwrap());
+    let o = run(
+        env!("CARGO_BIN_EXE_s2act-compile"),
+        &[model, "--calibration", cal, "--input-scale", "per-value", "-o", program],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p: Value = serde_json::from_str(&std::fs::read_to_string(program).unwrap()).unwrap();
+    assert_eq!(p["format_version"], 2);
+    let scale: Vec<f64> = p["inputs"][0]["scale"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(scale.len(), 6);
+    assert!(scale[0] < 1.1 && scale[1..].iter().all(|&s| s > 9.0), "{scale:?}");
+    let o =
+        run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held, "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    // Measured: 0.081 (0.095 with the global scale). Without the host's factors the first
+    // layer would read values ten times too large. (The outputs vary little with these small
+    // inputs, so their gain is too noisy to bound.)
+    let rmse = r["relative_rmse"].as_f64().unwrap();
+    assert!(rmse < 0.15, "relative RMSE {rmse}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

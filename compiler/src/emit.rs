@@ -141,8 +141,10 @@ pub fn emit_program(
     let layers =
         lifs.iter().zip(&placed).filter(|(l, _)| !is_on_host(l)).map(|(l, p)| layer_entry(graph, l, p)).collect();
     let inputs = vec![input_port(graph, &lifs, &placed, channels)?];
-    // The oldest format that holds the program, so older readers keep running what they can.
-    let uses_host_spikes = inputs.iter().any(|p| matches!(p.encoding, InputEncoding::HostSpikes { .. }));
+    // The oldest format that holds the program (version 2: host spikes, per-value input
+    // scales), so older readers keep running what they can.
+    let uses_host_spikes =
+        inputs.iter().any(|p| matches!(p.encoding, InputEncoding::HostSpikes { .. }) || p.scale.is_some());
     let last = lifs.last().ok_or_else(|| EmitError::NotPlaced("no populations".into()))?;
     if last.role != LifRole::Readout {
         return Err(EmitError::NotPlaced("the last population is not a readout".into()));
@@ -273,7 +275,14 @@ fn input_port(
         LifInput::HostAffine(h) => h.weight.shape()[1] as u32,
         _ => first.fan_in() as u32,
     };
-    Ok(InputPort { name: name.clone(), size, encoding, clip: observation_clip(graph, size)? })
+    let scale = match graph.metadata.get(crate::quantize::OBS_SCALE_KEY) {
+        Some(text) => Some(
+            serde_json::from_str::<Vec<f32>>(text)
+                .map_err(|e| EmitError::NotPlaced(format!("metadata {}: {e}", crate::quantize::OBS_SCALE_KEY)))?,
+        ),
+        None => None,
+    };
+    Ok(InputPort { name: name.clone(), size, encoding, clip: observation_clip(graph, size)?, scale })
 }
 
 /// The observation clip the trainer recorded (`s2act.obs_clip_low`/`_high`, JSON arrays).

@@ -46,6 +46,17 @@ pub fn eval(graph: &Graph, inputs: &[Tensor]) -> Result<Vec<Tensor>, EvalError> 
     Ok(graph.outputs.iter().map(|o| values[&Outlet::from(*o)].clone()).collect())
 }
 
+/// The per-value input scale a quantized graph records (`quantize::OBS_SCALE_KEY`).
+fn input_scale(graph: &Graph) -> Result<Option<Vec<f32>>, EvalError> {
+    let Some(text) = graph.metadata.get(crate::quantize::OBS_SCALE_KEY) else { return Ok(None) };
+    let bad = |reason: String| EvalError::Input { name: crate::quantize::OBS_SCALE_KEY.into(), reason };
+    let v: Vec<f32> = serde_json::from_str(text).map_err(|e| bad(format!("not a JSON array of numbers: {e}")))?;
+    if v.is_empty() || v.iter().any(|x| !x.is_finite()) {
+        return Err(bad("needs one finite number per observation value".into()));
+    }
+    Ok(Some(v))
+}
+
 /// Evaluates `graph` on `inputs` and returns the value of every live node (for calibration,
 /// which needs each layer's activations).
 pub fn eval_values(graph: &Graph, inputs: &[Tensor]) -> Result<HashMap<Outlet, Tensor>, EvalError> {
@@ -58,9 +69,19 @@ pub fn eval_values(graph: &Graph, inputs: &[Tensor]) -> Result<HashMap<Outlet, T
         });
     }
     let mut values: HashMap<Outlet, Tensor> = HashMap::new();
+    let scale = input_scale(graph)?;
     for (&id, t) in graph.inputs.iter().zip(inputs) {
         bind_input(graph, id, t, &mut syms)?;
-        values.insert(id.into(), t.clone());
+        let t = match &scale {
+            // The host's per-value input scale is part of a quantized graph's meaning.
+            Some(s) => {
+                let x = t.to_f64_vec();
+                let v: Vec<f32> = x.iter().enumerate().map(|(k, &x)| (x * f64::from(s[k % s.len()])) as f32).collect();
+                Tensor::from_f32(t.shape().to_vec(), v)
+            }
+            None => t.clone(),
+        };
+        values.insert(id.into(), t);
     }
     let live: std::collections::HashSet<NodeId> = graph.live_nodes().into_iter().collect();
     for id in order {

@@ -264,6 +264,13 @@ fn quant_options_record(o: &LowerOptions) -> BTreeMap<String, String> {
     m.insert("calibration_inputs".into(), q.calibration.as_ref().map_or(0, Vec::len).to_string());
     m.insert("signed_inputs".into(), q.signed_inputs.map_or("auto".into(), |s| s.to_string()));
     m.insert("packing".into(), o.packing.to_string());
+    // Recorded only when used, so programs that use neither keep their provenance.
+    if q.per_value_input_scale {
+        m.insert("input_scale".into(), "per-value".into());
+    }
+    if !q.corrections.is_empty() {
+        m.insert("chip_calibration".into(), format!("per-neuron corrections on {} layers", q.corrections.len()));
+    }
     if let Some(h) = &o.head {
         m.insert("head".into(), h.clone());
     }

@@ -17,8 +17,9 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 /// The newest program format this build writes and reads. Version 2 adds host spike input
-/// ([`InputEncoding::HostSpikes`]); a program that does not use it is written as version 1,
-/// so builds that read only version 1 keep running it.
+/// ([`InputEncoding::HostSpikes`]) and per-value input scales ([`InputPort::scale`]); a
+/// program that uses neither is written as version 1, so builds that read only version 1
+/// keep running it.
 pub const FORMAT_VERSION: u32 = 2;
 
 /// The oldest program format this build reads.
@@ -410,6 +411,10 @@ pub struct InputPort {
     /// clip, METHOD.md §3.5), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clip: Option<ObsClip>,
+    /// Per-value factors the host multiplies each (clipped) value by before encoding, so
+    /// that every value spans the encoder's range (format version 2), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<Vec<f32>>,
 }
 
 /// Per-value observation bounds, applied on the host.
@@ -969,6 +974,17 @@ impl Validator<'_> {
                 let ordered = c.low.iter().zip(&c.high).all(|(l, h)| l.is_finite() && h.is_finite() && l <= h);
                 if c.low.len() != n || c.high.len() != n || !ordered {
                     self.bad(format!("input `{}`: the clip needs {n} finite bounds with low ≤ high", port.name));
+                }
+            }
+            if let Some(scale) = &port.scale {
+                if p.format_version < 2 {
+                    self.bad(format!(
+                        "input `{}`: per-value input scales need program format version 2, the file says {}",
+                        port.name, p.format_version
+                    ));
+                }
+                if scale.len() != port.size as usize || scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+                    self.bad(format!("input `{}`: the scale needs {} finite positive factors", port.name, port.size));
                 }
             }
             match &port.encoding {

@@ -126,6 +126,8 @@ pub(crate) struct Io {
     baseline: Vec<i32>,
     /// Per observation value, the host's clamp bounds (±∞ when the port has no clip).
     clip: Vec<(f32, f32)>,
+    /// Per observation value, the host's factor after the clamp (1 when the port has none).
+    scale: Vec<f32>,
     /// The clamped observation (scratch, so encoding does not allocate).
     clamped: Vec<f32>,
 }
@@ -202,6 +204,14 @@ impl Io {
             outputs,
             writes: Vec::with_capacity(n_writes),
             clamped: Vec::with_capacity(clip.len()),
+            scale: program
+                .inputs
+                .iter()
+                .flat_map(|p| match &p.scale {
+                    Some(s) => s.clone(),
+                    None => vec![1.0; p.size as usize],
+                })
+                .collect(),
             clip,
         }
     }
@@ -217,7 +227,9 @@ impl Io {
         }
         // The trained policy's observation clip is applied on the host (METHOD.md §3.5).
         self.clamped.clear();
-        self.clamped.extend(observation.iter().zip(&self.clip).map(|(x, (lo, hi))| x.clamp(*lo, *hi)));
+        self.clamped.extend(
+            observation.iter().zip(&self.clip).zip(&self.scale).map(|((x, (lo, hi)), s)| x.clamp(*lo, *hi) * s),
+        );
         let observation = &self.clamped;
         self.writes.clear();
         let mut channel = 0;

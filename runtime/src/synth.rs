@@ -426,7 +426,7 @@ fn input_port(spec: &NetworkSpec, first: &[(u32, usize, usize)]) -> InputPort {
             }
         }
     };
-    InputPort { name: "observation".into(), size: spec.n_inputs as u32, encoding, clip: None }
+    InputPort { name: "observation".into(), size: spec.n_inputs as u32, encoding, clip: None, scale: None }
 }
 
 fn output_probe(spec: &NetworkSpec, readout: Option<&Vec<(u32, usize, usize)>>) -> Vec<OutputProbe> {
@@ -633,6 +633,7 @@ pub fn single_compartment(neurons: Neurons, bias_mant: i32, bias_exp: u8, axons:
             size: 0,
             encoding: InputEncoding::HostAffine { scale: 1.0, weight: vec![], bias: vec![], targets: vec![] },
             clip: None,
+            scale: None,
         }],
         outputs: Vec::new(),
         head: Head::Continuous { dim: 0 },

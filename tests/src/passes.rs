@@ -16,7 +16,8 @@ use s2act_ir::program::{BOARD_NAMES, Board};
 use s2act_ir::{Form, Graph, parse, print};
 
 /// The keys an `// options:` header line may set.
-pub const OPTION_NAMES: &[&str] = &["timesteps", "warmup", "input-encoding", "signed-inputs", "board", "packing"];
+pub const OPTION_NAMES: &[&str] =
+    &["timesteps", "warmup", "input-encoding", "input-scale", "signed-inputs", "board", "packing"];
 
 /// A case file, read but not run.
 struct Case {
@@ -83,6 +84,13 @@ fn set_option(option: &str, lower: &mut LowerOptions) -> Result<(), String> {
         "warmup" => lower.quant.warmup = Some(value.parse().map_err(|_| bad())?),
         "input-encoding" => {
             lower.quant.input_encoding = value.parse::<InputEncoding>().map_err(|_| bad())?;
+        }
+        "input-scale" => {
+            lower.quant.per_value_input_scale = match value {
+                "per-value" => true,
+                "global" => false,
+                _ => return Err(bad()),
+            }
         }
         "signed-inputs" => lower.quant.signed_inputs = Some(value.parse().map_err(|_| bad())?),
         "board" => {

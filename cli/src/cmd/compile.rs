@@ -73,6 +73,12 @@ pub struct Options {
     /// (the host computes the first layer's W x + b and writes it into its bias).
     #[arg(long, default_value = "rate", value_parser = clap::builder::PossibleValuesParser::new(["rate", "bias", "spike"]).map(|s| s.parse::<InputEncoding>().expect("a listed value")))]
     pub input_encoding: InputEncoding,
+    /// Scale observation values on the host before encoding (rate and spike input): `global`
+    /// divides every value by the largest |value| of the calibration set, `per-value` each by
+    /// its own largest |value| (small values then spike as often as large ones; the first
+    /// layer's weights take the inverse; program format version 2).
+    #[arg(long, value_name = "HOW", default_value = "global", value_parser = ["global", "per-value"])]
+    pub input_scale: String,
     /// Spikes per step at each layer's scale point (default: 2/√timesteps, within 0.05–0.5).
     #[arg(long)]
     pub max_rate: Option<f64>,
@@ -172,6 +178,7 @@ pub fn run(o: &Options) -> Result<Status> {
             signed_inputs,
             input_rate: o.input_rate,
             input_tau_syn: o.input_tau_syn,
+            per_value_input_scale: o.input_scale == "per-value",
             ..QuantOptions::default()
         },
         board: Board::preset(&o.board).expect("validated by clap"),

@@ -128,6 +128,11 @@ pub struct QuantOptions {
     /// from the uncorrected network, so a correction changes what a neuron is driven with,
     /// not the layer's scale.
     pub corrections: Vec<LayerCorrection>,
+    /// Scale each observation value on the host by its own calibration maximum before it is
+    /// encoded (rate and spike input), so every value uses the encoder's full range; the
+    /// first layer's weights take the inverse. Off: one scale for all values (the largest
+    /// |value| of any of them).
+    pub per_value_input_scale: bool,
 }
 
 /// A correction of one layer's pre-activation: neuron `j` computes
@@ -178,6 +183,7 @@ impl Default for QuantOptions {
             input_rate: None,
             input_tau_syn: None,
             corrections: Vec::new(),
+            per_value_input_scale: false,
         }
     }
 }
@@ -368,9 +374,29 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
         Some(rows) => rows.iter().flatten().any(|&x| x < 0.0),
         None => true,
     });
-    let x_max = match &calibration {
+    let mut x_max = match &calibration {
         Some(rows) => rows.iter().flatten().fold(0.0f64, |m, &x| m.max(f64::from(x).abs())).max(1e-6),
         None => o.input_bound,
+    };
+    // Per-value input scale: the host multiplies value i by 1 / max_i before encoding and the
+    // first layer reads W[:, i] · max_i, so W x is unchanged and every value spans ±1.
+    let obs_scale: Option<Vec<f64>> = match (&calibration, o.per_value_input_scale, o.input_encoding) {
+        (Some(rows), true, InputEncoding::Rate | InputEncoding::Spike) => {
+            let mut top = vec![0.0f64; chain.obs_dim];
+            for r in rows {
+                for (t, &x) in top.iter_mut().zip(r) {
+                    *t = t.max(f64::from(x).abs());
+                }
+            }
+            x_max = 1.0;
+            // A value that never moves keeps scale 1 (its weights then stay as trained).
+            Some(top.into_iter().map(|t| if t > 1e-9 { 1.0 / t } else { 1.0 }).collect())
+        }
+        _ => None,
+    };
+    let chain = match &obs_scale {
+        Some(scale) => scale_first_layer(&chain, scale),
+        None => chain,
     };
     // Scale points: from calibration percentiles, or bounds propagated through the weights.
     let points: Vec<f64> = match &activity {
@@ -415,7 +441,15 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
     };
     // The error of rounding alone: with corrections, the quantized graph differs from the
     // float one on purpose, so the check runs on the uncorrected conversion.
-    let plain = if o.corrections.is_empty() { None } else { Some(build(graph, o, &chain, &scales)?.0) };
+    let mut plain = if o.corrections.is_empty() { None } else { Some(build(graph, o, &chain, &scales)?.0) };
+    let mut q = q;
+    if let Some(scale) = &obs_scale {
+        let v: Vec<f32> = scale.iter().map(|&s| s as f32).collect();
+        let text = serde_json::to_string(&v).expect("numbers serialize");
+        for g in std::iter::once(&mut q).chain(plain.as_mut()) {
+            g.metadata.insert(OBS_SCALE_KEY.into(), text.clone());
+        }
+    }
     let (max_err, rel_err) = output_error(graph, plain.as_ref().unwrap_or(&q), &check_rows)?;
     let report = QuantReport {
         scale_source: if o.calibration.is_some() { "calibration" } else { "weights" },
@@ -473,6 +507,21 @@ fn build(
     let warmup = o.warmup.unwrap_or((b.layers.len() as u32).saturating_sub(1)).min(o.timesteps - 1);
     let q = b.build_graph(graph, warmup)?;
     Ok((q, b.reports, warmup))
+}
+
+/// The quantized graph's metadata key for the host's per-value input scale (a JSON array):
+/// the host multiplies observation value `i` by entry `i` (after the clip) before encoding.
+pub const OBS_SCALE_KEY: &str = "s2act.obs_scale";
+
+/// The chain with its first layer reading `x ⊙ scale`: column `i` divided by `scale[i]`.
+fn scale_first_layer(chain: &Chain, scale: &[f64]) -> Chain {
+    let mut c = chain.clone();
+    let d = &mut c.layers[0].dense;
+    let (out, inp) = (d.out_features(), d.in_features());
+    let w = d.weight.to_f64_vec();
+    let scaled: Vec<f32> = (0..out * inp).map(|k| (w[k] / scale[k % inp]) as f32).collect();
+    d.weight = Tensor::from_f32(vec![out, inp], scaled);
+    c
 }
 
 fn check_options(o: &QuantOptions) -> Result<(), QuantizeError> {
