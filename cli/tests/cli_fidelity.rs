@@ -77,7 +77,7 @@ fn fidelity_report_of_a_small_network_stays_within_its_bounds() {
 
 /// Without a calibration set the compiler calibrates on observations spread over the declared
 /// input range, so the program tracks the float model there instead of being silent (before,
-/// every output equalled the readout bias).
+/// every output equaled the readout bias).
 #[test]
 fn without_calibration_the_program_tracks_the_float_model_over_the_input_range() {
     let dir = std::env::temp_dir().join(format!("s2act-cli-fidelity-nocal-{}", std::process::id()));
