@@ -265,8 +265,8 @@ fn quant_options_record(o: &LowerOptions) -> BTreeMap<String, String> {
     m.insert("signed_inputs".into(), q.signed_inputs.map_or("auto".into(), |s| s.to_string()));
     m.insert("packing".into(), o.packing.to_string());
     // Recorded only when used, so programs that use neither keep their provenance.
-    if q.per_value_input_scale {
-        m.insert("input_scale".into(), "per-value".into());
+    if !q.per_value_input_scale {
+        m.insert("input_scale".into(), "global".into());
     }
     if !q.corrections.is_empty() {
         m.insert("chip_calibration".into(), format!("per-neuron corrections on {} layers", q.corrections.len()));

@@ -412,7 +412,8 @@ pub struct InputPort {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clip: Option<ObsClip>,
     /// Per-value factors the host multiplies each (clipped) value by before encoding, so
-    /// that every value spans the encoder's range (format version 2), if any.
+    /// that every value spans the encoder's range (format version 2), if any; 0 drops a value
+    /// that never moved in the calibration set.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<Vec<f32>>,
 }
@@ -983,8 +984,11 @@ impl Validator<'_> {
                         port.name, p.format_version
                     ));
                 }
-                if scale.len() != port.size as usize || scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-                    self.bad(format!("input `{}`: the scale needs {} finite positive factors", port.name, port.size));
+                if scale.len() != port.size as usize || scale.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+                    self.bad(format!(
+                        "input `{}`: the scale needs {} finite factors, none negative",
+                        port.name, port.size
+                    ));
                 }
             }
             match &port.encoding {

@@ -10,11 +10,16 @@ use s2act_runtime::{SimError, Simulator};
 use s2act_tests::{random_rows, workspace_root};
 
 fn program(encoding: InputEncoding) -> Program {
+    program_with(encoding, true)
+}
+
+fn program_with(encoding: InputEncoding, per_value_input_scale: bool) -> Program {
     let bytes = std::fs::read(workspace_root().join("tests/cases/onnx/actor-relu-6-64-64-5.onnx")).unwrap();
     let quant = QuantOptions {
         timesteps: 32,
         input_encoding: encoding,
         calibration: Some(random_rows(64, 6, 1)),
+        per_value_input_scale,
         ..QuantOptions::default()
     };
     let options = CompileOptions { lower: LowerOptions { quant, ..LowerOptions::default() }, ..Default::default() };
@@ -23,9 +28,11 @@ fn program(encoding: InputEncoding) -> Program {
 
 /// The spike trains the host encoder makes for `observation`, computed here independently:
 /// per channel, an accumulator from ½ adds `min(1, gain · max(0, ±x))` each step and spikes
-/// on reaching 1.
+/// on reaching 1, with `x` the value times the port's per-value factor.
 fn trains(p: &Program, observation: &[f32]) -> (Vec<Vec<u32>>, u64) {
     let PortEncoding::HostSpikes { gain, targets } = &p.inputs[0].encoding else { panic!("a spike port") };
+    let factor = |i: usize| p.inputs[0].scale.as_ref().map_or(1.0, |s| s[i]);
+    let observation: Vec<f32> = observation.iter().enumerate().map(|(i, &x)| x * factor(i)).collect();
     let mut acc = vec![0.5f64; targets.len()];
     let mut injected = 0u64;
     let steps = (0..p.timesteps)
@@ -62,7 +69,9 @@ fn the_host_encoder_sends_error_diffusion_trains_and_counts_them() {
         assert_eq!(from_trains.outputs, from_observation.outputs);
         assert_eq!(from_trains.counters, from_observation.counters);
     }
-    // Every channel's count is within one spike of T · gain · x.
+    // Every channel's count is within one spike of T · gain · x (one scale for all values).
+    let p = program_with(InputEncoding::Spike, false);
+    assert!(p.inputs[0].scale.is_none());
     let obs = [0.9f32, -0.3, 0.0, 0.5, -1.0, 0.05];
     let (steps, _) = trains(&p, &obs);
     let PortEncoding::HostSpikes { gain, targets } = &p.inputs[0].encoding else { unreachable!() };
@@ -89,10 +98,14 @@ fn spike_trains_are_checked_before_anything_runs() {
 #[test]
 fn programs_without_host_spikes_stay_format_version_1_and_versions_are_checked() {
     for encoding in [InputEncoding::Rate, InputEncoding::Bias] {
-        let p = program(encoding);
+        let p = program_with(encoding, false);
         assert_eq!(p.format_version, 1, "{encoding}: older readers keep running it");
         assert!(Program::from_json(&p.to_json()).is_ok());
     }
+    // Bias input has no host scale; rate input with per-value factors needs version 2.
+    assert_eq!(program(InputEncoding::Bias).format_version, 1);
+    let scaled = program(InputEncoding::Rate);
+    assert_eq!((scaled.format_version, scaled.inputs[0].scale.as_ref().map(Vec::len)), (2, Some(6)));
     let mut p = program(InputEncoding::Spike);
     assert!(Program::from_json(&p.to_json()).is_ok());
     p.format_version = 1;

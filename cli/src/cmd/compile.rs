@@ -73,11 +73,12 @@ pub struct Options {
     /// (the host computes the first layer's W x + b and writes it into its bias).
     #[arg(long, default_value = "rate", value_parser = clap::builder::PossibleValuesParser::new(["rate", "bias", "spike"]).map(|s| s.parse::<InputEncoding>().expect("a listed value")))]
     pub input_encoding: InputEncoding,
-    /// Scale observation values on the host before encoding (rate and spike input): `global`
-    /// divides every value by the largest |value| of the calibration set, `per-value` each by
-    /// its own largest |value| (small values then spike as often as large ones; the first
-    /// layer's weights take the inverse; program format version 2).
-    #[arg(long, value_name = "HOW", default_value = "global", value_parser = ["global", "per-value"])]
+    /// Scale observation values on the host before encoding (rate and spike input):
+    /// `per-value` divides each by its own largest |value| in the calibration set (small
+    /// values then spike as often as large ones, values that never move are dropped, and the
+    /// first layer's weights take the inverse; program format version 2 when a factor is not
+    /// 1), `global` every value by the largest |value| of any.
+    #[arg(long, value_name = "HOW", default_value = "per-value", value_parser = ["global", "per-value"])]
     pub input_scale: String,
     /// Spikes per step at each layer's scale point (default: 2/√timesteps, within 0.05–0.5).
     #[arg(long)]

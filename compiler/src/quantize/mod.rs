@@ -130,8 +130,10 @@ pub struct QuantOptions {
     pub corrections: Vec<LayerCorrection>,
     /// Scale each observation value on the host by its own calibration maximum before it is
     /// encoded (rate and spike input), so every value uses the encoder's full range; the
-    /// first layer's weights take the inverse. Off: one scale for all values (the largest
-    /// |value| of any of them).
+    /// first layer's weights take the inverse (on by default). Off: one scale for all values
+    /// (the largest |value| of any of them), under which a value with a small range spikes
+    /// rarely and, where a folded normalization made its weights large, sets the first
+    /// layer's weight scale.
     pub per_value_input_scale: bool,
 }
 
@@ -183,7 +185,7 @@ impl Default for QuantOptions {
             input_rate: None,
             input_tau_syn: None,
             corrections: Vec::new(),
-            per_value_input_scale: false,
+            per_value_input_scale: true,
         }
     }
 }
@@ -389,15 +391,21 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
                 }
             }
             x_max = 1.0;
-            // A value that never moves keeps scale 1 (its weights then stay as trained).
-            Some(top.into_iter().map(|t| if t > 1e-9 { 1.0 / t } else { 1.0 }).collect())
+            Some(top)
         }
         _ => None,
     };
+    // A value that is 0 in every calibration observation gets factor 0: the host drops it and
+    // its weights, which say nothing the calibration set exercised (a folded normalization of
+    // a constant input makes them huge, and they would set the layer's weight scale).
     let chain = match &obs_scale {
-        Some(scale) => scale_first_layer(&chain, scale),
+        Some(top) => scale_first_layer(&chain, top),
         None => chain,
     };
+    // All factors 1 (every value already spans ±1) is no scale: the program stays version 1.
+    let obs_scale: Option<Vec<f64>> = obs_scale
+        .map(|top| top.into_iter().map(|t| if t > 1e-9 { 1.0 / t } else { 0.0 }).collect::<Vec<f64>>())
+        .filter(|s| s.iter().any(|&f| f != 1.0));
     // Scale points: from calibration percentiles, or bounds propagated through the weights.
     let points: Vec<f64> = match &activity {
         Some(a) => {
@@ -513,13 +521,15 @@ fn build(
 /// the host multiplies observation value `i` by entry `i` (after the clip) before encoding.
 pub const OBS_SCALE_KEY: &str = "s2act.obs_scale";
 
-/// The chain with its first layer reading `x ⊙ scale`: column `i` divided by `scale[i]`.
-fn scale_first_layer(chain: &Chain, scale: &[f64]) -> Chain {
+/// The chain with its first layer reading `x / top` (0 where `top` is 0): column `i`
+/// multiplied by `top[i]`, the value's calibration maximum.
+fn scale_first_layer(chain: &Chain, top: &[f64]) -> Chain {
     let mut c = chain.clone();
     let d = &mut c.layers[0].dense;
     let (out, inp) = (d.out_features(), d.in_features());
     let w = d.weight.to_f64_vec();
-    let scaled: Vec<f32> = (0..out * inp).map(|k| (w[k] / scale[k % inp]) as f32).collect();
+    let factor = |i: usize| if top[i] > 1e-9 { top[i] } else { 0.0 };
+    let scaled: Vec<f32> = (0..out * inp).map(|k| (w[k] * factor(k % inp)) as f32).collect();
     d.weight = Tensor::from_f32(vec![out, inp], scaled);
     c
 }
