@@ -3,9 +3,10 @@
 //! conversion that gets worse fails here.
 //!
 //! The bounds are today's conversion with some margin. Measured on this test's observations
-//! with the closed-loop calibration (the default): rate input, mean output gain 0.990 and
-//! relative RMSE 0.072; bias input 0.975 and 0.077; argmax agreement 100 %. Without it
-//! (`--no-chip-calibration`) the gain was 0.567 and the relative RMSE 0.200, issue 13's
+//! with the closed-loop calibration and the per-value input scale (the defaults): rate input,
+//! mean output gain 0.981 and relative RMSE 0.075; bias input 1.004 and 0.073; argmax
+//! agreement 100 %. Without the calibration (`--no-chip-calibration`) the gain is 0.565 and
+//! the relative RMSE 0.195 (bias input 0.736 and 0.192), issue 13's
 //! systematic loss. (The 30-input soft-ReLLIF case is a poor probe of gain: its outputs barely
 //! vary with the input, so chip-on-float slopes there are mostly noise.)
 

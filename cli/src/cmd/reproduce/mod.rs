@@ -60,7 +60,7 @@ use report::{ChipResult, Report, ScenarioReport, SeedResult, SweepPoint, summary
 #[derive(Args)]
 pub struct Options {
     /// The short version (the README's first command): ctf-1v1 only, one seed, 500,000
-    /// training steps, 500 episodes per sweep point; about a minute and a half on 2 cores.
+    /// training steps, 500 episodes per sweep point; about three minutes on 2 cores.
     /// Options given explicitly still override it.
     #[arg(long)]
     pub quick: bool,
