@@ -29,7 +29,7 @@ use s2act_compiler::{LowerOptions, Lowered, lower};
 use s2act_ir::{Graph, Outlet, RateModel};
 use serde::Serialize;
 
-use crate::fidelity::{FidelityReport, fit, input_batch, measure};
+use crate::fidelity::{FidelityReport, fit, input_batch, measure, simulate};
 
 /// Fits per layer: enough for the threshold choice to settle after a correction.
 const ROUNDS_PER_LAYER: usize = 3;
@@ -121,6 +121,9 @@ pub struct Calibrated {
     pub lowered: Lowered,
     /// The calibration's report.
     pub report: CalibrationReport,
+    /// The kept program measured on the held-out observations (the report's `after`, or
+    /// `before` when the uncorrected program was kept), with every value for a scatter.
+    pub held_out: FidelityReport,
 }
 
 /// Splits calibration rows into a fit part and a held-out part (every fifth row, when there
@@ -151,9 +154,13 @@ fn spread(rows: Vec<Vec<f32>>, n: usize) -> Vec<Vec<f32>> {
 struct FloatValues {
     current: Vec<Vec<Vec<f64>>>,
     activation: Vec<Vec<Vec<f64>>>,
+    /// Per layer, its name (the dense node's).
+    names: Vec<String>,
+    /// Per layer, its activation (none for the readout).
+    acts: Vec<Option<RateModel>>,
 }
 
-fn float_values(graph: &Graph, rows: &[Vec<f32>]) -> Result<(FloatValues, Vec<Option<RateModel>>)> {
+fn float_values(graph: &Graph, rows: &[Vec<f32>]) -> Result<FloatValues> {
     let chain = read_chain(graph).context("reading the network as a chain of layers")?;
     let values = s2act_compiler::interp::eval_values(graph, &[input_batch(graph, rows)?])
         .context("evaluating the float model")?;
@@ -163,29 +170,9 @@ fn float_values(graph: &Graph, rows: &[Vec<f32>]) -> Result<(FloatValues, Vec<Op
     };
     let current: Vec<_> = chain.layers.iter().map(|l| per_row(l.dense_node)).collect();
     let activation: Vec<_> = chain.layers.iter().map(|l| per_row(l.act_node.unwrap_or(l.dense_node))).collect();
-    Ok((FloatValues { current, activation }, chain.layers.iter().map(|l| l.act).collect()))
-}
-
-/// What the simulator produced for every row: per program layer the spike counts, and the
-/// outputs.
-struct ChipValues {
-    counts: Vec<Vec<Vec<u32>>>,
-    outputs: Vec<Vec<f64>>,
-}
-
-fn simulate(lowered: &Lowered, rows: &[Vec<f32>]) -> Result<ChipValues> {
-    let program = &lowered.program;
-    let mut sim = s2act_runtime::Simulator::new(program).context("loading the program")?;
-    let mut counts = vec![Vec::with_capacity(rows.len()); program.layers.len()];
-    let mut outputs = Vec::with_capacity(rows.len());
-    for (i, row) in rows.iter().enumerate() {
-        let inference = sim.infer(row).with_context(|| format!("simulating calibration observation {i}"))?;
-        for (l, c) in counts.iter_mut().enumerate() {
-            c.push(sim.layer_spike_counts(l));
-        }
-        outputs.push(inference.outputs);
-    }
-    Ok(ChipValues { counts, outputs })
+    let names = chain.layers.iter().map(|l| l.name.clone()).collect();
+    let acts = chain.layers.iter().map(|l| l.act).collect();
+    Ok(FloatValues { current, activation, names, acts })
 }
 
 /// Runs the closed loop for the network `graph` (optimized) compiled with `options`, on the
@@ -204,8 +191,9 @@ pub fn calibrate(graph: &Graph, options: &LowerOptions, rows: &[Vec<f32>]) -> Re
     options.quant.calibration = Some(fit_rows.clone());
     options.quant.corrections = Vec::new();
     let plain = lower(graph, &options)?;
-    let before = ChipError::of(&measure(&plain.program, graph, &held)?);
-    let (float, acts) = float_values(graph, &fit_rows)?;
+    let plain_held = measure(&plain.program, graph, &held)?;
+    let before = ChipError::of(&plain_held);
+    let float = float_values(graph, &fit_rows)?;
     let rates: Vec<Option<f64>> = match options.quant.max_rate {
         Some(r) => vec![Some(r)],
         None => {
@@ -217,22 +205,22 @@ pub fn calibrate(graph: &Graph, options: &LowerOptions, rows: &[Vec<f32>]) -> Re
     let mut tried = Vec::new();
     for max_rate in rates {
         options.quant.max_rate = max_rate;
-        let c = run_loop(graph, &options, &fit_rows, &float, &acts)?;
+        let c = run_loop(graph, &options, &fit_rows, &float)?;
         tried.push(RateTrial { max_rate: options.quant.rate(), fit_relative_rmse: c.fit_rmse });
         if best.as_ref().is_none_or(|b| c.fit_rmse < b.fit_rmse) {
             best = Some(c);
         }
     }
     let best = best.expect("at least one rate was tried");
-    let after = ChipError::of(&measure(&best.lowered.program, graph, &held)?);
-    let chain = read_chain(graph)?;
-    let layers = chain
-        .layers
+    let best_held = measure(&best.lowered.program, graph, &held)?;
+    let after = ChipError::of(&best_held);
+    let layers = float
+        .names
         .iter()
         .zip(&best.corrections)
         .zip(&best.fitted)
-        .map(|((layer, c), &fitted)| LayerCalibration {
-            name: layer.name.clone(),
+        .map(|((name, c), &fitted)| LayerCalibration {
+            name: name.clone(),
             fitted,
             size: c.gain.len(),
             gain_range: c.gain.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &g| (lo.min(g), hi.max(g))),
@@ -250,7 +238,8 @@ pub fn calibrate(graph: &Graph, options: &LowerOptions, rows: &[Vec<f32>]) -> Re
         after,
         layers,
     };
-    Ok(Calibrated { lowered: if applied { best.lowered } else { plain }, report })
+    let (lowered, held_out) = if applied { (best.lowered, best_held) } else { (plain, plain_held) };
+    Ok(Calibrated { lowered, report, held_out })
 }
 
 /// The outcome of the loop at one max rate.
@@ -262,15 +251,9 @@ struct Candidate {
 }
 
 /// Corrects every layer in turn at `options`' rate and measures the result on the fit rows.
-fn run_loop(
-    graph: &Graph,
-    options: &LowerOptions,
-    fit_rows: &[Vec<f32>],
-    float: &FloatValues,
-    acts: &[Option<RateModel>],
-) -> Result<Candidate> {
+fn run_loop(graph: &Graph, options: &LowerOptions, fit_rows: &[Vec<f32>], float: &FloatValues) -> Result<Candidate> {
     let mut options = options.clone();
-    let n = acts.len();
+    let n = float.acts.len();
     let mut corrections: Vec<LayerCorrection> =
         float.current.iter().map(|c| LayerCorrection::identity(c.first().map_or(0, Vec::len))).collect();
     let mut fitted = vec![0usize; n];
@@ -281,12 +264,12 @@ fn run_loop(
             // Program layers: an encoder (rate input) comes first; the others follow the chain.
             let first = lowered.program.layers.iter().position(|l| l.role != "encoder").unwrap_or(0);
             let timesteps = f64::from(lowered.program.timesteps);
-            let chip = simulate(&lowered, fit_rows)?;
+            let chip = simulate(&lowered.program, fit_rows)?;
             let c = &mut corrections[l];
             fitted[l] = 0;
             if l + 1 < n {
                 let gain = lowered.quant.layers[first + l].gain;
-                let act = acts[l].expect("hidden layers have activations");
+                let act = float.acts[l].expect("hidden layers have activations");
                 for j in 0..c.gain.len() {
                     let (g, o) = (c.gain[j], c.offset[j]);
                     // The current the chip was driven with, and the rate it answered.
@@ -326,7 +309,7 @@ fn run_loop(
     }
     options.quant.corrections = corrections.clone();
     let lowered = lower(graph, &options)?;
-    let chip = simulate(&lowered, fit_rows)?;
+    let chip = simulate(&lowered.program, fit_rows)?;
     let out = &float.activation[n - 1];
     let err: f64 = chip.outputs.iter().flatten().zip(out.iter().flatten()).map(|(c, f)| (c - f).powi(2)).sum();
     let scale: f64 = out.iter().flatten().map(|f| f * f).sum();

@@ -128,17 +128,7 @@ pub fn measure(program: &Program, graph: &Graph, observations: &[Vec<f32>]) -> R
     let values = s2act_compiler::interp::eval_values(graph, &[input_batch(graph, &rows)?])
         .context("evaluating the float model")?;
     let float_out = graph_output(graph, &values, rows.len())?;
-    let mut sim = s2act_runtime::Simulator::new(program).context("loading the program")?;
-    let n_layers = program.layers.len();
-    let mut spikes: Vec<Vec<Vec<u32>>> = vec![Vec::with_capacity(rows.len()); n_layers];
-    let mut chip_out = Vec::with_capacity(rows.len());
-    for (i, obs) in observations.iter().enumerate() {
-        let inference = sim.infer(obs).with_context(|| format!("simulating observation {i}"))?;
-        for (l, s) in spikes.iter_mut().enumerate() {
-            s.push(sim.layer_spike_counts(l));
-        }
-        chip_out.push(inference.outputs);
-    }
+    let ChipRun { counts: spikes, outputs: chip_out } = simulate(program, observations)?;
     let n_out = chip_out[0].len();
     if float_out[0].len() != n_out {
         bail!("the program gives {n_out} outputs per observation, the model {}", float_out[0].len());
@@ -190,6 +180,30 @@ pub fn input_batch(graph: &Graph, rows: &[Vec<f32>]) -> Result<Tensor> {
         bail!("observation {i} has {} values, the model's input takes {width}", r.len());
     }
     Ok(Tensor::from_f32(shape, rows.concat()))
+}
+
+/// What the simulator produced for every observation: per program layer the spike counts
+/// (`counts[layer][observation][neuron]`), and the outputs.
+pub struct ChipRun {
+    /// Spike counts per layer, observation and neuron.
+    pub counts: Vec<Vec<Vec<u32>>>,
+    /// Decoded outputs per observation.
+    pub outputs: Vec<Vec<f64>>,
+}
+
+/// Runs `program` on every observation (each inference from reset, as the program says).
+pub fn simulate(program: &Program, observations: &[Vec<f32>]) -> Result<ChipRun> {
+    let mut sim = s2act_runtime::Simulator::new(program).context("loading the program")?;
+    let mut counts = vec![Vec::with_capacity(observations.len()); program.layers.len()];
+    let mut outputs = Vec::with_capacity(observations.len());
+    for (i, obs) in observations.iter().enumerate() {
+        let inference = sim.infer(obs).with_context(|| format!("simulating observation {i}"))?;
+        for (l, c) in counts.iter_mut().enumerate() {
+            c.push(sim.layer_spike_counts(l));
+        }
+        outputs.push(inference.outputs);
+    }
+    Ok(ChipRun { counts, outputs })
 }
 
 /// The model's (single) output per observation.

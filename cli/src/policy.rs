@@ -296,9 +296,16 @@ impl ChipProgram {
 
     /// Acts on a batch of observations (the [`Policy`] method, with this crate's errors).
     pub fn act_batch(&mut self, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<()> {
+        self.act_on(None, obs, actions)
+    }
+
+    /// Acts on a batch, observation `i` on environment `envs[i]`'s chip when given (carried
+    /// state), else on the shared one.
+    fn act_on(&mut self, envs: Option<&[usize]>, obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<()> {
         let start = Instant::now();
-        for (o, action) in obs.iter().zip(actions.iter_mut()) {
-            self.infer_for(None, o, action)?;
+        let n = envs.map_or(obs.len(), |e| e.len().min(obs.len()));
+        for (i, (o, action)) in obs.iter().zip(actions.iter_mut()).take(n).enumerate() {
+            self.infer_for(envs.map(|e| e[i]), o, action)?;
         }
         self.seconds += start.elapsed().as_secs_f64();
         self.observations += obs.len() as u64;
@@ -309,39 +316,36 @@ impl ChipProgram {
     /// One decision, on environment `env`'s chip when state is carried (else the shared,
     /// reset one), with its costs added up.
     fn infer_for(&mut self, env: Option<usize>, o: &[f32], action: &mut [f32]) -> Result<()> {
-        {
-            let t0 = Instant::now();
-            let sim = match (env, &mut self.per_env) {
-                (Some(i), Some(chips)) => {
-                    while chips.len() <= i {
-                        // A fresh chip per environment: a clone starts from the template's
-                        // state, which is never stepped in this mode.
-                        chips.push(self.sim.clone());
-                    }
-                    &mut chips[i]
+        let t0 = Instant::now();
+        let sim = match (env, &mut self.per_env) {
+            (Some(i), Some(chips)) => {
+                while chips.len() <= i {
+                    // A fresh chip per environment: a clone starts from the template's
+                    // state, which is never stepped in this mode.
+                    chips.push(self.sim.clone());
                 }
-                _ => &mut self.sim,
-            };
-            let inference =
-                sim.infer(o).with_context(|| format!("{}: simulating an inference", self.path.display()))?;
-            let wall = t0.elapsed().as_secs_f64();
-            let e = inference.energy(&self.energy);
-            inference.action.write_values(action);
-            let c = &inference.counters.total;
-            for (s, v) in self.sums.iter_mut().zip([
-                e.energy_j.dynamic,
-                e.energy_j.static_,
-                e.chip_time_s,
-                wall,
-                c.spikes as f64,
-                c.synops as f64,
-            ]) {
-                *s += v;
+                &mut chips[i]
             }
-            self.stats.overflow_events += c.overflows.total();
-            self.stats.inferences += 1;
-            self.stats.step_timing.clone_from(&e.step_timing_text);
+            _ => &mut self.sim,
+        };
+        let inference = sim.infer(o).with_context(|| format!("{}: simulating an inference", self.path.display()))?;
+        let wall = t0.elapsed().as_secs_f64();
+        let e = inference.energy(&self.energy);
+        inference.action.write_values(action);
+        let c = &inference.counters.total;
+        for (s, v) in self.sums.iter_mut().zip([
+            e.energy_j.dynamic,
+            e.energy_j.static_,
+            e.chip_time_s,
+            wall,
+            c.spikes as f64,
+            c.synops as f64,
+        ]) {
+            *s += v;
         }
+        self.stats.overflow_events += c.overflows.total();
+        self.stats.inferences += 1;
+        self.stats.step_timing.clone_from(&e.step_timing_text);
         Ok(())
     }
 }
@@ -352,17 +356,8 @@ impl Policy for ChipProgram {
     }
 
     fn act_envs(&mut self, envs: &[usize], obs: &[Vec<f32>], actions: &mut [Vec<f32>]) -> Result<(), PolicyError> {
-        if self.per_env.is_none() {
-            return self.act_batch(obs, actions).map_err(PolicyError::from);
-        }
-        let start = Instant::now();
-        for ((&env, o), action) in envs.iter().zip(obs).zip(actions.iter_mut()) {
-            self.infer_for(Some(env), o, action).map_err(PolicyError::from)?;
-        }
-        self.seconds += start.elapsed().as_secs_f64();
-        self.observations += obs.len() as u64;
-        self.calls += 1;
-        Ok(())
+        let envs = self.per_env.is_some().then_some(envs);
+        self.act_on(envs, obs, actions).map_err(PolicyError::from)
     }
 
     fn episode_start(&mut self, env: usize) {

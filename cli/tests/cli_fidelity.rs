@@ -23,6 +23,24 @@ fn run(bin: &str, args: &[&str]) -> Output {
     Command::new(bin).args(args).output().expect("running the binary")
 }
 
+/// Runs `s2act-compile` with `args`, asserting success; returns its standard error.
+fn compile(args: &[&str]) -> String {
+    let o = run(env!("CARGO_BIN_EXE_s2act-compile"), args);
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{stderr}");
+    stderr
+}
+
+/// `s2act fidelity PROGRAM --model MODEL --observations OBS --json`, asserting success.
+fn fidelity_json(program: &str, model: &str, observations: &str) -> Value {
+    let o = run(
+        env!("CARGO_BIN_EXE_s2act"),
+        &["fidelity", program, "--model", model, "--observations", observations, "--json"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 /// `n` observations of 6 values uniform in [−1, 1] from a fixed linear congruential stream.
 fn observations(n: usize, seed: u64) -> String {
     let mut state = seed;
@@ -44,14 +62,9 @@ fn fidelity_report_of_a_small_network_stays_within_its_bounds() {
     let model = root().join("tests/cases/onnx/actor-relu-6-64-64-5.onnx");
     let (model, cal, held, program) =
         (model.to_str().unwrap(), cal.to_str().unwrap(), held.to_str().unwrap(), program.to_str().unwrap());
-    let o = run(env!("CARGO_BIN_EXE_s2act-compile"), &[model, "--calibration", cal, "-o", program]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{stderr}");
+    let stderr = compile(&[model, "--calibration", cal, "-o", program]);
     assert!(stderr.contains("chip error on 51 held-out calibration observations: gain"), "{stderr}");
-    let o =
-        run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held, "--json"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = fidelity_json(program, model, held);
     assert_eq!(r["observations"], 100);
     assert_eq!(r["outputs"].as_array().unwrap().len(), 5);
     assert!(r["argmax_agreement"].as_f64().unwrap() >= 0.9, "{r}");
@@ -87,14 +100,9 @@ fn without_calibration_the_program_tracks_the_float_model_over_the_input_range()
     std::fs::write(&held, observations(100, 3)).unwrap();
     let model = root().join("tests/cases/onnx/actor-relu-6-64-64-5.onnx");
     let (model, held, program) = (model.to_str().unwrap(), held.to_str().unwrap(), program.to_str().unwrap());
-    let o = run(env!("CARGO_BIN_EXE_s2act-compile"), &[model, "--input-encoding", "bias", "-o", program]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{stderr}");
+    let stderr = compile(&[model, "--input-encoding", "bias", "-o", program]);
     assert!(stderr.contains("no --calibration"), "the user is told where the scales come from: {stderr}");
-    let o =
-        run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held, "--json"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = fidelity_json(program, model, held);
     let (gain, rmse) = (r["mean_gain"].as_f64().unwrap(), r["relative_rmse"].as_f64().unwrap());
     assert!((gain - 1.0).abs() < 0.1, "mean gain {gain}");
     assert!(rmse < 0.15, "relative RMSE {rmse}");
@@ -111,13 +119,9 @@ fn models_with_a_shaped_input_are_calibrated_and_measured() {
     std::fs::write(&cal, observations(100, 4)).unwrap();
     let model = root().join("tests/cases/onnx/py-flatten-reshape-opset13.onnx");
     let (model, cal, program) = (model.to_str().unwrap(), cal.to_str().unwrap(), program.to_str().unwrap());
-    let o = run(env!("CARGO_BIN_EXE_s2act-compile"), &[model, "--calibration", cal, "-o", program]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{stderr}");
+    let stderr = compile(&[model, "--calibration", cal, "-o", program]);
     assert!(stderr.contains("chip error on 20 held-out calibration observations"), "{stderr}");
-    let o = run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", cal, "--json"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = fidelity_json(program, model, cal);
     assert_eq!(r["observations"], 100);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -144,20 +148,13 @@ fn a_per_value_input_scale_is_applied_on_the_host() {
     let model = root().join("tests/cases/onnx/actor-relu-6-64-64-5.onnx");
     let (model, cal, held, program) =
         (model.to_str().unwrap(), cal.to_str().unwrap(), held.to_str().unwrap(), program.to_str().unwrap());
-    let o = run(
-        env!("CARGO_BIN_EXE_s2act-compile"),
-        &[model, "--calibration", cal, "--input-scale", "per-value", "-o", program],
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    compile(&[model, "--calibration", cal, "--input-scale", "per-value", "-o", program]);
     let p: Value = serde_json::from_str(&std::fs::read_to_string(program).unwrap()).unwrap();
     assert_eq!(p["format_version"], 2);
     let scale: Vec<f64> = p["inputs"][0]["scale"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     assert_eq!(scale.len(), 6);
     assert!(scale[0] < 1.1 && scale[1..].iter().all(|&s| s > 9.0), "{scale:?}");
-    let o =
-        run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held, "--json"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = fidelity_json(program, model, held);
     // Measured: 0.081 (0.095 with the global scale). Without the host's factors the first
     // layer would read values ten times too large. (The outputs vary little with these small
     // inputs, so their gain is too noisy to bound.)

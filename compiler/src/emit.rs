@@ -143,7 +143,7 @@ pub fn emit_program(
     let inputs = vec![input_port(graph, &lifs, &placed, channels)?];
     // The oldest format that holds the program (version 2: host spikes, per-value input
     // scales), so older readers keep running what they can.
-    let uses_host_spikes =
+    let needs_version_2 =
         inputs.iter().any(|p| matches!(p.encoding, InputEncoding::HostSpikes { .. }) || p.scale.is_some());
     let last = lifs.last().ok_or_else(|| EmitError::NotPlaced("no populations".into()))?;
     if last.role != LifRole::Readout {
@@ -158,7 +158,7 @@ pub fn emit_program(
     }];
     let head = head(graph, last.size as u32, out_name, override_head)?;
     Ok(Program {
-        format_version: if uses_host_spikes { FORMAT_VERSION } else { 1 },
+        format_version: if needs_version_2 { FORMAT_VERSION } else { 1 },
         provenance,
         board: board.clone(),
         timesteps,
@@ -275,13 +275,7 @@ fn input_port(
         LifInput::HostAffine(h) => h.weight.shape()[1] as u32,
         _ => first.fan_in() as u32,
     };
-    let scale = match graph.metadata.get(crate::quantize::OBS_SCALE_KEY) {
-        Some(text) => Some(
-            serde_json::from_str::<Vec<f32>>(text)
-                .map_err(|e| EmitError::NotPlaced(format!("metadata {}: {e}", crate::quantize::OBS_SCALE_KEY)))?,
-        ),
-        None => None,
-    };
+    let scale = crate::quantize::obs_scale(graph).map_err(EmitError::NotPlaced)?;
     Ok(InputPort { name: name.clone(), size, encoding, clip: observation_clip(graph, size)?, scale })
 }
 

@@ -46,17 +46,6 @@ pub fn eval(graph: &Graph, inputs: &[Tensor]) -> Result<Vec<Tensor>, EvalError> 
     Ok(graph.outputs.iter().map(|o| values[&Outlet::from(*o)].clone()).collect())
 }
 
-/// The per-value input scale a quantized graph records (`quantize::OBS_SCALE_KEY`).
-fn input_scale(graph: &Graph) -> Result<Option<Vec<f32>>, EvalError> {
-    let Some(text) = graph.metadata.get(crate::quantize::OBS_SCALE_KEY) else { return Ok(None) };
-    let bad = |reason: String| EvalError::Input { name: crate::quantize::OBS_SCALE_KEY.into(), reason };
-    let v: Vec<f32> = serde_json::from_str(text).map_err(|e| bad(format!("not a JSON array of numbers: {e}")))?;
-    if v.is_empty() || v.iter().any(|x| !x.is_finite()) {
-        return Err(bad("needs one finite number per observation value".into()));
-    }
-    Ok(Some(v))
-}
-
 /// Evaluates `graph` on `inputs` and returns the value of every live node (for calibration,
 /// which needs each layer's activations).
 pub fn eval_values(graph: &Graph, inputs: &[Tensor]) -> Result<HashMap<Outlet, Tensor>, EvalError> {
@@ -69,7 +58,8 @@ pub fn eval_values(graph: &Graph, inputs: &[Tensor]) -> Result<HashMap<Outlet, T
         });
     }
     let mut values: HashMap<Outlet, Tensor> = HashMap::new();
-    let scale = input_scale(graph)?;
+    let scale = crate::quantize::obs_scale(graph)
+        .map_err(|reason| EvalError::Input { name: crate::quantize::OBS_SCALE_KEY.into(), reason })?;
     for (&id, t) in graph.inputs.iter().zip(inputs) {
         bind_input(graph, id, t, &mut syms)?;
         let t = match &scale {

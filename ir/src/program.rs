@@ -908,6 +908,31 @@ impl Validator<'_> {
         }
     }
 
+    /// A port's `what` (its scale or gain) must be finite and positive.
+    fn check_positive(&mut self, port: &InputPort, what: &str, v: f64) {
+        if !(v.is_finite() && v > 0.0) {
+            self.bad(format!("input `{}`: {what} {v} must be finite and positive", port.name));
+        }
+    }
+
+    /// A port's `what` (a rate target or a spike channel) must read an existing value with
+    /// sign ±1.
+    fn check_value(&mut self, port: &InputPort, what: &str, index: u32, sign: i8) {
+        if index >= port.size || !(sign == 1 || sign == -1) {
+            self.bad(format!("input `{}`: {what} for value {index} (sign {sign}) is out of range", port.name));
+        }
+    }
+
+    /// `feature` of a port is a format version 2 layout.
+    fn needs_version_2(&mut self, port: &InputPort, feature: &str) {
+        if self.p.format_version < 2 {
+            self.bad(format!(
+                "input `{}`: {feature} needs program format version 2, the file says {}",
+                port.name, self.p.format_version
+            ));
+        }
+    }
+
     fn check_ref(&mut self, what: &str, r: CompartmentRef) {
         match self.p.core(r.core) {
             None => self.bad(format!("{what} refers to core {}, which the program does not use", r.core)),
@@ -978,12 +1003,7 @@ impl Validator<'_> {
                 }
             }
             if let Some(scale) = &port.scale {
-                if p.format_version < 2 {
-                    self.bad(format!(
-                        "input `{}`: per-value input scales need program format version 2, the file says {}",
-                        port.name, p.format_version
-                    ));
-                }
+                self.needs_version_2(port, "a per-value input scale");
                 if scale.len() != port.size as usize || scale.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
                     self.bad(format!(
                         "input `{}`: the scale needs {} finite factors, none negative",
@@ -993,36 +1013,17 @@ impl Validator<'_> {
             }
             match &port.encoding {
                 InputEncoding::Rate { scale, targets } => {
-                    if !(scale.is_finite() && *scale > 0.0) {
-                        self.bad(format!("input `{}`: scale {scale} must be finite and positive", port.name));
-                    }
+                    self.check_positive(port, "scale", *scale);
                     for t in targets {
-                        if t.index >= port.size || !(t.sign == 1 || t.sign == -1) {
-                            self.bad(format!(
-                                "input `{}`: target for value {} (sign {}) is out of range",
-                                port.name, t.index, t.sign
-                            ));
-                        }
+                        self.check_value(port, "target", t.index, t.sign);
                         self.check_ref(&format!("input `{}`", port.name), t.target);
                     }
                 }
                 InputEncoding::HostSpikes { gain, targets } => {
-                    if p.format_version < 2 {
-                        self.bad(format!(
-                            "input `{}`: host spike input needs program format version 2, the file says {}",
-                            port.name, p.format_version
-                        ));
-                    }
-                    if !(gain.is_finite() && *gain > 0.0) {
-                        self.bad(format!("input `{}`: gain {gain} must be finite and positive", port.name));
-                    }
+                    self.needs_version_2(port, "host spike input");
+                    self.check_positive(port, "gain", *gain);
                     for t in targets {
-                        if t.index >= port.size || !(t.sign == 1 || t.sign == -1) {
-                            self.bad(format!(
-                                "input `{}`: channel for value {} (sign {}) is out of range",
-                                port.name, t.index, t.sign
-                            ));
-                        }
+                        self.check_value(port, "channel", t.index, t.sign);
                         for a in &t.axons {
                             match p.core(a.core) {
                                 None => self.bad(format!(
@@ -1042,9 +1043,7 @@ impl Validator<'_> {
                     }
                 }
                 InputEncoding::HostAffine { scale, weight, bias, targets } => {
-                    if !(scale.is_finite() && *scale > 0.0) {
-                        self.bad(format!("input `{}`: scale {scale} must be finite and positive", port.name));
-                    }
+                    self.check_positive(port, "scale", *scale);
                     if weight.len() != targets.len() * port.size as usize || bias.len() != targets.len() {
                         self.bad(format!(
                             "input `{}`: weight/bias sizes do not match {} targets × {} values",

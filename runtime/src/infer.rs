@@ -409,12 +409,7 @@ impl Simulator {
             .iter()
             .map(|spikes| spikes.as_ref().iter().flat_map(|&c| axons[c as usize].iter().copied()).collect())
             .collect();
-        if self.options.carry_state {
-            self.restart_readouts();
-        } else {
-            self.reset();
-        }
-        self.reset_counters();
+        self.start_state();
         let warmup = self.program.warmup as usize;
         self.snapshot_baseline(0);
         for (t, step) in plan.iter().enumerate() {
@@ -442,14 +437,20 @@ impl Simulator {
     fn begin(&mut self, observation: &[f32]) -> Result<(), SimError> {
         // Check first, so that a rejected observation leaves the simulator untouched.
         self.io.plan(observation)?;
+        self.start_state();
+        self.apply_writes();
+        Ok(())
+    }
+
+    /// The state an inference starts from: zero (or, with carried state, the last
+    /// inference's with the readout restarted), and zeroed counters.
+    fn start_state(&mut self) {
         if self.options.carry_state {
             self.restart_readouts();
         } else {
             self.reset();
         }
         self.reset_counters();
-        self.apply_writes();
-        Ok(())
     }
 
     /// Records the probed voltages that decoding subtracts: `v` at the start of the window

@@ -382,7 +382,11 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
     };
     // Per-value input scale: the host multiplies value i by 1 / max_i before encoding and the
     // first layer reads W[:, i] · max_i, so W x is unchanged and every value spans ±1.
-    let obs_scale: Option<Vec<f64>> = match (&calibration, o.per_value_input_scale, o.input_encoding) {
+    // A value that is 0 in every calibration observation gets max 0, so factor 0: the host
+    // drops it and its weights, which say nothing the calibration set exercised (a folded
+    // normalization of a constant input makes them huge, and they would set the layer's
+    // weight scale).
+    let value_max: Option<Vec<f64>> = match (&calibration, o.per_value_input_scale, o.input_encoding) {
         (Some(rows), true, InputEncoding::Rate | InputEncoding::Spike) => {
             let mut top = vec![0.0f64; chain.obs_dim];
             for r in rows {
@@ -391,20 +395,17 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
                 }
             }
             x_max = 1.0;
-            Some(top)
+            Some(top.into_iter().map(|t| if t > 1e-9 { t } else { 0.0 }).collect())
         }
         _ => None,
     };
-    // A value that is 0 in every calibration observation gets factor 0: the host drops it and
-    // its weights, which say nothing the calibration set exercised (a folded normalization of
-    // a constant input makes them huge, and they would set the layer's weight scale).
-    let chain = match &obs_scale {
+    let chain = match &value_max {
         Some(top) => scale_first_layer(&chain, top),
         None => chain,
     };
     // All factors 1 (every value already spans ±1) is no scale: the program stays version 1.
-    let obs_scale: Option<Vec<f64>> = obs_scale
-        .map(|top| top.into_iter().map(|t| if t > 1e-9 { 1.0 / t } else { 0.0 }).collect::<Vec<f64>>())
+    let obs_scale: Option<Vec<f64>> = value_max
+        .map(|top| top.into_iter().map(|t| if t > 0.0 { 1.0 / t } else { 0.0 }).collect::<Vec<f64>>())
         .filter(|s| s.iter().any(|&f| f != 1.0));
     // Scale points: from calibration percentiles, or bounds propagated through the weights.
     let points: Vec<f64> = match &activity {
@@ -521,6 +522,18 @@ fn build(
 /// the host multiplies observation value `i` by entry `i` (after the clip) before encoding.
 pub const OBS_SCALE_KEY: &str = "s2act.obs_scale";
 
+/// The per-value input scale `graph` records under [`OBS_SCALE_KEY`], if any; the error says
+/// what is wrong with it.
+pub fn obs_scale(graph: &Graph) -> Result<Option<Vec<f32>>, String> {
+    let Some(text) = graph.metadata.get(OBS_SCALE_KEY) else { return Ok(None) };
+    let v: Vec<f32> = serde_json::from_str(text)
+        .map_err(|e| format!("metadata {OBS_SCALE_KEY}: not a JSON array of numbers: {e}"))?;
+    if v.is_empty() || v.iter().any(|x| !x.is_finite()) {
+        return Err(format!("metadata {OBS_SCALE_KEY}: needs one finite number per observation value"));
+    }
+    Ok(Some(v))
+}
+
 /// The chain with its first layer reading `x / top` (0 where `top` is 0): column `i`
 /// multiplied by `top[i]`, the value's calibration maximum.
 fn scale_first_layer(chain: &Chain, top: &[f64]) -> Chain {
@@ -528,8 +541,7 @@ fn scale_first_layer(chain: &Chain, top: &[f64]) -> Chain {
     let d = &mut c.layers[0].dense;
     let (out, inp) = (d.out_features(), d.in_features());
     let w = d.weight.to_f64_vec();
-    let factor = |i: usize| if top[i] > 1e-9 { top[i] } else { 0.0 };
-    let scaled: Vec<f32> = (0..out * inp).map(|k| (w[k] * factor(k % inp)) as f32).collect();
+    let scaled: Vec<f32> = (0..out * inp).map(|k| (w[k] * top[k % inp]) as f32).collect();
     d.weight = Tensor::from_f32(vec![out, inp], scaled);
     c
 }

@@ -37,8 +37,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use s2act_compiler::quantize::{InputEncoding, QuantOptions};
 use s2act_compiler::{LowerOptions, Source};
 
-use crate::calibrate::{CalibrationReport, calibrate, split_rows};
-use crate::fidelity::measure;
+use crate::calibrate::{Calibrated, calibrate};
 use s2act_envs::Scenario;
 use s2act_ir::Graph;
 use s2act_ir::program::Board;
@@ -321,17 +320,20 @@ fn run_seed(o: &Options, s: &Settings, config: &TrainConfig, dir: &Path, board: 
     let chip = |encoding: InputEncoding| -> Result<ChipResult> {
         let name = encoding.name();
         let path = dir.join(format!("program-T{}-{name}.json", s.timesteps));
-        let (program, quant_error, calibration) = actor.lower(s.timesteps, encoding, board)?;
+        let c = actor.lower(s.timesteps, encoding, board)?;
+        let program = c.lowered.program;
         write_atomic(&path, format!("{}\n", program.to_json()).as_bytes())?;
-        // The scatter of chip on float, on the observations the calibration held out.
-        let held = split_rows(&actor.calibration).1;
-        let fidelity =
-            measure(&program, &actor.graph, &held).with_context(|| format!("measuring {}", path.display()))?;
         let bar = eval_bar(&format!("chip {name} input"), s.episodes);
         let mut chip = ChipProgram::new(&program, &path, &probe, o.profile, None)?;
         let stats = evaluate_with_bar(&env_config, &mut chip, s.episodes, 16, s.eval_seed, &bar)?;
         bar.finish_and_clear();
-        Ok(ChipResult { eval: EvalReport { stats, chip: Some(chip.chip_stats()) }, quant_error, calibration, fidelity })
+        Ok(ChipResult {
+            eval: EvalReport { stats, chip: Some(chip.chip_stats()) },
+            quant_error: c.lowered.quant.relative_output_error,
+            calibration: c.report,
+            // The scatter of chip on float, on the observations the calibration held out.
+            fidelity: c.held_out,
+        })
     };
     let chip_bias = chip(InputEncoding::Bias)?;
     let chip_rate = chip(InputEncoding::Rate)?;
@@ -377,14 +379,9 @@ impl Actor {
     }
 
     /// The program for `timesteps` and `input_encoding`, closed-loop calibrated on the
-    /// simulator, the quantizer's relative output error and the calibration's report (the
-    /// chip's error on held-out calibration observations).
-    fn lower(
-        &self,
-        timesteps: u32,
-        input_encoding: InputEncoding,
-        board: &Board,
-    ) -> Result<(s2act_ir::program::Program, f64, CalibrationReport)> {
+    /// simulator, with its quantization report and the calibration's (the chip's error on
+    /// held-out calibration observations).
+    fn lower(&self, timesteps: u32, input_encoding: InputEncoding, board: &Board) -> Result<Calibrated> {
         let options = LowerOptions {
             quant: QuantOptions {
                 timesteps,
@@ -396,9 +393,8 @@ impl Actor {
             source: self.source.clone(),
             ..LowerOptions::default()
         };
-        let c = calibrate(&self.graph, &options, &self.calibration)
-            .with_context(|| format!("compiling {}", self.path.display()))?;
-        Ok((c.lowered.program, c.lowered.quant.relative_output_error, c.report))
+        calibrate(&self.graph, &options, &self.calibration)
+            .with_context(|| format!("compiling {}", self.path.display()))
     }
 }
 
@@ -421,7 +417,7 @@ fn run_sweep(
         for encoding in InputEncoding::ALL {
             let name = encoding.name();
             bar.set_message(format!("T = {t}, {name} input"));
-            let (program, ..) = actor.lower(t, encoding, board)?;
+            let program = actor.lower(t, encoding, board)?.lowered.program;
             let label = first.run_dir.join(format!("program-T{t}-{name}.json"));
             let mut chip = ChipProgram::new(&program, &label, &probe, o.profile, None)?;
             let stats = evaluate_with_bar(&env_config, &mut chip, s.sweep_episodes, 16, s.eval_seed, &bar)?;
