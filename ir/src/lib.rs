@@ -62,6 +62,7 @@ mod op;
 mod phase;
 pub mod placement;
 pub mod program;
+pub mod rate_code;
 mod serde_graph;
 mod tensor;
 pub mod text;

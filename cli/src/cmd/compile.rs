@@ -92,7 +92,7 @@ pub struct Options {
     #[arg(long)]
     pub input_tau_syn: Option<f64>,
     /// Percentile of calibration activations that sets each layer's scale point.
-    #[arg(long, default_value_t = 99.9)]
+    #[arg(long, default_value_t = s2act_ir::rate_code::DEFAULT_SCALE_PERCENTILE)]
     pub percentile: f64,
     /// Synaptic filter time constant of hidden layers, in steps, or `none`.
     #[arg(long, default_value = "5", value_parser = tau_syn)]

@@ -176,7 +176,7 @@ impl Default for QuantOptions {
             timesteps: 64,
             warmup: None,
             max_rate: None,
-            percentile: 99.9,
+            percentile: s2act_ir::rate_code::DEFAULT_SCALE_PERCENTILE,
             tau_syn: Some(5.0),
             input_encoding: InputEncoding::Rate,
             calibration: None,
@@ -356,7 +356,7 @@ struct Activity {
 impl QuantOptions {
     /// The rate at the scale point: the option, or `2/√T` within 0.05..=0.5.
     pub fn rate(&self) -> f64 {
-        self.max_rate.unwrap_or_else(|| (2.0 / f64::from(self.timesteps).sqrt()).clamp(0.05, 0.5))
+        self.max_rate.unwrap_or_else(|| s2act_ir::rate_code::default_max_rate(self.timesteps))
     }
 }
 

@@ -4,16 +4,8 @@
 use super::QuantizeError;
 use super::chain::{Chain, FloatLayer};
 
-/// The `p`-th percentile (nearest rank) of `values`; 0 for no values.
-pub fn percentile(values: impl Iterator<Item = f64>, p: f64) -> f64 {
-    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
-    v[rank.clamp(1, v.len()) - 1]
-}
+/// The nearest-rank percentile: the one definition, shared with the trainer's chip-aware mode.
+pub use s2act_ir::rate_code::percentile;
 
 /// Checks calibration rows: the right width, finite values. Errors name the row.
 pub fn check_rows(rows: &[Vec<f32>], width: usize) -> Result<Vec<Vec<f32>>, QuantizeError> {
