@@ -75,7 +75,7 @@ fn bench(c: &mut Criterion) {
         let mut learner = Learner::new(&config, shape.clone(), head.clone(), &params);
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         group.bench_function(&name, |b| {
-            b.iter(|| learner.update(&r, &adv, &ret, &config, 1e-5, &mut rng).unwrap());
+            b.iter(|| learner.update(&r, &adv, &ret, &config, 1e-5, None, &mut rng).unwrap());
         });
         group.finish();
 

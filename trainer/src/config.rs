@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::activation::{Activation, SoftRellif};
+use crate::chip_aware::ChipAware;
 use s2act_envs::{ActionSpace, EnvConfig, Scenario};
 
 /// How a time-limit truncation enters the value targets (METHOD.md §5.4).
@@ -107,6 +108,16 @@ pub struct TrainConfig {
     pub calibration_size: usize,
     /// Write a checkpoint every this many iterations (and at the end).
     pub checkpoint_every: u64,
+    /// Train the actor with the chip's spike-count rounding in the loop (`--chip-aware`;
+    /// absent: the float network, and configurations written before it read the same).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chip_aware: Option<ChipAware>,
+    /// Start from the parameters and observation and reward normalizers of the run in this
+    /// directory (its `checkpoint.json`) instead of a fresh initialization, with a fresh
+    /// optimizer and the environments of this run's seed: fine-tuning, e.g. chip-aware
+    /// fine-tuning of a float run (`--fine-tune-from`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fine_tune_from: Option<std::path::PathBuf>,
 }
 
 /// Bad input: a configuration that cannot be trained.
@@ -169,6 +180,8 @@ pub struct ConfigPatch {
     pub hidden: Option<Vec<usize>>,
     pub calibration_size: Option<usize>,
     pub checkpoint_every: Option<u64>,
+    pub chip_aware: Option<ChipAware>,
+    pub fine_tune_from: Option<std::path::PathBuf>,
 }
 
 impl ConfigPatch {
@@ -211,7 +224,9 @@ impl ConfigPatch {
             soft_rellif,
             hidden,
             calibration_size,
-            checkpoint_every
+            checkpoint_every,
+            chip_aware,
+            fine_tune_from
         );
         self
     }
@@ -255,6 +270,12 @@ impl ConfigPatch {
         if self.target_kl.is_some() {
             c.target_kl = self.target_kl;
         }
+        if self.chip_aware.is_some() {
+            c.chip_aware = self.chip_aware;
+        }
+        if self.fine_tune_from.is_some() {
+            c.fine_tune_from = self.fine_tune_from;
+        }
         c.validate()?;
         Ok(c)
     }
@@ -295,6 +316,8 @@ impl TrainConfig {
             hidden: vec![64, 64],
             calibration_size: 4096,
             checkpoint_every: 20,
+            chip_aware: None,
+            fine_tune_from: None,
         }
     }
 
@@ -414,6 +437,11 @@ impl TrainConfig {
         }
         if self.checkpoint_every == 0 {
             return bad("checkpoint_every", 0, "must be at least 1");
+        }
+        if let Some(chip) = &self.chip_aware
+            && let Err(reason) = chip.validate()
+        {
+            return bad("chip_aware", format!("{chip:?}"), &reason);
         }
         if let Err(reason) = self.soft_rellif.validate() {
             return bad("soft_rellif", format!("{:?}", self.soft_rellif), &reason);

@@ -1,7 +1,7 @@
 //! The learning side of s2act: the soft-ReLLIF [`activation`], the actor-critic [`model`] and
 //! its action [`head`]s, [`ppo`] with CleanRL's semantics, training [`run`]s with exact resume
-//! in the environments of `s2act-envs`, and the ONNX [`export`] of the actor (written through
-//! `s2act-onnx`).
+//! in the environments of `s2act-envs`, optionally with the chip's spike-count rounding in the
+//! loop ([`chip_aware`]), and the ONNX [`export`] of the actor (written through `s2act-onnx`).
 //!
 //! The entry point is [`run::train`]: a [`config::TrainConfig`] and an output directory in,
 //! `actor.onnx`, `metrics.csv`, `config.json`, `calibration.json` and `checkpoint.json` out.
@@ -10,6 +10,7 @@
 //! no compiler or runtime crate.
 
 pub mod activation;
+pub mod chip_aware;
 pub mod config;
 pub mod export;
 pub mod files;

@@ -14,6 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::activation::Activation;
+use crate::chip_aware::ChipQuant;
 
 /// An MLP: hidden dense layers (each followed by the activation) and a linear head.
 #[derive(Module, Debug)]
@@ -27,9 +28,25 @@ pub struct Mlp {
 impl Mlp {
     /// `[batch, in] → [batch, out]`.
     pub fn forward(&self, x: Tensor<2>, act: &Activation) -> Tensor<2> {
+        self.forward_chip(x, act, None)
+    }
+
+    /// [`Mlp::forward`] with each hidden activation rounded as the chip's spike counts carry
+    /// it when `quant` is given (chip-aware training). The value is exactly the rounded one
+    /// (`q + (h − detach(h))`, with `h − detach(h)` exactly zero) and the gradient passes
+    /// straight through the rounding.
+    pub fn forward_chip(&self, x: Tensor<2>, act: &Activation, quant: Option<&ChipQuant>) -> Tensor<2> {
         let mut h = x;
-        for layer in &self.hidden {
+        for (l, layer) in self.hidden.iter().enumerate() {
             h = act.forward(layer.forward(h));
+            if let Some(q) = quant {
+                let (dims, device) = (h.dims(), h.device());
+                let mut values =
+                    h.clone().inner().into_data().try_into_vec::<f32>().expect("hidden activations are f32");
+                q.hidden(l, &mut values);
+                let rounded = Tensor::<2>::from_data(TensorData::new(values, dims), &device);
+                h = rounded + (h.clone() - h.detach());
+            }
         }
         self.head.forward(h)
     }
@@ -276,7 +293,8 @@ impl DenseLayer {
         self.weight.len() / self.bias.len().max(1)
     }
 
-    fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
+    /// `out = W x + b`.
+    pub(crate) fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
         let n_in = self.n_in();
         out.clear();
         out.extend(self.bias.iter().zip(self.weight.chunks_exact(n_in)).map(|(b, row)| {
@@ -294,6 +312,9 @@ pub struct NetSnapshot {
     pub layers: Vec<DenseLayer>,
     /// Hidden-layer activation.
     pub activation: Activation,
+    /// The chip's rounding of hidden activations (chip-aware rollouts); `None` for the float
+    /// network.
+    pub quant: Option<ChipQuant>,
 }
 
 impl NetSnapshot {
@@ -304,7 +325,7 @@ impl NetSnapshot {
             .chunks_exact(2)
             .map(|wb| DenseLayer { weight: wb[0].values.clone(), bias: wb[1].values.clone() })
             .collect();
-        NetSnapshot { layers, activation }
+        NetSnapshot { layers, activation, quant: None }
     }
 
     /// Output width.
@@ -321,6 +342,9 @@ impl NetSnapshot {
             layer.forward(scratch, out);
             if i < last {
                 out.iter_mut().for_each(|v| *v = self.activation.eval(*v));
+                if let Some(q) = &self.quant {
+                    q.hidden(i, out);
+                }
                 std::mem::swap(scratch, out);
             }
         }

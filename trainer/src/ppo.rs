@@ -9,6 +9,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::chip_aware::ChipQuant;
 use crate::config::TrainConfig;
 use crate::head::{Head, PolicyHead};
 use crate::model::{ActorCritic, NetShape};
@@ -222,7 +223,9 @@ impl Learner {
     }
 
     /// One PPO update on a rollout with its advantages and returns; `lr` is this iteration's
-    /// learning rate. The permutations come from `rng`.
+    /// learning rate. The permutations come from `rng`. With `quant` the actor's hidden
+    /// activations are rounded as in the rollout that chose the actions (chip-aware training).
+    #[allow(clippy::too_many_arguments)] // the rollout, its targets, and the iteration's settings
     pub fn update(
         &mut self,
         r: &Rollout,
@@ -230,6 +233,7 @@ impl Learner {
         returns: &[f32],
         c: &TrainConfig,
         lr: f64,
+        quant: Option<&ChipQuant>,
         rng: &mut ChaCha8Rng,
     ) -> Result<UpdateStats, NumericError> {
         let act = c.activation();
@@ -246,7 +250,7 @@ impl Learner {
             }
             for (minibatch, idx) in perm.chunks(mb_size).enumerate() {
                 let mb = self.minibatch(idx, r, adv, returns, c);
-                let out = self.model.actor.forward(mb.obs.clone(), &act);
+                let out = self.model.actor.forward_chip(mb.obs.clone(), &act, quant);
                 let log_std = self.model.log_std.as_ref().map(|p| p.val());
                 let (newlogp, entropy) = self.head.log_prob_entropy(out, log_std, &mb.actions);
                 let m = idx.len();

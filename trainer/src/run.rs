@@ -20,6 +20,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::chip_aware::{ChipQuant, ChipScales, measure_scales};
 use crate::config::{ConfigError, TrainConfig, Truncation};
 use crate::export::{ExportInfo, export_actor};
 use crate::files::write_atomic;
@@ -156,6 +157,10 @@ struct RunState {
     calibration: VecDeque<Vec<f32>>,
     recent: VecDeque<Outcome>,
     metrics: Vec<IterationMetrics>,
+    /// Chip-aware training: the scales the next iteration rounds with (none before the
+    /// first update; absent from checkpoints of float runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    chip_scales: Option<ChipScales>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -201,33 +206,95 @@ fn fresh_state(config: &TrainConfig) -> Result<(RunState, Learner), TrainError> 
     let mut envs = VecEnv::new(&config.env_config(), config.num_envs, config.seed)?;
     let (shape, head) = shapes(config, &envs);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let params = shape.init_params(&mut rng);
+    let source = match &config.fine_tune_from {
+        Some(dir) => Some(fine_tune_source(config, &shape, dir)?),
+        None => None,
+    };
+    let params = match &source {
+        Some(ck) => ck.params.clone(),
+        None => shape.init_params(&mut rng),
+    };
     let learner = Learner::new(config, shape, head, &params);
     let d = envs.obs_dim();
     let raw = envs.reset().to_vec();
-    let mut obs_norm = config.norm_obs.then(|| ObsNormalizer::new(d, config.obs_clip));
+    let mut obs_norm = match &source {
+        Some(ck) => ck.state.obs_norm.clone(),
+        None => config.norm_obs.then(|| ObsNormalizer::new(d, config.obs_clip)),
+    };
     let mut next_obs = raw.clone();
     if let Some(norm) = &mut obs_norm {
         for (row, out) in raw.chunks_exact(d).zip(next_obs.chunks_exact_mut(d)) {
             norm.update_and_normalize(row, out);
         }
     }
-    let state = RunState {
+    let mut rew_norm =
+        config.norm_reward.then(|| RewardNormalizer::new(config.num_envs, config.gamma, config.reward_clip));
+    let mut calibration = VecDeque::new();
+    if let Some(ck) = &source {
+        // The reward scale the critic was trained with; the running returns start afresh
+        // (this run has its own environments).
+        if let (Some(fresh), Some(old)) = (&mut rew_norm, &ck.state.rew_norm) {
+            fresh.rms = old.rms.clone();
+        }
+        let skip = ck.state.calibration.len().saturating_sub(config.calibration_size);
+        calibration = ck.state.calibration.iter().skip(skip).cloned().collect();
+    }
+    let mut state = RunState {
         iteration: 0,
         global_step: 0,
         elapsed_s: 0.0,
         rng,
-        rew_norm: config.norm_reward.then(|| RewardNormalizer::new(config.num_envs, config.gamma, config.reward_clip)),
+        rew_norm,
         obs_norm,
         next_obs,
         next_raw: raw,
         next_done: vec![false; config.num_envs],
-        calibration: VecDeque::new(),
+        calibration,
         recent: VecDeque::new(),
         metrics: Vec::new(),
+        chip_scales: None,
         envs,
     };
+    // Fine-tuning starts with the source's calibration observations, so a chip-aware
+    // fine-tune rounds from its first iteration on.
+    if let Some(chip) = &config.chip_aware
+        && !state.calibration.is_empty()
+    {
+        state.chip_scales = Some(chip_scales(chip, &state, &params, config.activation()));
+    }
     Ok((state, learner))
+}
+
+/// The checkpoint of the run a fine-tune starts from, checked against this run: the same
+/// scenario, network shape, activation and observation normalization.
+fn fine_tune_source(config: &TrainConfig, shape: &NetShape, dir: &Path) -> Result<Checkpoint, TrainError> {
+    let path = RunFiles::new(dir).checkpoint;
+    let text = std::fs::read_to_string(&path).map_err(|e| TrainError::Io {
+        path: path.clone(),
+        reason: format!("{e} (--fine-tune-from needs a run directory written by `s2act train`)"),
+    })?;
+    let ck: Checkpoint = serde_json::from_str(&text)
+        .map_err(|e| TrainError::Io { path: path.clone(), reason: format!("not a valid checkpoint: {e}") })?;
+    let refuse =
+        |what: String| Err(TrainError::Resume(format!("{}: cannot fine-tune from this run: {what}", path.display())));
+    if ck.format_version != CHECKPOINT_VERSION {
+        return refuse(format!("checkpoint format {} (this s2act reads {CHECKPOINT_VERSION})", ck.format_version));
+    }
+    let (src, dst) = (&ck.config, config);
+    if src.env != dst.env {
+        return refuse(format!("it was trained on {}, this run is on {}", src.env.name(), dst.env.name()));
+    }
+    if src.activation() != dst.activation() {
+        return refuse(format!("its activation is {:?}, this run's is {:?}", src.activation(), dst.activation()));
+    }
+    if src.norm_obs != dst.norm_obs {
+        return refuse(format!("its norm_obs is {}, this run's is {}", src.norm_obs, dst.norm_obs));
+    }
+    let layout: Vec<(String, Vec<usize>)> = ck.params.iter().map(|p| (p.name.clone(), p.shape.clone())).collect();
+    if layout != shape.param_layout() {
+        return refuse(format!("its networks have hidden layers {:?}, this run's have {:?}", src.hidden, dst.hidden));
+    }
+    Ok(ck)
 }
 
 fn load_checkpoint(config: &TrainConfig, path: &Path) -> Result<(RunState, Learner), TrainError> {
@@ -339,13 +406,16 @@ pub fn train(
         } else {
             config.learning_rate
         };
-        let actor = NetSnapshot::from_params(&params, "actor", act);
+        let quant = config.chip_aware.as_ref().zip(st.chip_scales.clone()).map(|(c, s)| ChipQuant::new(c, s));
+        let mut actor = NetSnapshot::from_params(&params, "actor", act);
+        actor.quant = quant.clone();
         let critic = NetSnapshot::from_params(&params, "critic", act);
         let log_std: Vec<f32> =
             params.iter().find(|p| p.name == "log_std").map(|p| p.values.clone()).unwrap_or_default();
-        let ends = collect_rollout(config, &mut st, &learner.head, &actor, &critic, &log_std, &mut rollout)?;
+        let nets = Nets { head: &learner.head, actor: &actor, critic: &critic, log_std: &log_std };
+        let ends = collect_rollout(config, &mut st, &nets, quant.as_ref(), &mut rollout)?;
         let next_value: Vec<f32> =
-            st.next_obs.chunks_exact(learner.shape.obs_dim).map(|o| critic.forward(o)[0]).collect();
+            net_obs(&st, quant.as_ref()).chunks_exact(learner.shape.obs_dim).map(|o| critic.forward(o)[0]).collect();
         let (adv, returns) =
             gae(&rollout, config.num_envs, &next_value, &st.next_done, config.gamma, config.gae_lambda);
         let kept = |it: u64| {
@@ -356,7 +426,7 @@ pub fn train(
             }
         };
         let update = learner
-            .update(&rollout, &adv, &returns, config, lr, &mut st.rng)
+            .update(&rollout, &adv, &returns, config, lr, quant.as_ref(), &mut st.rng)
             .map_err(|source| TrainError::Numeric { iteration, source, kept: kept(last_checkpoint) })?;
         params = learner.model.to_params(&learner.shape);
         if let Some(p) = params.iter().find(|p| p.values.iter().any(|v| !v.is_finite())) {
@@ -366,6 +436,9 @@ pub fn train(
                 source: NumericError::NonFinite { what: "a parameter", value: f64::from(bad), epoch: 0, minibatch: 0 },
                 kept: format!("parameter {}: {}", p.name, kept(last_checkpoint)),
             });
+        }
+        if let Some(chip) = &config.chip_aware {
+            st.chip_scales = Some(chip_scales(chip, &st, &params, act));
         }
         st.iteration = iteration;
         let dt = t0.elapsed().as_secs_f64();
@@ -402,16 +475,60 @@ pub fn train(
     })
 }
 
+/// The networks a rollout runs: the head, actor and critic snapshots, and `log σ`.
+struct Nets<'a> {
+    head: &'a Head,
+    actor: &'a NetSnapshot,
+    critic: &'a NetSnapshot,
+    log_std: &'a [f32],
+}
+
+/// The observations the networks see now, one row per environment: the normalized ones, or,
+/// when chip-aware training rounds the inputs, the raw ones rounded as the chip carries them
+/// and then normalized with the current statistics (the statistics themselves are updated
+/// with the unrounded values, as the exported model's folded normalization is).
+fn net_obs(st: &RunState, quant: Option<&ChipQuant>) -> Vec<f32> {
+    let Some(q) = quant.filter(|q| q.rounds_inputs()) else { return st.next_obs.clone() };
+    let d = st.envs.obs_dim();
+    let mut out = st.next_raw.clone();
+    let mut rounded = vec![0.0f32; d];
+    for row in out.chunks_exact_mut(d) {
+        rounded.copy_from_slice(row);
+        q.observation(&mut rounded);
+        match &st.obs_norm {
+            Some(norm) => norm.normalize(&rounded, row),
+            None => row.copy_from_slice(&rounded),
+        }
+    }
+    out
+}
+
+/// The scales for the next chip-aware iteration: measured on the calibration observations
+/// with the parameters just updated (see [`crate::chip_aware`]).
+fn chip_scales(
+    chip: &crate::chip_aware::ChipAware,
+    st: &RunState,
+    params: &[NamedParam],
+    act: crate::activation::Activation,
+) -> ChipScales {
+    let actor = NetSnapshot::from_params(params, "actor", act);
+    let raw: Vec<&[f32]> = st.calibration.iter().map(Vec::as_slice).collect();
+    let normalize = |row: &[f32], out: &mut [f32]| match &st.obs_norm {
+        Some(norm) => norm.normalize(row, out),
+        None => out.copy_from_slice(row),
+    };
+    measure_scales(chip, &actor, &raw, &normalize)
+}
+
 /// Runs `num_steps` steps of every environment into `r`; returns the episodes that ended.
 fn collect_rollout(
     config: &TrainConfig,
     st: &mut RunState,
-    head: &Head,
-    actor: &NetSnapshot,
-    critic: &NetSnapshot,
-    log_std: &[f32],
+    nets: &Nets,
+    quant: Option<&ChipQuant>,
     r: &mut Rollout,
 ) -> Result<Vec<(Outcome, f64, u32)>, TrainError> {
+    let Nets { head, actor, critic, log_std } = *nets;
     r.clear();
     let n = config.num_envs;
     let d = st.envs.obs_dim();
@@ -422,10 +539,11 @@ fn collect_rollout(
     let mut final_norm = vec![0.0f32; d];
     for _ in 0..config.num_steps {
         st.global_step += n as u64;
-        r.obs.extend_from_slice(&st.next_obs);
+        let seen = net_obs(st, quant);
+        r.obs.extend_from_slice(&seen);
         r.dones.extend_from_slice(&st.next_done);
         for i in 0..n {
-            let row = &st.next_obs[i * d..(i + 1) * d];
+            let row = &seen[i * d..(i + 1) * d];
             critic.forward_into(row, &mut out, &mut scratch);
             r.values.push(out[0]);
             actor.forward_into(row, &mut out, &mut scratch);

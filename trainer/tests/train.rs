@@ -152,3 +152,123 @@ fn bad_resumes_are_refused_with_a_reason() {
     assert!(e.contains("not a valid checkpoint"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn chip_aware_runs_round_with_measured_scales_and_resume_exactly() {
+    use s2act_trainer::chip_aware::ChipAware;
+    for (env, inputs) in [(Scenario::Parking, true), (Scenario::Ctf1v1, false)] {
+        let float = tiny(env, 13);
+        let mut c = float.clone();
+        c.chip_aware = Some(ChipAware { inputs, ..ChipAware::default() });
+        let (a, b, f) =
+            (tmp(&format!("chip-whole-{env}")), tmp(&format!("chip-split-{env}")), tmp(&format!("chip-float-{env}")));
+        let whole = run(&c, &a, false, None).unwrap();
+        run(&c, &b, false, Some(2)).unwrap();
+        let rest = run(&c, &b, true, None).unwrap();
+        assert_eq!(numbers(&rest.metrics), numbers(&whole.metrics), "{env}: metrics differ after resume");
+        assert_eq!(rest.params, whole.params, "{env}: parameters differ after resume");
+        // The rounding changes what is learned: the first iteration is the float one (no
+        // scales yet), the later ones are not.
+        let plain = run(&float, &f, false, None).unwrap();
+        assert_eq!(numbers(&plain.metrics[..1]), numbers(&whole.metrics[..1]), "{env}");
+        assert_ne!(plain.params, whole.params, "{env}: chip-aware training changed nothing");
+        // The checkpoint holds the scales the next iteration would use: per hidden layer a
+        // positive scale point, and per observation value its range when inputs are rounded.
+        let ck: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(a.join("checkpoint.json")).unwrap()).unwrap();
+        let scales = &ck["state"]["chip_scales"];
+        let hidden: Vec<f64> = serde_json::from_value(scales["hidden"].clone()).unwrap();
+        assert!(hidden.len() == 2 && hidden.iter().all(|&s| s > 0.0), "{env}: {hidden:?}");
+        let input_scales: Vec<f64> = serde_json::from_value(scales["inputs"].clone()).unwrap();
+        assert_eq!(input_scales.len(), if inputs { whole.params[0].shape[1] } else { 0 }, "{env}");
+        // A float run's checkpoint and configuration do not mention it.
+        let plain_ck = std::fs::read_to_string(f.join("checkpoint.json")).unwrap();
+        assert!(!plain_ck.contains("chip_scales") && !plain_ck.contains("chip_aware"));
+        for d in [a, b, f] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
+    }
+}
+
+#[test]
+fn the_rollout_and_the_update_round_the_same_way() {
+    use burn::tensor::{Device, Tensor, TensorData};
+    use rand::SeedableRng;
+    use s2act_trainer::chip_aware::{ChipAware, ChipQuant, ChipScales};
+    use s2act_trainer::model::{ActorCritic, NetShape, NetSnapshot};
+    let shape = NetShape { obs_dim: 6, hidden: vec![64, 64], n_outputs: 5, gaussian: false };
+    let params = shape.init_params(&mut rand_chacha::ChaCha8Rng::seed_from_u64(9));
+    let act = tiny(Scenario::Ctf1v1, 1).activation();
+    let quant = ChipQuant::new(&ChipAware::default(), ChipScales { inputs: vec![], hidden: vec![0.9, 0.5] });
+    let mut snapshot = NetSnapshot::from_params(&params, "actor", act);
+    snapshot.quant = Some(quant.clone());
+    let rows: Vec<Vec<f32>> =
+        (0..40).map(|i| (0..6).map(|j| ((i * 7 + j * 3) % 11) as f32 / 2.0 - 2.0).collect()).collect();
+    let device = Device::flex().autodiff();
+    let model = ActorCritic::from_params(&shape, &params, &device);
+    let x = Tensor::<2>::from_data(TensorData::new(rows.concat(), [rows.len(), 6]), &device);
+    let out = model.actor.forward_chip(x.clone(), &act, Some(&quant)).into_data().try_into_vec::<f32>().unwrap();
+    let float = model.actor.forward(x, &act).into_data().try_into_vec::<f32>().unwrap();
+    let mut largest_change = 0.0f32;
+    for (i, r) in rows.iter().enumerate() {
+        let want = snapshot.forward(r);
+        for (k, w) in want.iter().enumerate() {
+            assert!((out[i * 5 + k] - w).abs() < 1e-6, "row {i}, output {k}: {} vs {w}", out[i * 5 + k]);
+            largest_change = largest_change.max((float[i * 5 + k] - w).abs());
+        }
+    }
+    assert!(largest_change > 0.0, "the rounding changed no output");
+}
+
+#[test]
+fn fine_tuning_starts_from_the_source_run_and_refuses_another_shape() {
+    use s2act_trainer::chip_aware::ChipAware;
+    let src = tmp("ft-src");
+    let source = run(&tiny(Scenario::Parking, 3), &src, false, None).unwrap();
+    // With a vanishing learning rate the fine-tuned parameters are the source's.
+    let mut still = tiny(Scenario::Parking, 4);
+    still.fine_tune_from = Some(src.clone());
+    still.learning_rate = 1e-12;
+    let (s, a, b, f) = (tmp("ft-still"), tmp("ft-whole"), tmp("ft-split"), tmp("ft-fresh"));
+    let kept = run(&still, &s, false, None).unwrap();
+    for (p, q) in kept.params.iter().zip(&source.params) {
+        let diff = p.values.iter().zip(&q.values).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(diff < 1e-6, "{}: moved by {diff}", p.name);
+    }
+    // A chip-aware fine-tune resumes exactly and is not a fresh run of the same seed.
+    let mut ft = tiny(Scenario::Parking, 4);
+    ft.fine_tune_from = Some(src.clone());
+    ft.chip_aware = Some(ChipAware::default());
+    let whole = run(&ft, &a, false, None).unwrap();
+    run(&ft, &b, false, Some(1)).unwrap();
+    let rest = run(&ft, &b, true, None).unwrap();
+    assert_eq!(rest.params, whole.params);
+    assert_eq!(numbers(&rest.metrics), numbers(&whole.metrics));
+    let fresh = run(&tiny(Scenario::Parking, 4), &f, false, None).unwrap();
+    assert_ne!(fresh.params, whole.params);
+    // It rounds from its first iteration on: the scales come from the source's calibration.
+    assert_ne!(numbers(&kept.metrics[..1])[0].update, numbers(&whole.metrics[..1])[0].update);
+    // Refusals name the difference.
+    let refused = |c: TrainConfig, name: &str| {
+        let d = tmp(name);
+        let e = run(&c, &d, false, None).unwrap_err().to_string();
+        let _ = std::fs::remove_dir_all(&d);
+        e
+    };
+    let mut other_env = tiny(Scenario::Ctf1v1, 4);
+    other_env.fine_tune_from = Some(src.clone());
+    let e = refused(other_env, "ft-env");
+    assert!(e.contains("cannot fine-tune from this run: it was trained on parking, this run is on ctf-1v1"), "{e}");
+    let mut other_shape = tiny(Scenario::Parking, 4);
+    other_shape.fine_tune_from = Some(src.clone());
+    other_shape.hidden = vec![32, 32];
+    let e = refused(other_shape, "ft-shape");
+    assert!(e.contains("hidden layers [64, 64], this run's have [32, 32]"), "{e}");
+    let mut missing = tiny(Scenario::Parking, 4);
+    missing.fine_tune_from = Some(src.join("nowhere"));
+    let e = refused(missing, "ft-missing");
+    assert!(e.contains("--fine-tune-from needs a run directory"), "{e}");
+    for d in [src, s, a, b, f] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

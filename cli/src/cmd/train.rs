@@ -146,6 +146,31 @@ pub struct Hyper {
     /// Checkpoint every this many iterations.
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
+    /// Chip-aware training: round the actor's hidden activations (and, unless
+    /// --chip-bias-input, its observations) to the spike counts the compiled program will
+    /// carry, in rollouts and updates alike, with straight-through gradients. The scales are
+    /// the compiler's, measured on the calibration observations after every update; the
+    /// exported actor.onnx is the float network. Compile the result with the same
+    /// --timesteps (and --input-encoding bias with --chip-bias-input).
+    #[arg(long)]
+    pub chip_aware: bool,
+    /// Chip-aware training for programs of this many steps per inference (default 64;
+    /// implies --chip-aware).
+    #[arg(long)]
+    pub chip_timesteps: Option<u32>,
+    /// Chip-aware training with this many spikes per step at a layer's scale point (default:
+    /// the compiler's, 2/√T within 0.05..=0.5; implies --chip-aware).
+    #[arg(long)]
+    pub chip_max_rate: Option<f64>,
+    /// Chip-aware training for bias input: the observations are not rounded (implies
+    /// --chip-aware).
+    #[arg(long)]
+    pub chip_bias_input: bool,
+    /// Start from the parameters and normalizers of the run in this directory instead of a
+    /// fresh initialization (a fresh optimizer, this run's seed for everything else):
+    /// fine-tuning, e.g. `--chip-aware --fine-tune-from runs/p1 --steps 300000`.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub fine_tune_from: Option<PathBuf>,
 }
 
 /// `--activation` values.
@@ -184,6 +209,14 @@ pub fn resolve_config(o: &Options) -> Result<TrainConfig> {
     rellif.gamma = h.rellif_gamma.unwrap_or(rellif.gamma);
     rellif.tau_m = h.rellif_tau_m.unwrap_or(rellif.tau_m);
     rellif.tau_ref = h.rellif_tau_ref.unwrap_or(rellif.tau_ref);
+    let chip_given = h.chip_aware || h.chip_timesteps.is_some() || h.chip_max_rate.is_some() || h.chip_bias_input;
+    let chip_aware = chip_given.then(|| {
+        let mut c = file.chip_aware.unwrap_or_default();
+        c.timesteps = h.chip_timesteps.unwrap_or(c.timesteps);
+        c.max_rate = h.chip_max_rate.or(c.max_rate);
+        c.inputs &= !h.chip_bias_input;
+        c
+    });
     let cli = ConfigPatch {
         env: o.env,
         seed: o.seed,
@@ -221,6 +254,8 @@ pub fn resolve_config(o: &Options) -> Result<TrainConfig> {
         hidden: h.hidden.clone(),
         calibration_size: h.calibration_size,
         checkpoint_every: h.checkpoint_every,
+        chip_aware,
+        fine_tune_from: h.fine_tune_from.clone(),
     };
     Ok(file.merge(cli).resolve()?)
 }
