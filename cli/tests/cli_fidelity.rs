@@ -76,13 +76,14 @@ fn fidelity_report_of_a_small_network_stays_within_its_bounds() {
     }
     let layers = r["layers"].as_array().unwrap();
     let roles: Vec<&str> = layers.iter().map(|l| l["role"].as_str().unwrap()).collect();
-    assert_eq!(roles, ["encoder", "hidden", "hidden", "readout"]);
+    // The default input is host spikes: the encoder is on the host, not a chip layer.
+    assert_eq!(roles, ["hidden", "hidden", "readout"]);
     for hidden in layers.iter().filter(|l| l["role"] == "hidden") {
         assert!(hidden["rate_fit"]["r2"].as_f64().unwrap() > 0.95, "{hidden}");
         assert!(hidden["rate_fit"]["slope"].as_f64().unwrap() > 0.0, "{hidden}");
         assert!(hidden["spikes"]["silent"].as_f64().unwrap() < 0.5, "{hidden}");
     }
-    assert!(layers[3]["spikes"].is_null(), "the readout does not spike");
+    assert!(layers[2]["spikes"].is_null(), "the readout does not spike");
     let text = run(env!("CARGO_BIN_EXE_s2act"), &["fidelity", program, "--model", model, "--observations", held]);
     let text = String::from_utf8_lossy(&text.stdout).into_owned();
     assert!(text.starts_with("100 observations, T = 64: mean output gain"), "{text}");

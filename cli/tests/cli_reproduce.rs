@@ -63,9 +63,12 @@ fn reproduce_writes_a_consistent_report_and_reuses_its_runs() {
     let sc = &report["scenarios"][0];
     assert_eq!(sc["scenario"], "ctf-1v1");
     assert_eq!(sc["train_steps"], 2048);
-    let rows: Vec<&Value> = ["float", "chip_bias", "chip_rate"].iter().map(|k| &sc["rows"][k]).collect();
+    let rows: Vec<&Value> = ["float", "chip_spike", "chip_bias", "chip_rate"].iter().map(|k| &sc["rows"][k]).collect();
     let methods: Vec<&str> = rows.iter().map(|r| r["method"].as_str().unwrap()).collect();
-    assert_eq!(methods, ["S2Act float", "S2Act chip (simulated Loihi)", "S2Act chip, on-chip rate input"]);
+    assert_eq!(
+        methods,
+        ["S2Act float", "S2Act chip (simulated Loihi)", "S2Act chip, bias input", "S2Act chip, on-chip rate input"]
+    );
     for row in &rows {
         let total: f64 = row["outcomes"].as_array().unwrap().iter().map(|o| o[1]["mean"].as_f64().unwrap()).sum();
         assert!((total - 100.0).abs() < 1e-9, "{row}");
@@ -79,7 +82,7 @@ fn reproduce_writes_a_consistent_report_and_reuses_its_runs() {
     let sweep = sc["sweep"].as_array().unwrap();
     assert_eq!(sweep.len(), 6, "two T values × three encodings (bias, rate, host spikes)");
     // Every chip program was calibrated on the simulator, and its held-out error is reported.
-    for k in ["chip_bias", "chip_rate"] {
+    for k in ["chip_spike", "chip_bias", "chip_rate"] {
         let c = &sc["seeds"][0][k]["calibration"];
         assert!(c["held_out_observations"].as_u64().unwrap() > 0, "{c}");
         for when in ["before", "after"] {
@@ -88,7 +91,16 @@ fn reproduce_writes_a_consistent_report_and_reuses_its_runs() {
         }
     }
     let plots: Vec<&str> = sc["plots"].as_array().unwrap().iter().map(|p| p.as_str().unwrap()).collect();
-    assert!(plots.contains(&"fidelity-ctf-1v1-rate.png") && plots.contains(&"fidelity-ctf-1v1-bias.png"), "{plots:?}");
+    for enc in ["spike", "bias", "rate"] {
+        assert!(plots.contains(&format!("fidelity-ctf-1v1-{enc}.png").as_str()), "{plots:?}");
+    }
+    // The headline gap is the default (spike) row's.
+    let success_pct = |row: &str| {
+        let outcomes = sc["rows"][row]["outcomes"].as_array().unwrap();
+        outcomes.iter().find(|o| o[0] == sc["success"]).unwrap()[1]["mean"].as_f64().unwrap()
+    };
+    let gap = success_pct("chip_spike") - success_pct("float");
+    assert!((sc["chip_minus_float_pp"].as_f64().unwrap() - gap).abs() < 1e-9, "{sc}");
     let chip_ms =
         |t: u64| sweep.iter().find(|p| p["timesteps"] == t && p["encoding"] == "bias").unwrap()["chip_ms"].as_f64();
     assert!(chip_ms(32).unwrap() > chip_ms(8).unwrap(), "a longer window takes longer");
@@ -116,7 +128,7 @@ fn reproduce_writes_a_consistent_report_and_reuses_its_runs() {
     let again = reproduce(&out);
     for (a, b) in sc["seeds"].as_array().unwrap().iter().zip(again["scenarios"][0]["seeds"].as_array().unwrap()) {
         assert_eq!(a["train_wall_s"], b["train_wall_s"]);
-        for k in ["float", "chip_bias", "chip_rate"] {
+        for k in ["float", "chip_spike", "chip_bias", "chip_rate"] {
             assert_eq!(a[k]["outcomes"], b[k]["outcomes"], "{k}");
             assert_eq!(a[k]["mean_return"], b[k]["mean_return"], "{k}");
         }

@@ -60,6 +60,10 @@ pub fn compiler_pass_names() -> Vec<&'static str> {
 fn read_case(src: &str) -> Result<Case, String> {
     let mut passes = None;
     let mut lower = LowerOptions::default();
+    // The case files were written for on-chip rate input, whose encoder is a chip layer that
+    // quantization, partitioning and placement handle; a case names `input-encoding` for
+    // another (the default, host spikes, has cases of its own).
+    lower.quant.input_encoding = InputEncoding::Rate;
     for line in src.lines().map(str::trim).take_while(|l| l.starts_with("//")) {
         let line = line.trim_start_matches('/').trim();
         if let Some(list) = line.strip_prefix("passes:") {

@@ -3,7 +3,7 @@
 //! optimized one; committed golden programs load, validate and run; hand-checkable partitions;
 //! networks that do not fit fail with errors that say why and what to try.
 
-use s2act_compiler::quantize::QuantOptions;
+use s2act_compiler::quantize::{InputEncoding, QuantOptions};
 use s2act_compiler::{CompileOptions, LowerOptions, compile};
 use s2act_ir::program::{Board, Program};
 use s2act_ir::{DType, Dim, Form, PlacementTable, print};
@@ -11,12 +11,19 @@ use s2act_onnx::ModelBuilder;
 use s2act_onnx::export::write_linear;
 use s2act_tests::{random_rows, workspace_root};
 
+/// The options these cases compile with: the defaults, but on-chip rate input. The cases cover
+/// the on-chip encoder's quantization, partitioning and placement as well as the hidden
+/// layers', and the default host spike input puts no encoder on the chip (its own cases are in
+/// `runtime_host_spikes.rs` and `cases/passes/`).
+fn rate_input() -> QuantOptions {
+    QuantOptions { input_encoding: InputEncoding::Rate, ..QuantOptions::default() }
+}
+
 fn compile_case(bytes: &[u8], calibration: bool) -> Result<s2act_compiler::Compiled, s2act_compiler::CompileError> {
     let probe = s2act_compiler::import(bytes)?;
     let ty = &probe[probe.inputs[0]].outputs[0];
     let width: usize = ty.shape.iter().skip(1).map(|d| d.fixed().unwrap()).product();
-    let quant =
-        QuantOptions { calibration: calibration.then(|| random_rows(300, width, 99)), ..QuantOptions::default() };
+    let quant = QuantOptions { calibration: calibration.then(|| random_rows(300, width, 99)), ..rate_input() };
     compile(
         bytes,
         &CompileOptions { lower: LowerOptions { quant, ..LowerOptions::default() }, ..CompileOptions::default() },
@@ -73,7 +80,7 @@ fn backend_every_onnx_case() {
 fn backend_optimized_ir_cases() {
     insta::glob!("../cases/ir", "mlp-relu.s2ir", |path| {
         let graph = s2act_ir::parse(&std::fs::read_to_string(path).unwrap()).unwrap();
-        let (q, report) = s2act_compiler::quantize::quantize(&graph, &QuantOptions::default()).unwrap();
+        let (q, report) = s2act_compiler::quantize::quantize(&graph, &rate_input()).unwrap();
         s2act_ir::verify(&q).unwrap();
         insta::assert_snapshot!(format!(
             "{}relative error {:.3e}\n",
@@ -134,13 +141,21 @@ fn mlp_with_outlier(sizes: &[usize], outlier: Option<f32>) -> Vec<u8> {
     m.to_bytes()
 }
 
+/// [`CompileOptions::default`] with on-chip rate input (see [`rate_input`]).
+fn rate_options() -> CompileOptions {
+    CompileOptions {
+        lower: LowerOptions { quant: rate_input(), ..LowerOptions::default() },
+        ..CompileOptions::default()
+    }
+}
+
 fn parts_per_layer(c: &s2act_compiler::Compiled) -> Vec<usize> {
     c.program.layers.iter().map(|l| l.parts.len()).collect()
 }
 
 #[test]
 fn partition_a_1025_neuron_layer_needs_two_cores() {
-    let c = compile(&mlp(&[4, 1025, 2]), &CompileOptions::default(), |_, _| {}).unwrap();
+    let c = compile(&mlp(&[4, 1025, 2]), &rate_options(), |_, _| {}).unwrap();
     // encoder (8: on/off pairs), the 1025 layer in two parts of 513 and 512, the readout.
     assert_eq!(parts_per_layer(&c), vec![1, 2, 1]);
     let hidden = &c.program.layers[1];
@@ -154,7 +169,7 @@ fn partition_splits_fan_in_by_synapse_memory_as_the_formula_says() {
     // each of ceil(1024 / 9) = 114 neurons, whose axons cost 576 + 448 = 1,024 bits:
     // 1024 × 1024 bits = exactly one core's 1,048,576 bits.
     // The second hidden layer reads the first (1024 neurons); the first reads 4 inputs.
-    let c = compile(&mlp(&[4, 1024, 1024, 10]), &CompileOptions::default(), |_, _| {}).unwrap();
+    let c = compile(&mlp(&[4, 1024, 1024, 10]), &rate_options(), |_, _| {}).unwrap();
     let hidden = &c.program.layers[2];
     assert_eq!(hidden.parts.len(), 9);
     assert_eq!(hidden.parts[0].len, 114);
@@ -168,7 +183,7 @@ fn partition_splits_fan_in_by_synapse_memory_as_the_formula_says() {
 fn networks_that_do_not_fit_say_why_and_what_to_try() {
     let fail = |bytes: &[u8], board: Board| -> String {
         let options = CompileOptions {
-            lower: LowerOptions { board, packing: false, ..LowerOptions::default() },
+            lower: LowerOptions { board, packing: false, quant: rate_input(), ..LowerOptions::default() },
             ..CompileOptions::default()
         };
         match compile(bytes, &options, |_, _| {}) {

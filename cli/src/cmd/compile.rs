@@ -66,12 +66,13 @@ pub struct Options {
     /// beyond it the chip's outputs stop tracking the float model's.
     #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = parse_input_range)]
     pub input_range: f64,
-    /// How observations enter the chip: `rate` (input compartments whose spike rate is
-    /// proportional to the value; all products on chip), `spike` (the host turns each value
-    /// into on/off spike trains by error diffusion and sends them to the first layer's axons;
-    /// the first layer's products stay on chip, and the injected spikes are counted) or `bias`
+    /// How observations enter the chip: `spike` (the default, nengo-loihi's path: the host
+    /// turns each value into on/off spike trains by error diffusion and sends them to the
+    /// first layer's axons; the first layer's products stay on chip, and the injected spikes
+    /// are counted), `rate` (input compartments whose spike rate follows the value, all on
+    /// chip; their reset to zero makes the rate a staircase, which costs accuracy) or `bias`
     /// (the host computes the first layer's W x + b and writes it into its bias).
-    #[arg(long, default_value = "rate", value_parser = clap::builder::PossibleValuesParser::new(["rate", "bias", "spike"]).map(|s| s.parse::<InputEncoding>().expect("a listed value")))]
+    #[arg(long, default_value = "spike", value_parser = clap::builder::PossibleValuesParser::new(["rate", "bias", "spike"]).map(|s| s.parse::<InputEncoding>().expect("a listed value")))]
     pub input_encoding: InputEncoding,
     /// Scale observation values on the host before encoding (rate and spike input):
     /// `per-value` divides each by its own largest |value| in the calibration set (small

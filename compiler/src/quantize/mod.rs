@@ -53,12 +53,17 @@ pub use scale::{box_rows, percentile};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum InputEncoding {
-    /// Rate-encoded input compartments driven by bias current; all products on chip.
+    /// Rate-encoded input compartments driven by bias current; all products on chip. Each
+    /// compartment resets to zero at every spike, so it fires every `floor(vth / b) + 1`
+    /// steps: a staircase of rates (at the default 16 spikes per window a value at 90 % of
+    /// its range gets 12 spikes, not 14.4) that no later layer can undo.
     Rate,
     /// The host computes the first layer's `W x + b` and writes it into its bias.
     Bias,
     /// The host turns each value into on/off spike trains (error diffusion) and sends them
-    /// to the first layer's input axons; the first layer's products stay on chip.
+    /// to the first layer's input axons; the first layer's products stay on chip. The
+    /// default, as in nengo-loihi: error diffusion keeps the residual that an on-chip
+    /// encoder's reset loses, so any window's count is within one spike of the value's.
     Spike,
 }
 
@@ -178,7 +183,7 @@ impl Default for QuantOptions {
             max_rate: None,
             percentile: s2act_ir::rate_code::DEFAULT_SCALE_PERCENTILE,
             tau_syn: Some(5.0),
-            input_encoding: InputEncoding::Rate,
+            input_encoding: InputEncoding::Spike,
             calibration: None,
             signed_inputs: None,
             input_bound: 1.0,

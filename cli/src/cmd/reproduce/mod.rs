@@ -2,7 +2,7 @@
 //!
 //! For every scenario and seed: train with the reported configuration
 //! (`trainer/configs/<scenario>.toml`), take the exported `actor.onnx` and its
-//! `calibration.json`, compile it for the chip at the chosen T with both input encodings,
+//! `calibration.json`, compile it for the chip at the chosen T with each input encoding,
 //! each calibrated in closed loop on the simulator (`crate::calibrate`; the held-out output
 //! gain and relative RMSE go into the report, with a chip-on-float scatter), then evaluate the float policy (the compiler's reference interpreter) and the on-chip
 //! policies (every decision one inference on the bit-accurate simulator) on the same
@@ -14,14 +14,15 @@
 //! run is only reloaded), so an interrupted `reproduce` continues where it stopped and a
 //! second one only re-evaluates. `--fresh` retrains.
 //!
-//! Two chip rows are reported because the input encoding is the one choice that moves the
-//! success rate (see README "Results"): on-chip rate-encoded input compartments (the
-//! compiler's default; every product on the chip) and bias input (LOIHI.md §7.1's
-//! recommendation: the host computes the first layer's input currents and writes them as
-//! biases, as the SNN toolbox and NengoLoihi's off-chip first layers do). The headline row
-//! "S2Act chip (simulated Loihi)" is the bias-input one; the other is reported beside it, and
-//! the target "chip within 2 points of float" judges the default (rate) one. The T sweep also
-//! runs host spike input (`--input-encoding spike`).
+//! Three chip rows are reported because the input encoding is the one choice that moves the
+//! success rate most (see README "Results"): host spike input (the compiler's default and
+//! nengo-loihi's path: the host's error diffusion sends on/off spikes to the first layer's
+//! axons, whose products stay on chip), bias input (LOIHI.md §7.1: the host computes the
+//! first layer's input currents and writes them as biases, as the SNN toolbox and
+//! NengoLoihi's off-chip first layers do) and on-chip rate-encoded input compartments (every
+//! product on the chip, but their reset to zero makes each value's rate a staircase). The
+//! headline row "S2Act chip (simulated Loihi)" and the target "chip within 2 points of
+//! float" are the default (spike) one; the T sweep runs all three.
 
 mod paper;
 mod render;
@@ -228,8 +229,9 @@ fn run_scenario(o: &Options, s: &Settings, scenario: Scenario, board: &Board) ->
         first_actor.get_or_insert(actor);
     }
     let rows = summary_rows(&seeds, &outcome_names, s.profile);
-    let chip_minus_float_pp = rows.chip_bias.mean_pct(success) - rows.float.mean_pct(success);
-    let chip_rate_minus_float_pp = rows.chip_rate.mean_pct(success) - rows.float.mean_pct(success);
+    let gap = |row: &report::Row| row.mean_pct(success) - rows.float.mean_pct(success);
+    let (chip_minus_float_pp, chip_bias_minus_float_pp, chip_rate_minus_float_pp) =
+        (gap(&rows.chip_spike), gap(&rows.chip_bias), gap(&rows.chip_rate));
     let sweep = match (&first_actor, seeds.first()) {
         (Some(actor), Some(first)) if !s.sweep.is_empty() => run_sweep(o, s, scenario, first, actor, board, success)?,
         _ => Vec::new(),
@@ -243,6 +245,7 @@ fn run_scenario(o: &Options, s: &Settings, scenario: Scenario, board: &Board) ->
         rows,
         paper: paper::paper_rows(scenario),
         chip_minus_float_pp,
+        chip_bias_minus_float_pp,
         chip_rate_minus_float_pp,
         sweep,
         plots: Vec::new(),
@@ -335,13 +338,15 @@ fn run_seed(o: &Options, s: &Settings, config: &TrainConfig, dir: &Path, board: 
             fidelity: c.held_out,
         })
     };
+    let chip_spike = chip(InputEncoding::Spike)?;
     let chip_bias = chip(InputEncoding::Bias)?;
     let chip_rate = chip(InputEncoding::Rate)?;
     let success = env_config.success_outcome().name();
     eprintln!(
-        "  seed {}: {success} float {:.1}%, chip (bias input) {:.1}%, chip (rate input) {:.1}%",
+        "  seed {}: {success} float {:.1}%, chip (spike input) {:.1}%, (bias input) {:.1}%, (rate input) {:.1}%",
         config.seed,
         100.0 * float_stats.stats.outcomes[success],
+        100.0 * chip_spike.eval.stats.outcomes[success],
         100.0 * chip_bias.eval.stats.outcomes[success],
         100.0 * chip_rate.eval.stats.outcomes[success]
     );
@@ -353,6 +358,7 @@ fn run_seed(o: &Options, s: &Settings, config: &TrainConfig, dir: &Path, board: 
         iterations_trained_now: trained_now,
         final_train_success: summary.metrics.last().and_then(|m| m.recent_success),
         float: float_stats,
+        chip_spike,
         chip_bias,
         chip_rate,
         metrics: summary.metrics,
@@ -409,7 +415,7 @@ fn run_sweep(
 ) -> Result<Vec<SweepPoint>> {
     let env_config = scenario.config();
     let probe = env_config.build(s.eval_seed)?;
-    let bar = ProgressBar::new(s.sweep.len() as u64 * 2 * s.sweep_episodes);
+    let bar = ProgressBar::new((s.sweep.len() * InputEncoding::ALL.len()) as u64 * s.sweep_episodes);
     bar_style(&bar, "episodes");
     bar.set_prefix(format!("{scenario} T sweep"));
     let mut points = Vec::new();

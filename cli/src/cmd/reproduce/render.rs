@@ -66,7 +66,7 @@ pub fn scenario_plots(out: &Path, r: &ScenarioReport) -> Result<Vec<String>> {
         written.push(file);
     }
     if let Some(first) = r.seeds.first() {
-        for (name, chip) in [("bias", &first.chip_bias), ("rate", &first.chip_rate)] {
+        for (name, chip) in first.chips() {
             let file = format!("fidelity-{}-{name}.png", r.scenario);
             let what = format!("{} seed {}, {name} input, chip on float", r.scenario, first.seed);
             crate::cmd::fidelity::scatter_plot(&out.join(&file), &what, &chip.fidelity)?;
@@ -212,10 +212,13 @@ pub fn markdown(rep: &Report) -> String {
          bit-accurate simulator's wall time per inference here; **MTrT** training wall time. ± is one standard \
          deviation over seeds. Paper rows are METHOD.md §7 (Table I) for comparison; their EpI is a USB power \
          meter on the whole Kapoho Bay and their MInT includes host I/O, so they are not like for like.\n\n\
-         Chip rows: **S2Act chip (simulated Loihi)** uses bias input (LOIHI.md §7.1: the host computes the first \
-         layer's input currents and writes them as biases, so those products are not on the chip or in EpI); \
-         **on-chip rate input** drives the first layer from rate-encoded input compartments, every product on the \
-         chip (the compiler's default). Every chip program is calibrated in closed loop on the simulator \
+         Chip rows: **S2Act chip (simulated Loihi)** uses host spike input, the compiler's default and \
+         nengo-loihi's path (the host turns each observation value into on/off spike trains by error diffusion \
+         and sends them to the first layer's axons; every product is on the chip and the injected spikes are in \
+         EpI); **bias input** has the host compute the first layer's input currents and write them as biases \
+         (LOIHI.md §7.1, so those products are not on the chip or in EpI); **on-chip rate input** drives the \
+         first layer from rate-encoded input compartments, whose reset to zero makes each value's rate a \
+         staircase. Every chip program is calibrated in closed loop on the simulator \
          (each layer's rates fitted to the float activations on the run's calibration observations); the \
          per-seed table gives the chip's output gain (1 is exact) and relative RMSE on the fifth of them held \
          out, after and before that calibration, and `fidelity-*.png` plots chip against float.\n\n",
@@ -224,28 +227,25 @@ pub fn markdown(rep: &Report) -> String {
         s.push_str(&format!("## {}\n\n", r.scenario));
         s.push_str(&scenario_table(r));
         s.push_str(&format!(
-            "\nChip minus float ({}): {:+.1} points (bias input), {:+.1} points (on-chip rate input). \
-             {} training steps per run.\n\n",
-            r.success, r.chip_minus_float_pp, r.chip_rate_minus_float_pp, r.train_steps
+            "\nChip minus float ({}): {:+.1} points (host spike input, the default), {:+.1} points (bias \
+             input), {:+.1} points (on-chip rate input). {} training steps per run.\n\n",
+            r.success, r.chip_minus_float_pp, r.chip_bias_minus_float_pp, r.chip_rate_minus_float_pp, r.train_steps
         ));
-        s.push_str("| seed | train [s] | train success (last 100) | float | chip, bias input | chip, rate input | quantized output error (bias / rate) | chip output gain, rel. RMSE, bias input | rate input |\n|---|---|---|---|---|---|---|---|---|\n");
+        s.push_str("| seed | train [s] | train success (last 100) | float | chip, spike input | chip, bias input | chip, rate input | quantized output error (spike / bias / rate) | chip output gain, rel. RMSE, spike input | bias input | rate input |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
         let chip_error = |c: &super::report::ChipResult| {
             let (b, a) = (c.calibration.before, c.calibration.after);
             format!("{:.3}, {:.3} (uncorrected {:.3}, {:.3})", a.gain, a.relative_rmse, b.gain, b.relative_rmse)
         };
         for x in &r.seeds {
             s.push_str(&format!(
-                "| {} | {:.0} | {} | {:.1} % | {:.1} % | {:.1} % | {:.2e} / {:.2e} | {} | {} |\n",
+                "| {} | {:.0} | {} | {:.1} % | {} | {} | {} |\n",
                 x.seed,
                 x.train_wall_s,
                 x.final_train_success.map_or("–".into(), |v| format!("{:.0} %", 100.0 * v)),
                 100.0 * x.float.stats.outcomes[r.success],
-                100.0 * x.chip_bias.eval.stats.outcomes[r.success],
-                100.0 * x.chip_rate.eval.stats.outcomes[r.success],
-                x.chip_bias.quant_error,
-                x.chip_rate.quant_error,
-                chip_error(&x.chip_bias),
-                chip_error(&x.chip_rate)
+                x.chips().map(|(_, c)| format!("{:.1} %", 100.0 * c.eval.stats.outcomes[r.success])).join(" | "),
+                x.chips().map(|(_, c)| format!("{:.2e}", c.quant_error)).join(" / "),
+                x.chips().map(|(_, c)| chip_error(c)).join(" | "),
             ));
         }
         if !r.sweep.is_empty() {

@@ -29,6 +29,8 @@ pub struct SeedResult {
     pub final_train_success: Option<f64>,
     /// The float policy.
     pub float: EvalReport,
+    /// The chip policy with host spike input (the compiler's default).
+    pub chip_spike: ChipResult,
     /// The chip policy with bias input.
     pub chip_bias: ChipResult,
     /// The chip policy with on-chip rate-encoded input.
@@ -36,6 +38,13 @@ pub struct SeedResult {
     /// The training curve (plotted, not serialized: it is the run's metrics.csv).
     #[serde(skip)]
     pub metrics: Vec<IterationMetrics>,
+}
+
+impl SeedResult {
+    /// The chip results in table order, with their encodings' names.
+    pub fn chips(&self) -> [(&'static str, &ChipResult); 3] {
+        [("spike", &self.chip_spike), ("bias", &self.chip_bias), ("rate", &self.chip_rate)]
+    }
 }
 
 /// One chip evaluation of one seed: the closed-loop result and the compiler's own check.
@@ -100,7 +109,9 @@ pub struct Row {
 pub struct Rows {
     /// The float policy.
     pub float: Row,
-    /// The headline chip row: bias input.
+    /// The headline chip row: host spike input, the compiler's default.
+    pub chip_spike: Row,
+    /// The chip with bias input.
     pub chip_bias: Row,
     /// The chip with on-chip rate-encoded input.
     pub chip_rate: Row,
@@ -108,8 +119,13 @@ pub struct Rows {
 
 impl Rows {
     /// The rows in table order.
-    pub fn in_order(&self) -> [(&'static str, &Row); 3] {
-        [("float", &self.float), ("chip bias-in", &self.chip_bias), ("chip rate-in", &self.chip_rate)]
+    pub fn in_order(&self) -> [(&'static str, &Row); 4] {
+        [
+            ("float", &self.float),
+            ("chip spike-in", &self.chip_spike),
+            ("chip bias-in", &self.chip_bias),
+            ("chip rate-in", &self.chip_rate),
+        ]
     }
 }
 
@@ -171,8 +187,11 @@ pub struct ScenarioReport {
     pub rows: Rows,
     /// The paper's S2Act rows.
     pub paper: Vec<PaperRow>,
-    /// Success of the headline chip row minus the float row, percentage points (mean over seeds).
+    /// Success of the headline chip row (host spike input, the default) minus the float row,
+    /// percentage points (mean over seeds).
     pub chip_minus_float_pp: f64,
+    /// The same for the bias-input chip row.
+    pub chip_bias_minus_float_pp: f64,
     /// The same for the rate-input chip row.
     pub chip_rate_minus_float_pp: f64,
     /// The T sweep (first seed's actor).
@@ -240,7 +259,8 @@ pub fn summary_rows(seeds: &[SeedResult], names: &[&'static str], profile: &str)
             mtrt_h: Some(MeanStd::of(seeds.iter().map(|r| r.train_wall_s / 3600.0))),
             outcomes: pct(&|r| &r.float),
         },
-        chip_bias: chip_row("S2Act chip (simulated Loihi)", &|r| &r.chip_bias.eval),
+        chip_spike: chip_row("S2Act chip (simulated Loihi)", &|r| &r.chip_spike.eval),
+        chip_bias: chip_row("S2Act chip, bias input", &|r| &r.chip_bias.eval),
         chip_rate: chip_row("S2Act chip, on-chip rate input", &|r| &r.chip_rate.eval),
     }
 }
@@ -249,15 +269,18 @@ pub fn summary_rows(seeds: &[SeedResult], names: &[&'static str], profile: &str)
 pub fn targets(reports: &[ScenarioReport], t: u32, sweep_episodes: u64) -> Vec<Target> {
     let mut v = Vec::new();
     for r in reports {
-        // The default encoding (on-chip rate input) is what a user gets, so it is what the
-        // target judges; the bias-input row is printed beside it.
-        let gap = r.chip_rate_minus_float_pp;
+        // The default encoding (host spike input) is what a user gets, so it is what the
+        // target judges; the other two are printed beside it.
+        let gap = r.chip_minus_float_pp;
         v.push(Target {
             target: format!(
-                "{}: chip within 2 points of float with the default (on-chip rate) input ({}, T = {t})",
+                "{}: chip within 2 points of float with the default (host spike) input ({}, T = {t})",
                 r.scenario, r.success
             ),
-            measured: format!("{gap:+.1} points with rate input, {:+.1} with bias input", r.chip_minus_float_pp),
+            measured: format!(
+                "{gap:+.1} points with spike input, {:+.1} with bias input, {:+.1} with on-chip rate input",
+                r.chip_bias_minus_float_pp, r.chip_rate_minus_float_pp
+            ),
             met: gap >= -2.0,
         });
         for encoding in ["rate", "bias", "spike"] {
@@ -292,12 +315,17 @@ pub fn targets(reports: &[ScenarioReport], t: u32, sweep_episodes: u64) -> Vec<T
                 met: !fell,
             });
         }
-        let wall = r.rows.chip_bias.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
-        let wall_rate = r.rows.chip_rate.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
+        let wall = |row: &Row| row.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
+        let rows = &r.rows;
         v.push(Target {
             target: format!("{}: simulator wall time under 0.1 ms per inference (T = {t})", r.scenario),
-            measured: format!("{wall:.4} ms with bias input, {wall_rate:.4} ms with on-chip rate input"),
-            met: wall < 0.1,
+            measured: format!(
+                "{:.4} ms with spike input, {:.4} with bias input, {:.4} with on-chip rate input",
+                wall(&rows.chip_spike),
+                wall(&rows.chip_bias),
+                wall(&rows.chip_rate)
+            ),
+            met: wall(&rows.chip_spike) < 0.1,
         });
     }
     v
