@@ -377,8 +377,11 @@ pub fn scatter_identity(path: &Path, title: &str, x_desc: &str, y_desc: &str, se
     {
         let root = BitMapBackend::new(&tmp, (760, 720)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
+        // A long title shrinks to fit the width (a glyph is about half the font size wide)
+        // instead of being cut off at both edges.
+        let title_size = (1400.0 / title.chars().count().max(1) as f64).clamp(11.0, 20.0);
         let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
+            .caption(title, ("sans-serif", title_size))
             .margin(12)
             .x_label_area_size(42)
             .y_label_area_size(64)
