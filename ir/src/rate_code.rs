@@ -32,11 +32,18 @@ pub fn percentile(values: impl Iterator<Item = f64>, p: f64) -> f64 {
 /// at most `max_count` (a compartment fires at most once per step, so `max_count = T`), sign
 /// kept. A scale of 0 (a value the calibration never saw move) carries nothing.
 pub fn count_quantize(a: f32, scale: f32, levels: u32, max_count: u32) -> f32 {
+    count_quantize_at(a, scale, levels, max_count, 0.5)
+}
+
+/// [`count_quantize`] with the rounding's phase given: the count is `⌊|a| / step + phase⌋`
+/// (`phase` 0.5 rounds to the nearest level; a phase drawn uniformly from `[0, 1)` rounds
+/// up or down at random, unbiased, as a spike train of unknown start does).
+pub fn count_quantize_at(a: f32, scale: f32, levels: u32, max_count: u32, phase: f32) -> f32 {
     if scale.is_nan() || scale <= 0.0 || levels == 0 {
         return 0.0;
     }
     let step = scale / levels as f32;
-    let count = (a.abs() / step).round().min(max_count as f32);
+    let count = (a.abs() / step + phase).floor().min(max_count as f32);
     (count * step).copysign(a)
 }
 
@@ -73,5 +80,8 @@ mod tests {
         assert_eq!(count_quantize(3.0, 2.0, 16, 64), 3.0);
         assert_eq!(count_quantize(100.0, 2.0, 16, 64), 8.0);
         assert_eq!(count_quantize(1.0, 0.0, 16, 64), 0.0);
+        // With a phase: 0.3 is 2.4 steps, so phases below 0.6 give 2 counts, above 3.
+        assert_eq!(count_quantize_at(0.3, 2.0, 16, 64, 0.59), 0.25);
+        assert_eq!(count_quantize_at(0.3, 2.0, 16, 64, 0.61), 0.375);
     }
 }

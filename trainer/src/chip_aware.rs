@@ -30,7 +30,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::model::NetSnapshot;
-use s2act_ir::rate_code::{DEFAULT_SCALE_PERCENTILE, count_quantize, default_max_rate, percentile};
+use s2act_ir::rate_code::{DEFAULT_SCALE_PERCENTILE, count_quantize, count_quantize_at, default_max_rate, percentile};
 
 /// At most this many calibration observations are run through the actor to find the hidden
 /// layers' scale points (evenly strided over the ring); the input scales use every one.
@@ -51,16 +51,27 @@ pub struct ChipAware {
     /// for bias input, which carries them exactly.
     #[serde(default = "yes")]
     pub inputs: bool,
+    /// Round with a random phase per value and sample (`⌊a · L / s + u⌋`, `u` uniform in
+    /// `[0, 1)` from the run's generator) instead of to the nearest level: each value is one
+    /// count too high or too low at random, unbiased, so the policy must tolerate any such
+    /// error rather than learn one rounding's quirks. The hidden layers' phases are kept with
+    /// the rollout, so the update rounds each sample as the rollout did.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub dither: bool,
 }
 
 fn yes() -> bool {
     true
 }
 
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
 impl Default for ChipAware {
     /// The compiler's defaults: T = 64, the default max rate, on-chip rate input.
     fn default() -> ChipAware {
-        ChipAware { timesteps: 64, max_rate: None, inputs: true }
+        ChipAware { timesteps: 64, max_rate: None, inputs: true, dither: false }
     }
 }
 
@@ -108,27 +119,43 @@ pub struct ChipQuant {
     pub levels: u32,
     /// The most counts a value can have (`T`).
     pub max_count: u32,
+    /// Whether the rounding's phase is drawn at random ([`ChipAware::dither`]).
+    pub dither: bool,
 }
 
 impl ChipQuant {
     /// The rounding for `settings` with `scales`.
     pub fn new(settings: &ChipAware, scales: ChipScales) -> ChipQuant {
-        ChipQuant { scales, levels: settings.levels(), max_count: settings.timesteps }
+        ChipQuant { scales, levels: settings.levels(), max_count: settings.timesteps, dither: settings.dither }
     }
 
     /// Rounds hidden layer `layer`'s activations in place (a layer without a scale is left as
-    /// it is).
-    pub fn hidden(&self, layer: usize, values: &mut [f32]) {
+    /// it is), to the nearest level or, given `phases` (one per value), at those phases.
+    pub fn hidden(&self, layer: usize, values: &mut [f32], phases: Option<&[f32]>) {
         if let Some(&s) = self.scales.hidden.get(layer) {
-            values.iter_mut().for_each(|v| *v = count_quantize(*v, s, self.levels, self.max_count));
+            self.round(values, std::iter::repeat(s), phases);
         }
     }
 
     /// Rounds one raw observation in place, value by value against its own scale (nothing
-    /// when the observations are not rounded).
-    pub fn observation(&self, raw: &mut [f32]) {
-        for (v, &s) in raw.iter_mut().zip(&self.scales.inputs) {
-            *v = count_quantize(*v, s, self.levels, self.max_count);
+    /// when the observations are not rounded), to the nearest level or at `phases`.
+    pub fn observation(&self, raw: &mut [f32], phases: Option<&[f32]>) {
+        let n = self.scales.inputs.len().min(raw.len());
+        self.round(&mut raw[..n], self.scales.inputs.iter().copied(), phases);
+    }
+
+    fn round(&self, values: &mut [f32], scales: impl Iterator<Item = f32>, phases: Option<&[f32]>) {
+        match phases {
+            Some(p) => {
+                for ((v, s), &u) in values.iter_mut().zip(scales).zip(p) {
+                    *v = count_quantize_at(*v, s, self.levels, self.max_count, u);
+                }
+            }
+            None => {
+                for (v, s) in values.iter_mut().zip(scales) {
+                    *v = count_quantize(*v, s, self.levels, self.max_count);
+                }
+            }
         }
     }
 
@@ -216,8 +243,12 @@ mod tests {
         assert!((s.hidden[0] - 7.99).abs() < 1e-5, "{:?}", s.hidden);
         let q = ChipQuant::new(&ChipAware::default(), s);
         let mut obs = [1.3f32, 5.0];
-        q.observation(&mut obs);
+        q.observation(&mut obs, None);
         assert_eq!(obs, [1.5, 0.0]); // steps of 8 / 16
+        // 1.3 is 2.6 steps: a phase below 0.4 rounds it down.
+        let mut obs = [1.3f32, 5.0];
+        q.observation(&mut obs, Some(&[0.3, 0.9]));
+        assert_eq!(obs, [1.0, 0.0]);
         let no_inputs = ChipAware { inputs: false, ..ChipAware::default() };
         assert!(measure_scales(&no_inputs, &actor, &raw, &identity).inputs.is_empty());
     }

@@ -28,22 +28,40 @@ pub struct Mlp {
 impl Mlp {
     /// `[batch, in] → [batch, out]`.
     pub fn forward(&self, x: Tensor<2>, act: &Activation) -> Tensor<2> {
-        self.forward_chip(x, act, None)
+        self.forward_chip(x, act, None, None)
     }
 
     /// [`Mlp::forward`] with each hidden activation rounded as the chip's spike counts carry
-    /// it when `quant` is given (chip-aware training). The value is exactly the rounded one
-    /// (`q + (h − detach(h))`, with `h − detach(h)` exactly zero) and the gradient passes
-    /// straight through the rounding.
-    pub fn forward_chip(&self, x: Tensor<2>, act: &Activation, quant: Option<&ChipQuant>) -> Tensor<2> {
+    /// it when `quant` is given (chip-aware training): to the nearest level, or at `phases`
+    /// (per row, one phase per hidden unit of every layer, layer after layer). The value is
+    /// exactly the rounded one (`q + (h − detach(h))`, with `h − detach(h)` exactly zero) and
+    /// the gradient passes straight through the rounding.
+    pub fn forward_chip(
+        &self,
+        x: Tensor<2>,
+        act: &Activation,
+        quant: Option<&ChipQuant>,
+        phases: Option<&[f32]>,
+    ) -> Tensor<2> {
         let mut h = x;
+        let row_len: usize = self.hidden.iter().map(|l| l.weight.val().dims()[1]).sum();
+        let mut offset = 0;
         for (l, layer) in self.hidden.iter().enumerate() {
             h = act.forward(layer.forward(h));
             if let Some(q) = quant {
                 let (dims, device) = (h.dims(), h.device());
                 let mut values =
                     h.clone().inner().into_data().try_into_vec::<f32>().expect("hidden activations are f32");
-                q.hidden(l, &mut values);
+                match phases {
+                    Some(p) => {
+                        for (row, v) in values.chunks_exact_mut(dims[1]).enumerate() {
+                            let start = row * row_len + offset;
+                            q.hidden(l, v, Some(&p[start..start + dims[1]]));
+                        }
+                    }
+                    None => q.hidden(l, &mut values, None),
+                }
+                offset += dims[1];
                 let rounded = Tensor::<2>::from_data(TensorData::new(values, dims), &device);
                 h = rounded + (h.clone() - h.detach());
             }
@@ -335,16 +353,31 @@ impl NetSnapshot {
 
     /// Evaluates one observation into `out` (`scratch` avoids allocations).
     pub fn forward_into(&self, x: &[f32], out: &mut Vec<f32>, scratch: &mut Vec<f32>) {
+        self.forward_at(x, None, out, scratch);
+    }
+
+    /// The number of hidden units, all layers together (the phases one dithered forward
+    /// takes).
+    pub fn hidden_units(&self) -> usize {
+        self.layers[..self.layers.len().saturating_sub(1)].iter().map(DenseLayer::n_out).sum()
+    }
+
+    /// [`NetSnapshot::forward_into`], with the chip rounding (if any) at `phases`: one per
+    /// hidden unit, layer after layer ([`NetSnapshot::hidden_units`] of them).
+    pub fn forward_at(&self, x: &[f32], phases: Option<&[f32]>, out: &mut Vec<f32>, scratch: &mut Vec<f32>) {
         scratch.clear();
         scratch.extend_from_slice(x);
         let last = self.layers.len() - 1;
+        let mut offset = 0;
         for (i, layer) in self.layers.iter().enumerate() {
             layer.forward(scratch, out);
             if i < last {
                 out.iter_mut().for_each(|v| *v = self.activation.eval(*v));
                 if let Some(q) = &self.quant {
-                    q.hidden(i, out);
+                    let width = out.len();
+                    q.hidden(i, out, phases.map(|p| &p[offset..offset + width]));
                 }
+                offset += out.len();
                 std::mem::swap(scratch, out);
             }
         }

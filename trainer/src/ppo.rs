@@ -29,6 +29,9 @@ pub struct Rollout {
     pub dones: Vec<bool>,
     /// Critic values at `obs`.
     pub values: Vec<f32>,
+    /// Dithered chip-aware training: per transition, the phases the actor's hidden rounding
+    /// used (one per hidden unit, layer after layer); empty otherwise.
+    pub phases: Vec<f32>,
 }
 
 impl Rollout {
@@ -40,6 +43,7 @@ impl Rollout {
         self.rewards.clear();
         self.dones.clear();
         self.values.clear();
+        self.phases.clear();
     }
 }
 
@@ -149,6 +153,8 @@ struct Minibatch {
     adv: Tensor<1>,
     returns: Tensor<1>,
     values: Tensor<1>,
+    /// The rollout's rounding phases of these transitions (empty without dithering).
+    phases: Vec<f32>,
 }
 
 impl Learner {
@@ -201,9 +207,12 @@ impl Learner {
         let m = idx.len();
         let mut obs = Vec::with_capacity(m * d);
         let mut actions = Vec::with_capacity(m * ad);
+        let per = r.phases.len() / r.rewards.len().max(1);
+        let mut phases = Vec::with_capacity(m * per);
         for &k in idx {
             obs.extend_from_slice(&r.obs[k * d..(k + 1) * d]);
             actions.extend_from_slice(&r.actions[k * ad..(k + 1) * ad]);
+            phases.extend_from_slice(&r.phases[k * per..(k + 1) * per]);
         }
         let mut mb_adv: Vec<f32> = idx.iter().map(|&k| adv[k]).collect();
         if c.norm_adv && m > 1 {
@@ -219,6 +228,7 @@ impl Learner {
             adv: t1(mb_adv),
             returns: t1(idx.iter().map(|&k| returns[k]).collect()),
             values: t1(idx.iter().map(|&k| r.values[k]).collect()),
+            phases,
         }
     }
 
@@ -250,7 +260,8 @@ impl Learner {
             }
             for (minibatch, idx) in perm.chunks(mb_size).enumerate() {
                 let mb = self.minibatch(idx, r, adv, returns, c);
-                let out = self.model.actor.forward_chip(mb.obs.clone(), &act, quant);
+                let phases = (!mb.phases.is_empty()).then_some(mb.phases.as_slice());
+                let out = self.model.actor.forward_chip(mb.obs.clone(), &act, quant, phases);
                 let log_std = self.model.log_std.as_ref().map(|p| p.val());
                 let (newlogp, entropy) = self.head.log_prob_entropy(out, log_std, &mb.actions);
                 let m = idx.len();

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::tensor::Device;
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -414,8 +414,10 @@ pub fn train(
             params.iter().find(|p| p.name == "log_std").map(|p| p.values.clone()).unwrap_or_default();
         let nets = Nets { head: &learner.head, actor: &actor, critic: &critic, log_std: &log_std };
         let ends = collect_rollout(config, &mut st, &nets, quant.as_ref(), &mut rollout)?;
-        let next_value: Vec<f32> =
-            net_obs(&st, quant.as_ref()).chunks_exact(learner.shape.obs_dim).map(|o| critic.forward(o)[0]).collect();
+        let next_value: Vec<f32> = net_obs(&st, quant.as_ref(), None)
+            .chunks_exact(learner.shape.obs_dim)
+            .map(|o| critic.forward(o)[0])
+            .collect();
         let (adv, returns) =
             gae(&rollout, config.num_envs, &next_value, &st.next_done, config.gamma, config.gae_lambda);
         let kept = |it: u64| {
@@ -487,14 +489,15 @@ struct Nets<'a> {
 /// when chip-aware training rounds the inputs, the raw ones rounded as the chip carries them
 /// and then normalized with the current statistics (the statistics themselves are updated
 /// with the unrounded values, as the exported model's folded normalization is).
-fn net_obs(st: &RunState, quant: Option<&ChipQuant>) -> Vec<f32> {
+/// With `phases` (one per value of every row) the rounding is dithered.
+fn net_obs(st: &RunState, quant: Option<&ChipQuant>, phases: Option<&[f32]>) -> Vec<f32> {
     let Some(q) = quant.filter(|q| q.rounds_inputs()) else { return st.next_obs.clone() };
     let d = st.envs.obs_dim();
     let mut out = st.next_raw.clone();
     let mut rounded = vec![0.0f32; d];
-    for row in out.chunks_exact_mut(d) {
+    for (i, row) in out.chunks_exact_mut(d).enumerate() {
         rounded.copy_from_slice(row);
-        q.observation(&mut rounded);
+        q.observation(&mut rounded, phases.map(|p| &p[i * d..(i + 1) * d]));
         match &st.obs_norm {
             Some(norm) => norm.normalize(&rounded, row),
             None => row.copy_from_slice(&rounded),
@@ -539,14 +542,23 @@ fn collect_rollout(
     let mut final_norm = vec![0.0f32; d];
     for _ in 0..config.num_steps {
         st.global_step += n as u64;
-        let seen = net_obs(st, quant);
+        // Dithered rounding: fresh phases for every observation value and hidden unit.
+        let dither = quant.is_some_and(|q| q.dither);
+        let draw = |rng: &mut ChaCha8Rng, len: usize| -> Vec<f32> { (0..len).map(|_| rng.random::<f32>()).collect() };
+        let in_phases =
+            if dither && quant.is_some_and(ChipQuant::rounds_inputs) { draw(&mut st.rng, n * d) } else { Vec::new() };
+        let hidden = actor.hidden_units();
+        let phases = if dither { draw(&mut st.rng, n * hidden) } else { Vec::new() };
+        let seen = net_obs(st, quant, (!in_phases.is_empty()).then_some(in_phases.as_slice()));
         r.obs.extend_from_slice(&seen);
         r.dones.extend_from_slice(&st.next_done);
+        r.phases.extend_from_slice(&phases);
         for i in 0..n {
             let row = &seen[i * d..(i + 1) * d];
             critic.forward_into(row, &mut out, &mut scratch);
             r.values.push(out[0]);
-            actor.forward_into(row, &mut out, &mut scratch);
+            let unit_phases = dither.then(|| &phases[i * hidden..(i + 1) * hidden]);
+            actor.forward_at(row, unit_phases, &mut out, &mut scratch);
             let logp = head.sample(&out, log_std, &mut st.rng, &mut actions[i * ad..(i + 1) * ad]);
             r.logp.push(logp);
             push_calibration(&mut st.calibration, &st.next_raw[i * d..(i + 1) * d], config.calibration_size);

@@ -156,12 +156,15 @@ fn bad_resumes_are_refused_with_a_reason() {
 #[test]
 fn chip_aware_runs_round_with_measured_scales_and_resume_exactly() {
     use s2act_trainer::chip_aware::ChipAware;
-    for (env, inputs) in [(Scenario::Parking, true), (Scenario::Ctf1v1, false)] {
+    for (env, inputs, dither) in
+        [(Scenario::Parking, true, false), (Scenario::Ctf1v1, false, false), (Scenario::Parking, true, true)]
+    {
         let float = tiny(env, 13);
         let mut c = float.clone();
-        c.chip_aware = Some(ChipAware { inputs, ..ChipAware::default() });
+        c.chip_aware = Some(ChipAware { inputs, dither, ..ChipAware::default() });
+        let tag = format!("{env}-{dither}");
         let (a, b, f) =
-            (tmp(&format!("chip-whole-{env}")), tmp(&format!("chip-split-{env}")), tmp(&format!("chip-float-{env}")));
+            (tmp(&format!("chip-whole-{tag}")), tmp(&format!("chip-split-{tag}")), tmp(&format!("chip-float-{tag}")));
         let whole = run(&c, &a, false, None).unwrap();
         run(&c, &b, false, Some(2)).unwrap();
         let rest = run(&c, &b, true, None).unwrap();
@@ -207,7 +210,26 @@ fn the_rollout_and_the_update_round_the_same_way() {
     let device = Device::flex().autodiff();
     let model = ActorCritic::from_params(&shape, &params, &device);
     let x = Tensor::<2>::from_data(TensorData::new(rows.concat(), [rows.len(), 6]), &device);
-    let out = model.actor.forward_chip(x.clone(), &act, Some(&quant)).into_data().try_into_vec::<f32>().unwrap();
+    let out = model.actor.forward_chip(x.clone(), &act, Some(&quant), None).into_data().try_into_vec::<f32>().unwrap();
+    // Dithered: one phase per hidden unit and row, the same in both.
+    let phases: Vec<f32> = (0..rows.len() * 128).map(|k| ((k * 37) % 101) as f32 / 101.0).collect();
+    let dithered = model
+        .actor
+        .forward_chip(x.clone(), &act, Some(&quant), Some(&phases))
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    assert_eq!(snapshot.hidden_units(), 128);
+    let mut dither_changed = false;
+    for (i, r) in rows.iter().enumerate() {
+        let (mut o, mut scratch) = (Vec::new(), Vec::new());
+        snapshot.forward_at(r, Some(&phases[i * 128..(i + 1) * 128]), &mut o, &mut scratch);
+        for (k, w) in o.iter().enumerate() {
+            assert!((dithered[i * 5 + k] - w).abs() < 1e-6, "dithered row {i}, output {k}");
+            dither_changed |= (out[i * 5 + k] - w).abs() > 0.0;
+        }
+    }
+    assert!(dither_changed, "the phases changed no output");
     let float = model.actor.forward(x, &act).into_data().try_into_vec::<f32>().unwrap();
     let mut largest_change = 0.0f32;
     for (i, r) in rows.iter().enumerate() {

@@ -166,6 +166,11 @@ pub struct Hyper {
     /// --chip-aware).
     #[arg(long)]
     pub chip_bias_input: bool,
+    /// Chip-aware training with dithered rounding: each value rounds up or down at a random
+    /// phase (drawn from the run's seeded generator) instead of to the nearest count, so the
+    /// policy learns to tolerate one count of error anywhere (implies --chip-aware).
+    #[arg(long)]
+    pub chip_dither: bool,
     /// Start from the parameters and normalizers of the run in this directory instead of a
     /// fresh initialization (a fresh optimizer, this run's seed for everything else):
     /// fine-tuning, e.g. `--chip-aware --fine-tune-from runs/p1 --steps 300000`.
@@ -209,12 +214,14 @@ pub fn resolve_config(o: &Options) -> Result<TrainConfig> {
     rellif.gamma = h.rellif_gamma.unwrap_or(rellif.gamma);
     rellif.tau_m = h.rellif_tau_m.unwrap_or(rellif.tau_m);
     rellif.tau_ref = h.rellif_tau_ref.unwrap_or(rellif.tau_ref);
-    let chip_given = h.chip_aware || h.chip_timesteps.is_some() || h.chip_max_rate.is_some() || h.chip_bias_input;
+    let chip_given =
+        h.chip_aware || h.chip_timesteps.is_some() || h.chip_max_rate.is_some() || h.chip_bias_input || h.chip_dither;
     let chip_aware = chip_given.then(|| {
         let mut c = file.chip_aware.unwrap_or_default();
         c.timesteps = h.chip_timesteps.unwrap_or(c.timesteps);
         c.max_rate = h.chip_max_rate.or(c.max_rate);
         c.inputs &= !h.chip_bias_input;
+        c.dither |= h.chip_dither;
         c
     });
     let cli = ConfigPatch {
