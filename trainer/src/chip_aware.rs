@@ -17,7 +17,9 @@
 //! - with `inputs = true` (on-chip rate or host spike input), every raw observation value is
 //!   rounded the same way against its own scale (per-value input scale), before the
 //!   observation normalizer; the critic sees the same rounded observations, so the rollout's
-//!   values and the update's agree.
+//!   values and the update's agree;
+//! - with `dither = true`, each value rounds at a random phase instead of to the nearest
+//!   count (the hidden layers' phases are kept with the rollout for the update).
 //!
 //! The scales are the compiler's own (`s2act_ir::rate_code`): each layer's scale point is the
 //! 99.9th percentile of its float activations, and each observation value's scale is its
@@ -25,7 +27,12 @@
 //! will hold) under the current parameters. They are measured after every update and used,
 //! unchanged, by the next iteration's rollout and update, so the log-probabilities that PPO
 //! compares come from one function; the first iteration runs unquantized, because there are
-//! no scales yet. The exported `actor.onnx` is the float network: the chip does the rounding.
+//! no scales yet (a fine-tune starts with its source run's calibration observations, so it
+//! rounds from the first iteration). The exported `actor.onnx` is the float network: the chip
+//! does the rounding.
+//!
+//! Measured on parking, none of these variants lowers the chip's error or raises its success
+//! (README, "Results"), so the mode is off by default.
 
 use serde::{Deserialize, Serialize};
 
