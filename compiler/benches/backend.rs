@@ -1,5 +1,6 @@
 //! Back-half benchmarks: quantize, partition and place (and emit the program) for the
-//! 30-64-64-5 actor and a 1024-1024-1024-10 MLP (about 2 million synapses).
+//! 30-64-64-5 actor and a 1024-1024-1024-10 MLP (about 2 million synapses), with the default
+//! host spike input and with on-chip rate input (whose encoder is one more chip layer).
 //! Targets (issue 4): under 5 ms and under 1 s.
 
 mod common;
@@ -8,7 +9,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use s2act_compiler::emit::emit_program;
 use s2act_compiler::partition::partition;
 use s2act_compiler::place::{PlaceOptions, place};
-use s2act_compiler::quantize::{QuantOptions, quantize};
+use s2act_compiler::quantize::{InputEncoding, QuantOptions, quantize};
 use s2act_ir::Graph;
 use s2act_ir::program::{Board, Provenance};
 
@@ -16,8 +17,8 @@ fn optimized_mlp(sizes: &[usize]) -> Graph {
     s2act_compiler::import(&common::mlp(sizes)).unwrap()
 }
 
-fn back_half(g: &Graph, board: &Board) {
-    let (mut q, _) = quantize(g, &QuantOptions::default()).unwrap();
+fn back_half(g: &Graph, board: &Board, input_encoding: InputEncoding) {
+    let (mut q, _) = quantize(g, &QuantOptions { input_encoding, ..QuantOptions::default() }).unwrap();
     partition(&mut q).unwrap();
     place(&mut q, &PlaceOptions { board: board.clone(), packing: true }).unwrap();
     let provenance = Provenance {
@@ -34,9 +35,15 @@ fn bench(c: &mut Criterion) {
     let actor = optimized_mlp(&[30, 64, 64, 5]);
     let big = optimized_mlp(&[1024, 1024, 1024, 10]);
     let mut g = c.benchmark_group("backend");
-    g.bench_function("actor-30-64-64-5/quantize+partition+place+emit", |b| b.iter(|| back_half(&actor, &board)));
+    for enc in [InputEncoding::Spike, InputEncoding::Rate] {
+        let name = format!("actor-30-64-64-5/{enc}-input/quantize+partition+place+emit");
+        g.bench_function(name, |b| b.iter(|| back_half(&actor, &board, enc)));
+    }
     g.sample_size(10);
-    g.bench_function("mlp-1024-1024-1024-10/quantize+partition+place+emit", |b| b.iter(|| back_half(&big, &board)));
+    for enc in [InputEncoding::Spike, InputEncoding::Rate] {
+        let name = format!("mlp-1024-1024-1024-10/{enc}-input/quantize+partition+place+emit");
+        g.bench_function(name, |b| b.iter(|| back_half(&big, &board, enc)));
+    }
     g.finish();
 }
 

@@ -1017,9 +1017,11 @@ fn outlier_ratio(w: &[f64]) -> f64 {
     if mags.is_empty() {
         return 1.0;
     }
-    mags.sort_by(f64::total_cmp);
-    let p99 = mags[((mags.len() - 1) as f64 * 0.99).floor() as usize];
-    mags[mags.len() - 1] / p99
+    // A selection, not a sort: a million-weight layer took a third of the back half sorted.
+    let largest = mags.iter().copied().fold(0.0f64, f64::max);
+    let rank = ((mags.len() - 1) as f64 * 0.99).floor() as usize;
+    let (_, p99, _) = mags.select_nth_unstable_by(rank, f64::total_cmp);
+    largest / *p99
 }
 
 /// Layers whose weight scale a few outliers set: above this ratio of the largest |weight| to
