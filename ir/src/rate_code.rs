@@ -27,6 +27,20 @@ pub fn percentile(values: impl Iterator<Item = f64>, p: f64) -> f64 {
     v[rank.clamp(1, v.len()) - 1]
 }
 
+/// Per observation value (`dim` of them), its largest magnitude over `rows`: the per-value
+/// input scale. A value that never moves (at most 1e-9 in every row) gets 0, so it carries
+/// nothing: a folded normalization of a constant input gives it huge weights, which say
+/// nothing the calibration set exercised.
+pub fn value_ranges<'a>(rows: impl Iterator<Item = &'a [f32]>, dim: usize) -> Vec<f64> {
+    let mut top = vec![0.0f64; dim];
+    for r in rows {
+        for (t, &x) in top.iter_mut().zip(r) {
+            *t = t.max(f64::from(x).abs());
+        }
+    }
+    top.into_iter().map(|t| if t > 1e-9 { t } else { 0.0 }).collect()
+}
+
 /// A value as the chip's spike count carries it: `a` rounded to the nearest multiple of
 /// `scale / levels` (the count at the scale point is `levels = max_rate · T`), with the count
 /// at most `max_count` (a compartment fires at most once per step, so `max_count = T`), sign
@@ -67,6 +81,12 @@ mod tests {
         assert_eq!(percentile(v, 100.0), 1000.0);
         assert_eq!(percentile([f64::NAN, 2.0].into_iter(), 50.0), 2.0);
         assert_eq!(percentile(std::iter::empty(), 50.0), 0.0);
+    }
+
+    #[test]
+    fn value_ranges_are_the_largest_magnitudes_and_zero_for_still_values() {
+        let rows = [vec![1.0f32, -3.0, 0.0], vec![-2.0, 1.0, 1e-12]];
+        assert_eq!(value_ranges(rows.iter().map(Vec::as_slice), 3), vec![2.0, 3.0, 0.0]);
     }
 
     #[test]

@@ -37,7 +37,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::model::NetSnapshot;
-use s2act_ir::rate_code::{DEFAULT_SCALE_PERCENTILE, count_quantize, count_quantize_at, default_max_rate, percentile};
+use s2act_ir::rate_code::{DEFAULT_SCALE_PERCENTILE, count_quantize_at, default_max_rate, percentile, value_ranges};
 
 /// At most this many calibration observations are run through the actor to find the hidden
 /// layers' scale points (evenly strided over the ring); the input scales use every one.
@@ -151,18 +151,11 @@ impl ChipQuant {
         self.round(&mut raw[..n], self.scales.inputs.iter().copied(), phases);
     }
 
+    /// Without phases every value rounds to the nearest level (phase ½, [`s2act_ir::rate_code::count_quantize`]).
     fn round(&self, values: &mut [f32], scales: impl Iterator<Item = f32>, phases: Option<&[f32]>) {
-        match phases {
-            Some(p) => {
-                for ((v, s), &u) in values.iter_mut().zip(scales).zip(p) {
-                    *v = count_quantize_at(*v, s, self.levels, self.max_count, u);
-                }
-            }
-            None => {
-                for (v, s) in values.iter_mut().zip(scales) {
-                    *v = count_quantize(*v, s, self.levels, self.max_count);
-                }
-            }
+        for (i, (v, s)) in values.iter_mut().zip(scales).enumerate() {
+            let phase = phases.map_or(0.5, |p| p[i]);
+            *v = count_quantize_at(*v, s, self.levels, self.max_count, phase);
         }
     }
 
@@ -184,14 +177,7 @@ pub fn measure_scales(
 ) -> ChipScales {
     let d = raw.first().map_or(0, |r| r.len());
     let inputs = if settings.inputs {
-        let mut top = vec![0.0f32; d];
-        for r in raw {
-            for (t, &x) in top.iter_mut().zip(*r) {
-                *t = t.max(x.abs());
-            }
-        }
-        // As the compiler: a value that never moved carries nothing.
-        top.into_iter().map(|t| if t > 1e-9 { t } else { 0.0 }).collect()
+        value_ranges(raw.iter().copied(), d).into_iter().map(|t| t as f32).collect()
     } else {
         Vec::new()
     };
@@ -199,17 +185,9 @@ pub fn measure_scales(
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); hidden_layers];
     let stride = raw.len().div_ceil(MAX_SCALE_ROWS).max(1);
     let mut x = vec![0.0f32; d];
-    let (mut h, mut z) = (Vec::new(), Vec::new());
     for r in raw.iter().step_by(stride) {
         normalize(r, &mut x);
-        h.clear();
-        h.extend_from_slice(&x);
-        for (l, layer) in actor.layers[..hidden_layers].iter().enumerate() {
-            layer.forward(&h, &mut z);
-            z.iter_mut().for_each(|v| *v = actor.activation.eval(*v));
-            samples[l].extend(z.iter().map(|&v| f64::from(v.abs())));
-            std::mem::swap(&mut h, &mut z);
-        }
+        actor.for_each_hidden(&x, |l, _, a| samples[l].extend(a.iter().map(|&v| f64::from(v.abs()))));
     }
     let hidden = samples.into_iter().map(|s| percentile(s.into_iter(), DEFAULT_SCALE_PERCENTILE) as f32).collect();
     ChipScales { inputs, hidden }

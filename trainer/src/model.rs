@@ -356,6 +356,18 @@ impl NetSnapshot {
         self.forward_at(x, None, out, scratch);
     }
 
+    /// Runs the float hidden layers on `x` (no chip rounding) and calls `f(layer, z, a)` with
+    /// each hidden layer's affine output `z` and its activation `a`, input first.
+    pub fn for_each_hidden(&self, x: &[f32], mut f: impl FnMut(usize, &[f32], &[f32])) {
+        let (mut h, mut z) = (x.to_vec(), Vec::new());
+        for (l, layer) in self.layers[..self.layers.len().saturating_sub(1)].iter().enumerate() {
+            layer.forward(&h, &mut z);
+            h.clear();
+            h.extend(z.iter().map(|&v| self.activation.eval(v)));
+            f(l, &z, &h);
+        }
+    }
+
     /// The number of hidden units, all layers together (the phases one dithered forward
     /// takes).
     pub fn hidden_units(&self) -> usize {

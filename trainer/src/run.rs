@@ -269,17 +269,9 @@ fn fresh_state(config: &TrainConfig) -> Result<(RunState, Learner), TrainError> 
 /// scenario, network shape, activation and observation normalization.
 fn fine_tune_source(config: &TrainConfig, shape: &NetShape, dir: &Path) -> Result<Checkpoint, TrainError> {
     let path = RunFiles::new(dir).checkpoint;
-    let text = std::fs::read_to_string(&path).map_err(|e| TrainError::Io {
-        path: path.clone(),
-        reason: format!("{e} (--fine-tune-from needs a run directory written by `s2act train`)"),
-    })?;
-    let ck: Checkpoint = serde_json::from_str(&text)
-        .map_err(|e| TrainError::Io { path: path.clone(), reason: format!("not a valid checkpoint: {e}") })?;
+    let ck = read_checkpoint(&path, " (--fine-tune-from needs a run directory written by `s2act train`)")?;
     let refuse =
         |what: String| Err(TrainError::Resume(format!("{}: cannot fine-tune from this run: {what}", path.display())));
-    if ck.format_version != CHECKPOINT_VERSION {
-        return refuse(format!("checkpoint format {} (this s2act reads {CHECKPOINT_VERSION})", ck.format_version));
-    }
     let (src, dst) = (&ck.config, config);
     if src.env != dst.env {
         return refuse(format!("it was trained on {}, this run is on {}", src.env.name(), dst.env.name()));
@@ -297,8 +289,10 @@ fn fine_tune_source(config: &TrainConfig, shape: &NetShape, dir: &Path) -> Resul
     Ok(ck)
 }
 
-fn load_checkpoint(config: &TrainConfig, path: &Path) -> Result<(RunState, Learner), TrainError> {
-    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+/// Reads and parses a checkpoint of this format version (`hint` is added to a read error).
+fn read_checkpoint(path: &Path, hint: &str) -> Result<Checkpoint, TrainError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| TrainError::Io { path: path.to_path_buf(), reason: format!("{e}{hint}") })?;
     let ck: Checkpoint = serde_json::from_str(&text)
         .map_err(|e| TrainError::Io { path: path.to_path_buf(), reason: format!("not a valid checkpoint: {e}") })?;
     if ck.format_version != CHECKPOINT_VERSION {
@@ -308,6 +302,11 @@ fn load_checkpoint(config: &TrainConfig, path: &Path) -> Result<(RunState, Learn
             ck.format_version
         )));
     }
+    Ok(ck)
+}
+
+fn load_checkpoint(config: &TrainConfig, path: &Path) -> Result<(RunState, Learner), TrainError> {
+    let ck = read_checkpoint(path, "")?;
     if ck.config != *config {
         let a = serde_json::to_value(&ck.config).unwrap_or_default();
         let b = serde_json::to_value(config).unwrap_or_default();
@@ -414,10 +413,9 @@ pub fn train(
             params.iter().find(|p| p.name == "log_std").map(|p| p.values.clone()).unwrap_or_default();
         let nets = Nets { head: &learner.head, actor: &actor, critic: &critic, log_std: &log_std };
         let ends = collect_rollout(config, &mut st, &nets, quant.as_ref(), &mut rollout)?;
-        let next_value: Vec<f32> = net_obs(&st, quant.as_ref(), None)
-            .chunks_exact(learner.shape.obs_dim)
-            .map(|o| critic.forward(o)[0])
-            .collect();
+        let mut seen = Vec::new();
+        net_obs(&st, quant.as_ref(), None, &mut seen);
+        let next_value: Vec<f32> = seen.chunks_exact(learner.shape.obs_dim).map(|o| critic.forward(o)[0]).collect();
         let (adv, returns) =
             gae(&rollout, config.num_envs, &next_value, &st.next_done, config.gamma, config.gae_lambda);
         let kept = |it: u64| {
@@ -489,11 +487,13 @@ struct Nets<'a> {
 /// when chip-aware training rounds the inputs, the raw ones rounded as the chip carries them
 /// and then normalized with the current statistics (the statistics themselves are updated
 /// with the unrounded values, as the exported model's folded normalization is).
-/// With `phases` (one per value of every row) the rounding is dithered.
-fn net_obs(st: &RunState, quant: Option<&ChipQuant>, phases: Option<&[f32]>) -> Vec<f32> {
-    let Some(q) = quant.filter(|q| q.rounds_inputs()) else { return st.next_obs.clone() };
+/// With `phases` (one per value of every row) the rounding is dithered. Written into `out`,
+/// which the rollout reuses from step to step.
+fn net_obs(st: &RunState, quant: Option<&ChipQuant>, phases: Option<&[f32]>, out: &mut Vec<f32>) {
+    out.clear();
+    let Some(q) = quant.filter(|q| q.rounds_inputs()) else { return out.extend_from_slice(&st.next_obs) };
     let d = st.envs.obs_dim();
-    let mut out = st.next_raw.clone();
+    out.extend_from_slice(&st.next_raw);
     let mut rounded = vec![0.0f32; d];
     for (i, row) in out.chunks_exact_mut(d).enumerate() {
         rounded.copy_from_slice(row);
@@ -503,7 +503,6 @@ fn net_obs(st: &RunState, quant: Option<&ChipQuant>, phases: Option<&[f32]>) -> 
             None => row.copy_from_slice(&rounded),
         }
     }
-    out
 }
 
 /// The scales for the next chip-aware iteration: measured on the calibration observations
@@ -540,6 +539,7 @@ fn collect_rollout(
     let (mut out, mut scratch) = (Vec::new(), Vec::new());
     let mut ends = Vec::new();
     let mut final_norm = vec![0.0f32; d];
+    let mut seen = Vec::with_capacity(n * d);
     for _ in 0..config.num_steps {
         st.global_step += n as u64;
         // Dithered rounding: fresh phases for every observation value and hidden unit.
@@ -549,7 +549,7 @@ fn collect_rollout(
             if dither && quant.is_some_and(ChipQuant::rounds_inputs) { draw(&mut st.rng, n * d) } else { Vec::new() };
         let hidden = actor.hidden_units();
         let phases = if dither { draw(&mut st.rng, n * hidden) } else { Vec::new() };
-        let seen = net_obs(st, quant, (!in_phases.is_empty()).then_some(in_phases.as_slice()));
+        net_obs(st, quant, (!in_phases.is_empty()).then_some(in_phases.as_slice()), &mut seen);
         r.obs.extend_from_slice(&seen);
         r.dones.extend_from_slice(&st.next_done);
         r.phases.extend_from_slice(&phases);
@@ -621,24 +621,14 @@ fn push_calibration(ring: &mut VecDeque<Vec<f32>>, row: &[f32], cap: usize) {
 fn activity(actor: &NetSnapshot, obs: &[f32], d: usize) -> (Vec<f64>, Vec<f64>) {
     let hidden = actor.layers.len() - 1;
     let (mut active, mut max) = (vec![0u64; hidden], vec![f64::NEG_INFINITY; hidden]);
-    let (mut total, mut h, mut z) = (vec![0u64; hidden], Vec::new(), Vec::new());
+    let mut total = vec![0u64; hidden];
     let stride = (obs.len() / d / 256).max(1);
     for x in obs.chunks_exact(d).step_by(stride) {
-        h.clear();
-        h.extend_from_slice(x);
-        for l in 0..hidden {
-            let layer = &actor.layers[l];
-            z.clear();
-            for (o, b) in layer.bias.iter().enumerate() {
-                let row = &layer.weight[o * layer.n_in()..(o + 1) * layer.n_in()];
-                z.push(row.iter().zip(&h).map(|(w, v)| w * v).sum::<f32>() + b);
-            }
+        actor.for_each_hidden(x, |l, z, a| {
             active[l] += z.iter().filter(|&&v| v > 0.0).count() as u64;
             total[l] += z.len() as u64;
-            h.clear();
-            h.extend(z.iter().map(|&v| actor.activation.eval(v)));
-            max[l] = h.iter().fold(max[l], |m, &v| m.max(f64::from(v)));
-        }
+            max[l] = a.iter().fold(max[l], |m, &v| m.max(f64::from(v)));
+        });
     }
     (active.iter().zip(&total).map(|(&a, &t)| a as f64 / t.max(1) as f64).collect(), max)
 }

@@ -393,14 +393,8 @@ pub fn quantize(graph: &Graph, o: &QuantOptions) -> Result<(Graph, QuantReport),
     // weight scale).
     let value_max: Option<Vec<f64>> = match (&calibration, o.per_value_input_scale, o.input_encoding) {
         (Some(rows), true, InputEncoding::Rate | InputEncoding::Spike) => {
-            let mut top = vec![0.0f64; chain.obs_dim];
-            for r in rows {
-                for (t, &x) in top.iter_mut().zip(r) {
-                    *t = t.max(f64::from(x).abs());
-                }
-            }
             x_max = 1.0;
-            Some(top.into_iter().map(|t| if t > 1e-9 { t } else { 0.0 }).collect())
+            Some(s2act_ir::rate_code::value_ranges(rows.iter().map(Vec::as_slice), chain.obs_dim))
         }
         _ => None,
     };
