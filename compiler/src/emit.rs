@@ -142,23 +142,31 @@ pub fn emit_program(
         lifs.iter().zip(&placed).filter(|(l, _)| !is_on_host(l)).map(|(l, p)| layer_entry(graph, l, p)).collect();
     let inputs = vec![input_port(graph, &lifs, &placed, channels)?];
     // The oldest format that holds the program (version 2: host spikes, per-value input
-    // scales), so older readers keep running what they can.
+    // scales; version 3: spike-count outputs), so older readers keep running what they can.
     let needs_version_2 =
         inputs.iter().any(|p| matches!(p.encoding, InputEncoding::HostSpikes { .. }) || p.scale.is_some());
     let last = lifs.last().ok_or_else(|| EmitError::NotPlaced("no populations".into()))?;
-    if last.role != LifRole::Readout {
-        return Err(EmitError::NotPlaced("the last population is not a readout".into()));
-    }
+    // A readout accumulates and is read by voltage; a spiking last layer (a network imported
+    // from NIR) is read by its spike counts.
+    let decode = match last.role {
+        LifRole::Readout => Decode::Voltage { scale: last.gain },
+        LifRole::Hidden if last.rate == s2act_ir::RateModel::Spiking => Decode::Spikes { scale: last.gain },
+        _ => return Err(EmitError::NotPlaced("the last population is neither a readout nor spiking".into())),
+    };
+    let needs_version_3 = matches!(decode, Decode::Spikes { .. });
     let out_node = graph.outputs.first().ok_or_else(|| EmitError::NotPlaced("no output".into()))?;
     let Op::Output { name: out_name } = &graph[*out_node].op else { unreachable!("an output node") };
-    let outputs = vec![OutputProbe {
-        name: out_name.clone(),
-        targets: placed.last().expect("non-empty").at.clone(),
-        decode: Decode::Voltage { scale: last.gain },
-    }];
+    let outputs =
+        vec![OutputProbe { name: out_name.clone(), targets: placed.last().expect("non-empty").at.clone(), decode }];
     let head = head(graph, last.size as u32, out_name, override_head)?;
     Ok(Program {
-        format_version: if needs_version_2 { FORMAT_VERSION } else { 1 },
+        format_version: if needs_version_3 {
+            FORMAT_VERSION
+        } else if needs_version_2 {
+            2
+        } else {
+            1
+        },
         provenance,
         board: board.clone(),
         timesteps,

@@ -4,7 +4,8 @@
 //! then the front-half [`passes`], with the e-graph activation recognition in [`optimize`]),
 //! then [`lower`] ([`quantize`], [`partition`], [`place`], [`emit`]); [`pipeline`] is the whole
 //! compiler on one screen, and the reference float [`interp`]reter measures every later
-//! conversion error.
+//! conversion error. [`nir`] is the second front end and a way out: NIR graphs of spiking
+//! networks compile to the chip directly, and the optimized float graph exports to NIR.
 
 #![warn(clippy::print_stdout, clippy::print_stderr)]
 
@@ -15,6 +16,7 @@ pub use pipeline::{
 
 pub mod emit;
 pub mod interp;
+pub mod nir;
 pub mod onnx;
 pub mod optimize;
 pub mod partition;

@@ -47,6 +47,9 @@ pub enum RateModel {
     SoftRellif(SoftRellif),
     /// `I` itself (readout).
     Linear,
+    /// A spiking neuron given by its own parameters (a network imported from NIR): it
+    /// approximates no float rate function, so the reference interpreter cannot run it.
+    Spiking,
 }
 
 impl RateModel {
@@ -56,6 +59,7 @@ impl RateModel {
             RateModel::Identity | RateModel::Linear => i,
             RateModel::Relu => i.max(0.0),
             RateModel::SoftRellif(s) => s.rate_at_current(i),
+            RateModel::Spiking => f64::NAN,
         }
     }
 
@@ -64,6 +68,7 @@ impl RateModel {
             RateModel::Identity => AttrValue::Ident("identity".into()),
             RateModel::Relu => AttrValue::Ident("relu".into()),
             RateModel::Linear => AttrValue::Ident("linear".into()),
+            RateModel::Spiking => AttrValue::Ident("spiking".into()),
             RateModel::SoftRellif(s) => AttrValue::Struct("soft_rellif".into(), s.attrs()),
         }
     }
@@ -74,9 +79,12 @@ impl RateModel {
             "identity" => RateModel::Identity,
             "relu" => RateModel::Relu,
             "linear" => RateModel::Linear,
+            "spiking" => RateModel::Spiking,
             "soft_rellif" => RateModel::SoftRellif(SoftRellif::from_reader(&mut r)?),
             other => {
-                return Err(format!("unknown rate model `{other}` (expected identity, relu, soft_rellif or linear)"));
+                return Err(format!(
+                    "unknown rate model `{other}` (expected identity, relu, soft_rellif, linear or spiking)"
+                ));
             }
         };
         r.finish()?;

@@ -17,10 +17,11 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 /// The newest program format this build writes and reads. Version 2 adds host spike input
-/// ([`InputEncoding::HostSpikes`]) and per-value input scales ([`InputPort::scale`]); a
-/// program that uses neither is written as version 1, so builds that read only version 1
-/// keep running it.
-pub const FORMAT_VERSION: u32 = 2;
+/// ([`InputEncoding::HostSpikes`]) and per-value input scales ([`InputPort::scale`]); version 3
+/// adds outputs decoded from spike counts ([`Decode::Spikes`], spiking networks imported from
+/// NIR). A program is written as the oldest version that holds it, so builds that read only
+/// older versions keep running what they can.
+pub const FORMAT_VERSION: u32 = 3;
 
 /// The oldest program format this build reads.
 pub const OLDEST_FORMAT_VERSION: u32 = 1;
@@ -521,6 +522,22 @@ pub enum Decode {
         /// Voltage per step per unit of output.
         scale: f64,
     },
+    /// Spiking compartments read by spike counts (format version 3; spiking networks imported
+    /// from NIR, whose last layer spikes): `y = (n_T − n_warmup) / (scale · (T − warmup))`,
+    /// the spike rate per step over the window when `scale = 1`.
+    Spikes {
+        /// Spikes per step per unit of output.
+        scale: f64,
+    },
+}
+
+impl Decode {
+    /// The decode scale, whichever the kind.
+    pub fn scale(&self) -> f64 {
+        match self {
+            Decode::Voltage { scale } | Decode::Spikes { scale } => *scale,
+        }
+    }
 }
 
 /// How the output values become an action.
@@ -1065,7 +1082,13 @@ impl Validator<'_> {
             }
         }
         for probe in &p.outputs {
-            let Decode::Voltage { scale } = probe.decode;
+            let scale = probe.decode.scale();
+            if matches!(probe.decode, Decode::Spikes { .. }) && self.p.format_version < 3 {
+                self.bad(format!(
+                    "output `{}`: spike-count decoding needs program format version 3, the file says {}",
+                    probe.name, self.p.format_version
+                ));
+            }
             if !(scale.is_finite() && scale != 0.0) {
                 self.bad(format!("output `{}`: decode scale {scale} must be finite and non-zero", probe.name));
             }

@@ -283,6 +283,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
             LifInput::Synapses(_) | LifInput::HostAffine(_),
             RateModel::Relu | RateModel::SoftRellif(_),
         ) => {}
+        (LifRole::Hidden, LifInput::Synapses(_), RateModel::Spiking) => {}
         (LifRole::Readout, LifInput::Synapses(_), RateModel::Linear) => {}
         (role, input, rate) => p.push(format!(
             "role `{}` does not go with input `{}` and rate `{}`",
@@ -390,5 +391,6 @@ fn rate_name(r: &RateModel) -> &'static str {
         RateModel::Relu => "relu",
         RateModel::SoftRellif(_) => "soft_rellif",
         RateModel::Linear => "linear",
+        RateModel::Spiking => "spiking",
     }
 }

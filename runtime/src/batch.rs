@@ -38,7 +38,7 @@ use s2act_ir::program::{CompartmentRef, Program};
 
 use crate::counters::{CoreStep, Counts, StepLog};
 use crate::error::SimError;
-use crate::infer::{Inference, Io, action};
+use crate::infer::{Inference, Io, Probe, action};
 use crate::sim::{
     Footprint, SegmentStats, Simulator, assemble_counters, count_bias_saturation, layer_spike_counts, locate,
 };
@@ -147,6 +147,14 @@ impl CoreLanes {
             step: vec![CoreStep::default(); lanes],
             log: (0..lanes).map(|_| Vec::with_capacity(timesteps)).collect(),
             spiked: vec![0; t.n_cx()],
+        }
+    }
+
+    /// What output probe `kind` reads of lane `l`'s compartment `cx`.
+    fn probe(&self, kind: Probe, l: usize, cx: usize) -> i64 {
+        match kind {
+            Probe::Voltage => i64::from(self.v[l * self.stride + cx]),
+            Probe::Spikes => i64::from(self.spike_count[l * self.stride + cx]),
         }
     }
 
@@ -435,15 +443,14 @@ impl Fast {
     fn snapshot(&mut self, k: usize) {
         let cores = &self.cores;
         for (l, io) in self.io.iter_mut().enumerate().take(k) {
-            io.snapshot(|core_idx, cx| cores[core_idx].v[l * cores[core_idx].stride + cx]);
+            io.snapshot(|kind, core_idx, cx| cores[core_idx].probe(kind, l, cx));
         }
     }
 
     /// Lane `l`'s result.
     fn finish(&self, program: &Program, tables: &[CoreTables], footprint: Footprint, l: usize) -> Inference {
         let window = program.timesteps - program.warmup;
-        let outputs =
-            self.io[l].decode(window, |core_idx, cx| self.cores[core_idx].v[l * self.cores[core_idx].stride + cx]);
+        let outputs = self.io[l].decode(window, |kind, core_idx, cx| self.cores[core_idx].probe(kind, l, cx));
         let counters = assemble_counters(
             program,
             tables,

@@ -69,6 +69,15 @@ impl Inference {
 /// A compartment by core index (into the program's core list) and compartment index.
 pub(crate) type Slot = (usize, usize);
 
+/// What an output probe reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Probe {
+    /// The compartment's voltage (non-spiking readouts).
+    Voltage,
+    /// The compartment's spike count (spiking outputs).
+    Spikes,
+}
+
 /// One input port, resolved against the core list.
 #[derive(Clone, Debug)]
 enum Port {
@@ -121,9 +130,9 @@ pub(crate) struct Io {
     /// The host spike encoder (empty without spike ports).
     encoder: HostEncoder,
     n_inputs: usize,
-    outputs: Vec<(f64, Slot)>,
+    outputs: Vec<(Probe, f64, Slot)>,
     writes: Vec<(Slot, BiasWrite)>,
-    baseline: Vec<i32>,
+    baseline: Vec<i64>,
     /// Per observation value, the host's clamp bounds (±∞ when the port has no clip).
     clip: Vec<(f32, f32)>,
     /// Per observation value, the host's factor after the clamp (1 when the port has none).
@@ -174,12 +183,15 @@ impl Io {
             });
             offset += port.size as usize;
         }
-        let outputs: Vec<(f64, Slot)> = program
+        let outputs: Vec<(Probe, f64, Slot)> = program
             .outputs
             .iter()
             .flat_map(|probe| {
-                let Decode::Voltage { scale } = probe.decode;
-                probe.targets.iter().map(move |t| (scale, slot(t.core, t.compartment)))
+                let (kind, scale) = match probe.decode {
+                    Decode::Voltage { scale } => (Probe::Voltage, scale),
+                    Decode::Spikes { scale } => (Probe::Spikes, scale),
+                };
+                probe.targets.iter().map(move |t| (kind, scale, slot(t.core, t.compartment)))
             })
             .collect();
         let n_writes = ports
@@ -312,21 +324,22 @@ impl Io {
         &encoder.pending
     }
 
-    /// Records the probed voltages that decoding subtracts, reading them through `v_at`.
-    pub(crate) fn snapshot(&mut self, v_at: impl Fn(usize, usize) -> i32) {
-        for ((_, (core_idx, cx)), base) in self.outputs.iter().zip(&mut self.baseline) {
-            *base = v_at(*core_idx, *cx);
+    /// Records the probed values that decoding subtracts, reading them through `read`
+    /// (`read(probe, core index, compartment)`: the voltage, or the spike count).
+    pub(crate) fn snapshot(&mut self, read: impl Fn(Probe, usize, usize) -> i64) {
+        for (&(kind, _, (core_idx, cx)), base) in self.outputs.iter().zip(&mut self.baseline) {
+            *base = read(kind, core_idx, cx);
         }
     }
 
-    /// The decoded outputs: each probe's voltage change since the snapshot over its scale
-    /// and the `window` steps.
-    pub(crate) fn decode(&self, window: u32, v_at: impl Fn(usize, usize) -> i32) -> Vec<f64> {
+    /// The decoded outputs: each probe's change since the snapshot (voltage, or spikes) over
+    /// its scale and the `window` steps.
+    pub(crate) fn decode(&self, window: u32, read: impl Fn(Probe, usize, usize) -> i64) -> Vec<f64> {
         let window = f64::from(window);
         self.outputs
             .iter()
             .zip(&self.baseline)
-            .map(|(&(scale, (core_idx, cx)), &base)| f64::from(v_at(core_idx, cx) - base) / (scale * window))
+            .map(|(&(kind, scale, (core_idx, cx)), &base)| (read(kind, core_idx, cx) - base) as f64 / (scale * window))
             .collect()
     }
 }
@@ -415,6 +428,16 @@ impl Simulator {
     /// [`Simulator::infer`]: state reset (unless carried), the window, decoding, the head;
     /// the injected spikes are counted and costed.
     pub fn infer_spike_trains<S: AsRef<[u32]>>(&mut self, trains: &[S]) -> Result<Inference, SimError> {
+        self.infer_spike_trains_observed(trains, |_, _| {})
+    }
+
+    /// [`Simulator::infer_spike_trains`], calling `observer(t, sim)` after every step `t`
+    /// (for traces and rasters), like [`Simulator::infer_observed`].
+    pub fn infer_spike_trains_observed<S: AsRef<[u32]>>(
+        &mut self,
+        trains: &[S],
+        mut observer: impl FnMut(u32, &Simulator),
+    ) -> Result<Inference, SimError> {
         let axons: Vec<&[(usize, u32)]> = self
             .io
             .ports
@@ -448,6 +471,7 @@ impl Simulator {
                 self.inject_at(core_idx, axon);
             }
             self.step();
+            observer(t as u32, self);
             if t + 1 == warmup {
                 self.snapshot_baseline(self.program.warmup);
             }
@@ -494,12 +518,18 @@ impl Simulator {
             return;
         }
         let states = &self.states;
-        self.io.snapshot(|core_idx, cx| states[core_idx].v[cx]);
+        self.io.snapshot(|kind, core_idx, cx| match kind {
+            Probe::Voltage => i64::from(states[core_idx].v[cx]),
+            Probe::Spikes => i64::from(states[core_idx].spike_count[cx]),
+        });
     }
 
     fn finish(&mut self) -> Inference {
         let window = self.program.timesteps - self.program.warmup;
-        let outputs = self.io.decode(window, |core_idx, cx| self.v_at(core_idx, cx));
+        let outputs = self.io.decode(window, |kind, core_idx, cx| match kind {
+            Probe::Voltage => i64::from(self.v_at(core_idx, cx)),
+            Probe::Spikes => i64::from(self.states[core_idx].spike_count[cx]),
+        });
         Inference {
             action: action(&self.program.head, &outputs),
             outputs,

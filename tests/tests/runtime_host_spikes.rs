@@ -56,7 +56,7 @@ fn trains(p: &Program, observation: &[f32]) -> (Vec<Vec<u32>>, u64) {
 #[test]
 fn the_host_encoder_sends_error_diffusion_trains_and_counts_them() {
     let p = program(InputEncoding::Spike);
-    assert_eq!(p.format_version, FORMAT_VERSION, "host spike input needs format version 2");
+    assert_eq!(p.format_version, 2, "host spike input needs format version 2 (and nothing newer)");
     assert!(p.layers.iter().all(|l| l.role != "encoder"), "the channels are not a layer of the chip");
     let mut sim = Simulator::new(&p).unwrap();
     for obs in random_rows(5, 6, 7) {

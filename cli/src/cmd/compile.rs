@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::builder::TypedValueParser;
 use clap::{Parser, ValueEnum};
+use s2act_compiler::nir::{NirImportOptions, export_nir, import_nir};
 use s2act_compiler::pipeline::pass_names;
 use s2act_compiler::quantize::{InputEncoding, QuantOptions, box_rows};
 use s2act_compiler::{LowerOptions, OptimizeOptions, Source, import_with, lower_with};
@@ -25,10 +26,20 @@ pub enum Emit {
     Ir,
     /// The placed graph (quantized populations with their cores) as `.s2ir` text.
     PlacedIr,
+    /// The optimized float graph as a NIR graph (HDF5, `.nir`): `Affine` layers and the
+    /// neurons of the activations (soft-ReLLIF as `LIF`, ReLU as `IF`); what NIR cannot
+    /// express is in the file's metadata and printed as warnings. ONNX models only.
+    Nir,
 }
 
 /// Compile an ONNX policy (exported by `torch.onnx.export`, opset 13 to 21, or by `s2act
-/// train`) into a program for Loihi 1.
+/// train`) or a NIR graph of a spiking network (`.nir`, written by snnTorch, Norse, Sinabs,
+/// Rockpool, `s2act-compile --emit nir`, ...) into a program for Loihi 1.
+///
+/// A NIR graph is not rate-converted: its LIF, CubaLIF and IF neurons become chip
+/// compartments with the same dynamics at the step `--dt`, and its output is the last
+/// layer's spikes (or, after a trailing Affine, an accumulator's voltage). Nodes the chip path
+/// cannot take (convolutions, pooling, delays, recurrence) are listed at once.
 ///
 /// The model is imported and simplified by an explicit pipeline of passes (constant folding,
 /// Gemm/MatMul canonicalization into dense layers, activation recognition with an e-graph,
@@ -39,7 +50,7 @@ pub enum Emit {
 #[derive(Parser)]
 #[command(name = "s2act-compile", version, max_term_width = 100)]
 pub struct Options {
-    /// The ONNX model.
+    /// The model: ONNX (`.onnx`), or NIR (`.nir`, or any HDF5 file).
     pub model: PathBuf,
     /// Output file (default: the model's name with `.program.json` or `.s2ir`).
     #[arg(short, long)]
@@ -126,6 +137,10 @@ pub struct Options {
     /// gives errors near 1, a good conversion about 1e-2.
     #[arg(long, value_name = "RELATIVE", default_value_t = 0.1, value_parser = parse_max_error)]
     pub max_error: f64,
+    /// NIR input: the simulation step, in seconds, that the graph's time constants are
+    /// discretized at (the NIR paper's graphs use 1e-4).
+    #[arg(long, value_name = "SECONDS", default_value_t = 1e-4, value_parser = parse_dt)]
+    pub dt: f64,
     /// Skip the closed-loop calibration: by default the program is run on the simulator on
     /// the calibration observations and every layer is corrected, neuron by neuron, until its
     /// spike rates track the float activations; every fifth observation is held out to
@@ -157,6 +172,9 @@ pub fn run(o: &Options) -> Result<Status> {
         }
     }
     let bytes = std::fs::read(&o.model).with_context(|| format!("reading {}", o.model.display()))?;
+    if is_nir(&o.model, &bytes) {
+        return run_nir(o, bytes);
+    }
     let calibration = match &o.calibration {
         Some(path) => Some(load_observations(path, None)?.rows),
         None => None,
@@ -220,8 +238,26 @@ pub fn run(o: &Options) -> Result<Status> {
         );
         options.quant.calibration = Some(box_rows(width, o.input_range, signed, 256));
     }
-    let default_ext = if o.emit == Emit::Program { "program.json" } else { "s2ir" };
-    let out = o.output.clone().unwrap_or_else(|| o.model.with_extension(default_ext));
+    let out = o.output.clone().unwrap_or_else(|| o.model.with_extension(default_extension(o.emit)));
+    if o.emit == Emit::Nir {
+        print_timings(o, &passes);
+        let producer = format!("s2act-compile {}", env!("CARGO_PKG_VERSION"));
+        let export = export_nir(&optimized, &producer, &options.source.name)
+            .with_context(|| format!("exporting {} to NIR", o.model.display()))?;
+        let bytes = s2act_hdf5::nir::write(&export.graph).with_context(|| format!("encoding {}", out.display()))?;
+        write_atomic(&out, &bytes)?;
+        for w in &export.warnings {
+            eprintln!("warning: {w}");
+        }
+        eprintln!(
+            "wrote {}: NIR {} graph, {} nodes, {} edges (the optimized float graph)",
+            out.display(),
+            s2act_hdf5::nir::NIR_VERSION,
+            export.graph.nodes.len(),
+            export.graph.edges.len()
+        );
+        return Ok(0);
+    }
     if o.emit == Emit::Ir {
         // The optimized graph exists whether or not the back half would succeed on it.
         print_timings(o, &passes);
@@ -314,6 +350,13 @@ fn parse_input_range(s: &str) -> Result<f64, String> {
     }
 }
 
+fn parse_dt(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
+        _ => Err(format!("`{s}` is not a positive number of seconds (e.g. 1e-4)")),
+    }
+}
+
 fn parse_max_error(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(e) if e > 0.0 => Ok(e),
@@ -336,4 +379,95 @@ fn print_timings(o: &Options, passes: &[s2act_compiler::passes::PassReport]) {
             r.notes.join("; ")
         );
     }
+}
+
+fn default_extension(emit: Emit) -> &'static str {
+    match emit {
+        Emit::Program => "program.json",
+        Emit::Ir | Emit::PlacedIr => "s2ir",
+        Emit::Nir => "nir",
+    }
+}
+
+/// Whether the model is a NIR file: by extension, else by the HDF5 signature.
+fn is_nir(path: &std::path::Path, bytes: &[u8]) -> bool {
+    path.extension().is_some_and(|e| e == "nir") || s2act_hdf5::nir::is_hdf5(bytes)
+}
+
+/// `s2act-compile MODEL.nir`: a spiking network compiled straight to the chip.
+fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
+    match o.emit {
+        Emit::Program | Emit::PlacedIr => {}
+        Emit::Ir => bail!(
+            "{}: --emit ir writes the optimized float graph, which a NIR import does not have (it is compiled \
+             straight to the chip); use --emit placed-ir or --emit program",
+            o.model.display()
+        ),
+        Emit::Nir => bail!("{}: the model is already NIR; --emit nir exports ONNX models", o.model.display()),
+    }
+    let source = Source::of(
+        o.model.file_name().map_or_else(|| "model.nir".into(), |n| n.to_string_lossy().into_owned()),
+        &bytes,
+    );
+    let file = s2act_hdf5::nir::read(bytes).with_context(|| format!("reading NIR file {}", o.model.display()))?;
+    let options = NirImportOptions {
+        dt: o.dt,
+        timesteps: o.timesteps,
+        warmup: o.warmup,
+        board: Board::preset(&o.board).expect("validated by clap"),
+        packing: !o.no_packing,
+        head: o.head.clone(),
+        source,
+    };
+    let started = std::time::Instant::now();
+    let imported =
+        import_nir(&file.graph, &options).with_context(|| format!("compiling NIR file {}", o.model.display()))?;
+    let micros = started.elapsed().as_micros();
+    print_timings(o, &imported.passes);
+    let out = o.output.clone().unwrap_or_else(|| o.model.with_extension(default_extension(o.emit)));
+    let table = PlacementTable::of(&imported.program);
+    if o.emit == Emit::PlacedIr {
+        write_atomic(&out, s2act_ir::print(&imported.placed, Form::Full).as_bytes())?;
+    } else {
+        write_atomic(&out, format!("{}\n", imported.program.to_json()).as_bytes())?;
+    }
+    if let Some(path) = &o.report {
+        let report = serde_json::json!({
+            "model": o.model,
+            "model_sha256": imported.program.provenance.model_sha256,
+            "nir_version": file.version,
+            "output": out,
+            "dt": o.dt,
+            "layers": imported.layers,
+            "passes": imported.passes,
+            "total_micros": micros,
+            "placement": table,
+        });
+        write_atomic(path, to_json_pretty(&report)?.as_bytes())?;
+    }
+    for l in &imported.layers {
+        eprintln!(
+            "  {:<16} {:<8} {:>5} neurons  decay_u {:>4}  decay_v {:>4}  vth_mant {:>6}  wgt_exp {:>2}  weight error {:.1e}, bias error {:.1e} of threshold (scale limited by {})",
+            l.name,
+            l.neuron,
+            l.size,
+            l.decay_u,
+            l.decay_v,
+            l.vth_mant,
+            l.wgt_exp,
+            l.max_weight_error,
+            l.max_bias_error,
+            l.limited_by
+        );
+    }
+    eprintln!(
+        "wrote {}: NIR {} graph at dt = {} s, {} layers on {} core(s), {} steps per inference",
+        out.display(),
+        file.version,
+        o.dt,
+        imported.program.layers.len(),
+        table.n_cores,
+        imported.program.timesteps
+    );
+    Ok(0)
 }

@@ -112,9 +112,27 @@ pub fn run(o: &Options) -> Result<Status> {
     }
     if let Some(path) = &o.input_spikes {
         let trains = read_spike_trains(path)?;
+        let probe = o.probe.as_deref().map(|name| Probe::new(&sim, name)).transpose()?;
+        let mut trace = String::from("observation,step,neuron,core,compartment,spike,v,u\n");
+        let mut raster = o.plot.as_ref().map(|_| Raster::new(&program));
         let start = Instant::now();
-        let inference = sim.infer_spike_trains(&trains).with_context(|| format!("{}", path.display()))?;
+        let inference = sim
+            .infer_spike_trains_observed(&trains, |t, sim| {
+                if let Some(p) = &probe {
+                    p.record(&mut trace, 0, t, sim);
+                }
+                if let Some(r) = &mut raster {
+                    r.record(t, sim);
+                }
+            })
+            .with_context(|| format!("{}", path.display()))?;
         let wall = start.elapsed().as_secs_f64();
+        if let (Some(path), Some(_)) = (&o.trace, &probe) {
+            write_atomic(path, trace.as_bytes())?;
+        }
+        if let (Some(path), Some(r)) = (&o.plot, raster) {
+            r.draw(path, &o.program, program.timesteps)?;
+        }
         let report = inference.energy(&model);
         print_results(o, &[Outcome { inference, report, wall }], false)?;
         return Ok(0);
