@@ -1,5 +1,9 @@
 //! A NIR graph of a feed-forward spiking network, compiled straight to the chip.
 //!
+//! Over 600 lines because the front end is one sequence, each step feeding the next and all
+//! reporting into one problem list: flattening nested graphs, the structural checks, the
+//! chain walk that composes linear maps, and the register choice per neuron kind.
+//!
 //! Unlike the ONNX path, nothing is rate-coded: each NIR neuron becomes a Loihi CUBA
 //! compartment with the same dynamics, discretized at the step `dt` (LOIHI.md §11.2, s2act's
 //! choice, written in ARCHITECTURE.md "NIR"):
@@ -27,10 +31,6 @@
 //! A trailing `Affine`/`Linear` into `Output` (a non-spiking readout) becomes an accumulator
 //! read through its voltage; otherwise the last neuron layer's spikes are the output, read as
 //! spike counts (program format version 3).
-//!
-//! Over 600 lines because the front end is one sequence, each step feeding the next and all
-//! reporting into one problem list: flattening nested graphs, the structural checks, the
-//! chain walk that composes linear maps, and the register choice per neuron kind.
 
 use std::collections::{BTreeMap, BTreeSet};
 
