@@ -5,7 +5,8 @@
 //! then [`lower`] ([`quantize`], [`partition`], [`place`], [`emit`]); [`pipeline`] is the whole
 //! compiler on one screen, and the reference float [`interp`]reter measures every later
 //! conversion error. [`nir`] is the second front end and a way out: NIR graphs of spiking
-//! networks compile to the chip directly, and the optimized float graph exports to NIR.
+//! networks compile to the chip directly, and the optimized float graph exports to NIR;
+//! [`netx`] writes a compiled program for Lava (lava-dl netx).
 
 #![warn(clippy::print_stdout, clippy::print_stderr)]
 
@@ -16,6 +17,7 @@ pub use pipeline::{
 
 pub mod emit;
 pub mod interp;
+pub mod netx;
 pub mod nir;
 pub mod onnx;
 pub mod optimize;

@@ -10,6 +10,7 @@
 //! it could be swapped without touching the compiler. Both formats are built in memory and
 //! returned as bytes, so callers write them atomically (temporary file, then rename).
 
+pub mod netx;
 pub mod nir;
 
 mod h5;

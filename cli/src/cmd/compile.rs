@@ -5,11 +5,12 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::builder::TypedValueParser;
 use clap::{Parser, ValueEnum};
+use s2act_compiler::netx::export_netx;
 use s2act_compiler::nir::{NirImportOptions, export_nir, import_nir};
 use s2act_compiler::pipeline::pass_names;
 use s2act_compiler::quantize::{InputEncoding, QuantOptions, box_rows};
 use s2act_compiler::{LowerOptions, OptimizeOptions, Source, import_with, lower_with};
-use s2act_ir::program::Board;
+use s2act_ir::program::{Board, Program};
 use s2act_ir::{Form, PlacementTable};
 
 use crate::Status;
@@ -30,6 +31,11 @@ pub enum Emit {
     /// neurons of the activations (soft-ReLLIF as `LIF`, ReLU as `IF`); what NIR cannot
     /// express is in the file's metadata and printed as warnings. ONNX models only.
     Nir,
+    /// The compiled program as a lava-dl netx network (HDF5, `.net`) for Lava's fixed-point
+    /// CPU models or Loihi 2 (`lava.lib.dl.netx.hdf5.Network`): bit-exact, or refused with
+    /// every reason when the program uses what netx cannot carry (bias-written input,
+    /// refractory delays, voltage clipping at 0, out-of-range weights).
+    LavaNetx,
 }
 
 /// Compile an ONNX policy (exported by `torch.onnx.export`, opset 13 to 21, or by `s2act
@@ -314,11 +320,7 @@ pub fn run(o: &Options) -> Result<Status> {
         );
     }
     let table = PlacementTable::of(&lowered.program);
-    if o.emit == Emit::PlacedIr {
-        write_atomic(&out, s2act_ir::print(&lowered.placed, Form::Full).as_bytes())?;
-    } else {
-        write_atomic(&out, format!("{}\n", lowered.program.to_json()).as_bytes())?;
-    }
+    write_output(o, &out, &lowered.program, &lowered.placed)?;
     if let Some(path) = &o.report {
         let report = serde_json::json!({
             "model": o.model,
@@ -386,6 +388,7 @@ fn default_extension(emit: Emit) -> &'static str {
         Emit::Program => "program.json",
         Emit::Ir | Emit::PlacedIr => "s2ir",
         Emit::Nir => "nir",
+        Emit::LavaNetx => "net",
     }
 }
 
@@ -397,7 +400,7 @@ fn is_nir(path: &std::path::Path, bytes: &[u8]) -> bool {
 /// `s2act-compile MODEL.nir`: a spiking network compiled straight to the chip.
 fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
     match o.emit {
-        Emit::Program | Emit::PlacedIr => {}
+        Emit::Program | Emit::PlacedIr | Emit::LavaNetx => {}
         Emit::Ir => bail!(
             "{}: --emit ir writes the optimized float graph, which a NIR import does not have (it is compiled \
              straight to the chip); use --emit placed-ir or --emit program",
@@ -426,11 +429,7 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
     print_timings(o, &imported.passes);
     let out = o.output.clone().unwrap_or_else(|| o.model.with_extension(default_extension(o.emit)));
     let table = PlacementTable::of(&imported.program);
-    if o.emit == Emit::PlacedIr {
-        write_atomic(&out, s2act_ir::print(&imported.placed, Form::Full).as_bytes())?;
-    } else {
-        write_atomic(&out, format!("{}\n", imported.program.to_json()).as_bytes())?;
-    }
+    write_output(o, &out, &imported.program, &imported.placed)?;
     if let Some(path) = &o.report {
         let report = serde_json::json!({
             "model": o.model,
@@ -470,4 +469,19 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
         imported.program.timesteps
     );
     Ok(0)
+}
+
+/// Writes the compiled program in the form `--emit` asks for (program JSON, placed IR, or a
+/// lava-dl netx network).
+fn write_output(o: &Options, out: &std::path::Path, program: &Program, placed: &s2act_ir::Graph) -> Result<()> {
+    match o.emit {
+        Emit::PlacedIr => write_atomic(out, s2act_ir::print(placed, Form::Full).as_bytes()),
+        Emit::LavaNetx => {
+            let net =
+                export_netx(program).with_context(|| format!("exporting {} to lava-dl netx", o.model.display()))?;
+            let bytes = s2act_hdf5::netx::write(&net).with_context(|| format!("encoding {}", out.display()))?;
+            write_atomic(out, &bytes)
+        }
+        _ => write_atomic(out, format!("{}\n", program.to_json()).as_bytes()),
+    }
 }

@@ -22,9 +22,9 @@
 //!   scale (its weights and bias carry it), so per-neuron `r`, `w_in` and `v_threshold` are
 //!   exact; time constants must be the same for a whole layer (one compartment profile);
 //! * weights get 8-bit mantissas with one exponent per layer (`quantize::fixed`), the scale
-//!   chosen as large as the registers allow: every input spiking in one step stays inside
-//!   the 21-bit synaptic accumulator, `u` inside 24 bits, the bias inside ±524,160, the
-//!   threshold at most 2^20;
+//!   chosen as large as the registers allow: the largest weight at exponent 0 (so lava-dl
+//!   netx can store the program), every input spiking in one step inside the 21-bit synaptic
+//!   accumulator, `u` inside 24 bits, the bias inside ±524,160, the threshold at most 2^20;
 //! * spikes from the host (the graph's input) and between layers take one step, as on the
 //!   chip: a network of L neuron layers answers L steps after its input.
 //!
@@ -47,7 +47,9 @@ use crate::partition::Partition;
 use crate::passes::{PassManager, PassReport};
 use crate::pipeline::Source;
 use crate::place::{Place, PlaceOptions};
-use crate::quantize::fixed::{BIAS_MAX, Q_LIMIT, UV_LIMIT, VTH_MANT_MAX, bias_manexp, weight_mantissas, weight_value};
+use crate::quantize::fixed::{
+    BIAS_MAX, Q_LIMIT, UV_LIMIT, VTH_MANT_MAX, WGT_MANT_MAX, bias_manexp, weight_mantissas, weight_value,
+};
 
 /// The NIR node types the chip path compiles.
 pub const SUPPORTED: [&str; 10] =
@@ -98,7 +100,8 @@ pub struct NirLayerReport {
     /// Integer threshold units per unit of the node's `v_threshold` (the smallest over the
     /// layer's neurons).
     pub scale: f64,
-    /// What limited the scale: `threshold`, `synaptic input`, `current`, `bias` or `window`.
+    /// What limited the scale: `threshold`, `weight range`, `synaptic input`, `current`,
+    /// `bias` or `window`.
     pub limited_by: &'static str,
     /// Largest weight rounding error relative to the neuron's threshold.
     pub max_weight_error: f64,
@@ -489,7 +492,7 @@ fn biases(b_int: &[f64], unit: &[f64]) -> (Tensor, Tensor, f64) {
     let mut exp = Vec::with_capacity(b_int.len());
     let mut err: f64 = 0.0;
     for (&b, &u) in b_int.iter().zip(unit) {
-        let (m, e, _) = bias_manexp(b);
+        let (m, e, _) = bias_manexp((b / 64.0).round() * 64.0);
         err = err.max((crate::quantize::fixed::bias_value(m, e) - b).abs() / u);
         mant.push(m);
         exp.push(i32::from(e));
@@ -694,6 +697,13 @@ fn spiking_layer(
             limited_by = why;
         }
     };
+    let w_max = omega.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    if w_max > 0.0 {
+        // The largest weight at weight exponent 0 (mantissa 254): the 8-bit mantissas are as
+        // fine as ever, and the program stays within what lava-dl netx stores (W_eff / 64 in
+        // ±254), so every imported network can be exported to Lava exactly.
+        limit((f64::from(WGT_MANT_MAX) - 1.0) * 64.0 / w_max, "weight range");
+    }
     if row_sum > 0.0 {
         // Every input spiking in one step: the 21-bit accumulator, then `u`'s steady state.
         limit((Q_LIMIT - 1.0) / row_sum, "synaptic input");
@@ -715,6 +725,7 @@ fn spiking_layer(
     let unit = f64::from(vth_mant) * 64.0;
     let w_eff: Vec<f64> = omega.iter().map(|w| w * unit).collect();
     let (syn, w_err) = synapses(&w_eff, n, fan_in, &vec![unit; n]);
+    // Biases in multiples of 64 (lava-dl netx stores bias / 64), at most 32 integer units off.
     let b_int: Vec<f64> = beta.iter().map(|b| b * unit).collect();
     let (bias_mant, bias_exp, b_err) = biases(&b_int, &vec![unit; n]);
     let wgt_exp = syn.wgt_exp;
@@ -769,6 +780,11 @@ fn readout(lin: &Linear, timesteps: u32, reports: &mut Vec<NirLayerReport>) -> R
     let v_top = f64::from(vth_mant) * 64.0 - 1.0;
     if per_step > 0.0 {
         scale = v_top / (f64::from(timesteps) * per_step);
+    }
+    let w_max = lin.m.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    if w_max > 0.0 && (f64::from(WGT_MANT_MAX) - 1.0) * 64.0 / w_max < scale {
+        scale = (f64::from(WGT_MANT_MAX) - 1.0) * 64.0 / w_max;
+        limited_by = "weight range";
     }
     if row_sum > 0.0 && (Q_LIMIT - 1.0) / row_sum < scale {
         scale = (Q_LIMIT - 1.0) / row_sum;
