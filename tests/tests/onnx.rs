@@ -135,3 +135,29 @@ fn onnx_import_refuses_non_finite_weights_naming_tensor_node_and_element() {
     }
     assert!(import_onnx(&linear_with_weight(-1e6)).is_ok(), "a large finite weight is not refused at import");
 }
+
+/// `fc1 → op(h, 0 …) → fc2` for an element-wise `op` with the given extra operands.
+fn between_layers(op: &str, extra: &[&str]) -> Vec<u8> {
+    let mut m = s2act_onnx::ModelBuilder::new("clamp", 18);
+    let batch = || s2act_ir::Dim::Sym("batch".into());
+    m.input("obs", s2act_ir::DType::F32, &[batch(), s2act_ir::Dim::Fixed(2)]);
+    let h = s2act_onnx::export::write_linear(&mut m, "fc1", "obs", &[0.5, -1.0, 1.0, 0.25], &[0.1, -0.2]);
+    m.init_f32("zero", &[], &[0.0]);
+    let mut inputs = vec![h.as_str()];
+    inputs.extend_from_slice(extra);
+    m.named_node(&format!("/act/{op}"), op, &inputs, &["a"], &[]);
+    let y = s2act_onnx::export::write_linear(&mut m, "fc2", "a", &[1.0, -1.0], &[0.0]);
+    m.output(&y, s2act_ir::DType::F32, &[batch(), s2act_ir::Dim::Fixed(1)]);
+    m.to_bytes()
+}
+
+#[test]
+fn onnx_max_and_clip_with_zero_become_relu_and_min_with_three_operands_is_refused() {
+    for (op, extra) in [("Max", &["zero"][..]), ("Clip", &["zero"][..])] {
+        let graph = s2act_compiler::import(&between_layers(op, extra)).unwrap_or_else(|e| panic!("{op}: {e}"));
+        let relus = graph.node_ids().into_iter().filter(|&n| matches!(graph[n].op, s2act_ir::Op::Relu)).count();
+        assert_eq!(relus, 1, "{op}: {}", print(&graph, Form::Summary));
+    }
+    let err = import_onnx(&between_layers("Min", &["zero", "zero"])).unwrap_err().to_string();
+    assert!(err.contains("Min with 3 operands is not supported (s2act reads two)"), "{err}");
+}

@@ -394,6 +394,8 @@ impl Converter<'_> {
             "Gather" => self.gather(&cx),
             "Unsqueeze" | "Squeeze" => self.squeeze_unsqueeze(&cx),
             "Concat" => self.concat(&cx),
+            "Clip" => self.clip(&cx),
+            "Max" | "Min" => self.max_min(&cx),
             _ => self.unsupported(&cx),
         }
     }
@@ -410,6 +412,59 @@ impl Converter<'_> {
             operands.push(self.operand(cx, 2)?);
         }
         self.emit(cx, Op::Gemm(g), &operands)?;
+        Ok(())
+    }
+
+    /// Adds `where(compare(x, bound), bound, x)` as output 0: the IR has no clamp, and this is
+    /// the form the ReLU rules read. The comparison is named after the ONNX node with
+    /// `suffix`, the `where` too unless it is `last`, which keeps the ONNX node's name.
+    fn clamp_side(
+        &mut self,
+        cx: &Cx,
+        (compare, suffix): (Op, &str),
+        x: Outlet,
+        bound: Outlet,
+        last: bool,
+    ) -> Result<Outlet, ImportError> {
+        let c = self.emit(&Cx { node: cx.node, name: format!("{}/{suffix}", cx.name) }, compare, &[x, bound])?;
+        let name = if last { cx.name.clone() } else { format!("{}/{suffix}/Where", cx.name) };
+        self.emit(&Cx { node: cx.node, name }, Op::Where, &[c, bound, x])
+    }
+
+    /// `Clip(x, min, max)` (opset 11 and later: the bounds are optional inputs) as
+    /// `where(x < min, min, x)` then `where(· > max, max, ·)`; the last node keeps the name.
+    fn clip(&mut self, cx: &Cx) -> Result<(), ImportError> {
+        let x = self.operand(cx, 0)?;
+        let present = |i: usize| cx.node.input.get(i).is_some_and(|s| !s.is_empty());
+        let mut out = x;
+        if present(1) {
+            let lo = self.operand(cx, 1)?;
+            out = self.clamp_side(cx, (Op::Less, "min"), out, lo, !present(2))?;
+        }
+        if present(2) {
+            let hi = self.operand(cx, 2)?;
+            out = self.clamp_side(cx, (Op::Greater, "max"), out, hi, true)?;
+        }
+        if out == x {
+            self.emit(cx, Op::Identity, &[x])?;
+        }
+        Ok(())
+    }
+
+    /// Two-operand `Max(a, b)` as `where(a < b, b, a)` and `Min(a, b)` as `where(a > b, b, a)`
+    /// (torch writes `clamp_min` and `maximum` this way); more operands are not supported.
+    fn max_min(&mut self, cx: &Cx) -> Result<(), ImportError> {
+        if cx.node.input.len() != 2 {
+            return Err(cx.err(format!(
+                "{} with {} operands is not supported (s2act reads two)",
+                cx.node.op_type,
+                cx.node.input.len()
+            )));
+        }
+        let (a, b) = (self.operand(cx, 0)?, self.operand(cx, 1)?);
+        let compare = if cx.node.op_type == "Max" { Op::Less } else { Op::Greater };
+        let c = self.emit(&Cx { node: cx.node, name: format!("{}/compare", cx.name) }, compare, &[a, b])?;
+        self.emit(cx, Op::Where, &[c, b, a])?;
         Ok(())
     }
 
