@@ -21,9 +21,20 @@ pub struct Bridge {
     pub leaves: HashMap<Symbol, Outlet>,
 }
 
-/// Whether a node belongs to the element-wise region.
-pub fn is_elementwise(op: &Op) -> bool {
-    op.is_unary_elementwise() && !matches!(op, Op::Identity) || op.is_binary_elementwise() || matches!(op, Op::Where)
+/// Whether a node belongs to the element-wise region: the element-wise ops, and a cast of a
+/// comparison to a float (torch's `x * (x > 0)`), which the e-graph reads as `where(c, 1, 0)`.
+pub fn is_elementwise(graph: &Graph, n: NodeId) -> bool {
+    let op = &graph[n].op;
+    op.is_unary_elementwise() && !matches!(op, Op::Identity)
+        || op.is_binary_elementwise()
+        || matches!(op, Op::Where)
+        || is_mask_cast(graph, n)
+}
+
+fn is_mask_cast(graph: &Graph, n: NodeId) -> bool {
+    let Op::Cast { to } = graph[n].op else { return false };
+    let operand = graph.operands(n).first().and_then(|o| graph.outlet_type(*o).map(|t| t.dtype));
+    to.is_float() && operand == Some(DType::Bool)
 }
 
 /// Puts every element-wise node of `graph` into a fresh e-graph.
@@ -32,20 +43,24 @@ pub fn graph_to_egraph(graph: &Graph) -> Bridge {
         Bridge { egraph: ActGraph::default(), class_of: HashMap::new(), roots: Vec::new(), leaves: HashMap::new() };
     let order = graph.topo_order().unwrap_or_default();
     for &n in &order {
-        if !is_elementwise(&graph[n].op) {
+        if !is_elementwise(graph, n) {
             continue;
         }
-        let children: Vec<Id> = graph.operands(n).into_iter().map(|o| b.class(graph, o)).collect();
+        let mut children: Vec<Id> = graph.operands(n).into_iter().map(|o| b.class(graph, o)).collect();
+        if matches!(graph[n].op, Op::Cast { .. }) {
+            children.push(b.egraph.add(Act::Num(Scalar::new(1.0))));
+            children.push(b.egraph.add(Act::Num(Scalar::new(0.0))));
+        }
         let node = to_act(&graph[n].op, &children);
         let id = b.egraph.add(node);
         b.class_of.insert(n.into(), id);
     }
     for &n in &order {
-        if !is_elementwise(&graph[n].op) {
+        if !is_elementwise(graph, n) {
             continue;
         }
         let outlet = Outlet::from(n);
-        let leaves_region = graph.consumers(outlet).iter().any(|(c, _)| !is_elementwise(&graph[*c].op));
+        let leaves_region = graph.consumers(outlet).iter().any(|(c, _)| !is_elementwise(graph, *c));
         if leaves_region {
             b.roots.push(outlet);
         }
@@ -95,7 +110,8 @@ fn to_act(op: &Op, c: &[Id]) -> Act {
         Op::Relu => Act::Relu(c[0]),
         Op::Greater => Act::Gt([c[0], c[1]]),
         Op::Less => Act::Lt([c[0], c[1]]),
-        Op::Where => Act::Where([c[0], c[1], c[2]]),
+        // A mask cast: its operand, then the 1 and 0 that `graph_to_egraph` appended.
+        Op::Where | Op::Cast { .. } => Act::Where([c[0], c[1], c[2]]),
         other => unreachable!("`{}` is not element-wise", other.name()),
     }
 }

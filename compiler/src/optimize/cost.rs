@@ -34,7 +34,10 @@ impl CostFunction<Act> for ChipCost {
             | Act::SrlRate(_)
             | Act::SrlTail(_)
             | Act::SrlTden(_)
-            | Act::SrlTrate(_) => return f64::INFINITY,
+            | Act::SrlTrate(_)
+            | Act::SrlGsp(_)
+            | Act::SrlGarg(_)
+            | Act::SrlGlog(_) => return f64::INFINITY,
             _ => HOST_OP,
         };
         enode.fold(own, |sum, id| sum + costs(id))

@@ -87,6 +87,12 @@ mod language {
             "srl-tden" = SrlTden([Id; 5]),
             // (srl-trate y ig c0 tm tr a) = a / srl-tden y ig c0 tm tr
             "srl-trate" = SrlTrate([Id; 6]),
+            // (srl-gsp s t) = softplus(where(s > t, s, 0)), nengo-dl's guarded softplus
+            "srl-gsp" = SrlGsp([Id; 2]),
+            // (srl-garg y ig k t) = k / srl-gsp (ig · y) t
+            "srl-garg" = SrlGarg([Id; 4]),
+            // (srl-glog y ig k t) = log1p(srl-garg y ig k t)
+            "srl-glog" = SrlGlog([Id; 4]),
             // (soft-rellif i gamma v_th tau_m tau_ref amplitude), the IR's `soft_rellif`
             "soft-rellif" = SoftRellif([Id; 6]),
             Num(Scalar),

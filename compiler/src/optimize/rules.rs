@@ -1,11 +1,14 @@
 //! The rewrite rules of activation recognition: one table, each rule named and tested.
 //!
 //! Three groups. *Canonicalization* brings the forms exporters write (division, subtraction,
-//! constants on either side, `log(1 + u)`, torch's thresholded softplus) to one shape. The
-//! *soft-ReLLIF* rules then name, stage by stage, the sub-expressions of
-//! `a / (τ_ref + τ_m · ln(1 + V_th / (γ · softplus((I − V_th)/γ))))` and of its
-//! far-below-threshold branch, and merge the two branches of the safe form; the last rule
-//! computes the parameters. *ReLU* rules recognize `where`-written rectifiers.
+//! constants on either side, `log(1 + u)`, `log(1 + exp(s))`, torch's thresholded softplus with
+//! and without `beta`) to one shape. The *soft-ReLLIF* rules then name, stage by stage, the
+//! sub-expressions of `a / (τ_ref + τ_m · ln(1 + V_th / (γ · softplus((I − V_th)/γ))))` and of
+//! its far-below-threshold branch, and merge the two branches of the safe form (with the branch
+//! on the log term, the denominator or the rate, and nengo-dl's guard that zeroes the softplus
+//! argument below the switch); the last rule computes the parameters. *ReLU* rules recognize
+//! rectifiers written with `where` (which is also how the importer writes `Clip` and `Max`) or
+//! as a product with the mask `x > 0`.
 //!
 //! Following Cranelift's `opts/README.md`: rules are targeted (constants move right, no
 //! general commutativity or associativity), and a rule's right-hand side is never costlier
@@ -35,6 +38,17 @@ fn not_const(v: &'static str) -> impl Fn(&mut ActGraph, Id, &Subst) -> bool {
 fn const_in(v: &'static str, lo: f64, hi: f64) -> impl Fn(&mut ActGraph, Id, &Subst) -> bool {
     let v = var(v);
     move |g, _, s| constant(g, s[v]).is_some_and(|c| (lo..=hi).contains(&c))
+}
+
+/// `?a` and `?b` are constants whose product is 1 to float32 rounding: torch writes
+/// `softplus(x, beta)` as `Softplus(x · β) / β` with one `β` initializer, which becomes a product
+/// with the folded reciprocal.
+fn reciprocals(a: &'static str, b: &'static str) -> impl Fn(&mut ActGraph, Id, &Subst) -> bool {
+    let (a, b) = (var(a), var(b));
+    move |g, _, s| match (constant(g, s[a]), constant(g, s[b])) {
+        (Some(a), Some(b)) => a > 0.0 && (a * b - 1.0).abs() <= 1e-6,
+        _ => false,
+    }
 }
 
 /// The two branches of the safe form agree only if the tail's constant is `ln(V_th / γ)`,
@@ -84,6 +98,26 @@ impl Applier<Act, ConstFold> for LowerSoftRellif {
     }
 }
 
+/// The rules of pure algebra: the ones a pass note leaves out when it says which rules
+/// recognized an activation (every form needs some of them).
+pub const ALGEBRA: &[&str] = &[
+    "div-to-mul-recip",
+    "sub-to-add-neg",
+    "mul-const-right",
+    "add-const-right",
+    "gt-const-left",
+    "lt-const-left",
+    "mul-assoc-const",
+    "add-assoc-const",
+    "mul-one",
+    "add-zero",
+    "recip-of-mul",
+    "recip-recip",
+    "neg-neg",
+    "neg-of-mul-const",
+    "neg-of-add-const",
+];
+
 /// The rule table, built once per process (patterns are parsed once).
 pub fn table() -> &'static [Rule] {
     static TABLE: std::sync::OnceLock<Vec<Rule>> = std::sync::OnceLock::new();
@@ -108,8 +142,12 @@ pub fn rules() -> Vec<Rule> {
         rewrite!("neg-neg";            "(neg (neg ?a))"               => "?a"),
         rewrite!("neg-of-mul-const";   "(neg (mul ?x ?c))"            => "(mul ?x (neg ?c))" if is_const("?c")),
         rewrite!("neg-of-add-const";   "(neg (add ?x ?c))"            => "(add (neg ?x) (neg ?c))" if is_const("?c")),
+        rewrite!("gt-const-left";      "(gt ?c ?x)"                   => "(lt ?x ?c)" if is_const("?c") if not_const("?x")),
+        rewrite!("lt-const-left";      "(lt ?c ?x)"                   => "(gt ?x ?c)" if is_const("?c") if not_const("?x")),
         rewrite!("log-of-add-one";     "(log (add ?u 1))"             => "(log1p ?u)"),
+        rewrite!("softplus-log1p-exp"; "(log1p (exp ?s))"             => "(softplus ?s)"),
         rewrite!("torch-softplus";     "(where (gt ?s ?t) ?s (softplus ?s))" => "(softplus ?s)" if const_in("?t", 15.0, f64::INFINITY)),
+        rewrite!("torch-softplus-beta"; "(where (gt (mul ?x ?b) ?t) ?x (mul (softplus (mul ?x ?b)) ?ib))" => "(mul (softplus (mul ?x ?b)) ?ib)" if const_in("?t", 15.0, f64::INFINITY) if reciprocals("?b", "?ib")),
         // Soft-ReLLIF, stage by stage.
         rewrite!("srl-arg";            "(mul (recip (softplus (mul ?y ?ig))) ?k)" => "(srl-arg ?y ?ig ?k)" if is_const("?ig") if is_const("?k")),
         rewrite!("srl-arg-unit";       "(recip (softplus (mul ?y ?ig)))" => "(srl-arg ?y ?ig 1)" if is_const("?ig")),
@@ -125,6 +163,11 @@ pub fn rules() -> Vec<Rule> {
         rewrite!("srl-tail-den-refractory"; "(add (srl-tden ?y ?ig ?c0 ?tm 0) ?tr)" => "(srl-tden ?y ?ig ?c0 ?tm ?tr)" if is_const("?tr")),
         rewrite!("srl-tail-rate";      "(recip (srl-tden ?y ?ig ?c0 ?tm ?tr))" => "(srl-trate ?y ?ig ?c0 ?tm ?tr 1)"),
         rewrite!("srl-tail-rate-amplitude"; "(mul (srl-trate ?y ?ig ?c0 ?tm ?tr 1) ?a)" => "(srl-trate ?y ?ig ?c0 ?tm ?tr ?a)" if is_const("?a")),
+        rewrite!("srl-guard";          "(softplus (where (gt ?s ?t) ?s 0))" => "(srl-gsp ?s ?t)" if is_const("?t")),
+        rewrite!("srl-guard-arg";      "(mul (recip (srl-gsp (mul ?y ?ig) ?t)) ?k)" => "(srl-garg ?y ?ig ?k ?t)" if is_const("?ig") if is_const("?k")),
+        rewrite!("srl-guard-arg-unit"; "(recip (srl-gsp (mul ?y ?ig) ?t))" => "(srl-garg ?y ?ig 1 ?t)" if is_const("?ig")),
+        rewrite!("srl-guard-log";      "(log1p (srl-garg ?y ?ig ?k ?t))" => "(srl-glog ?y ?ig ?k ?t)"),
+        rewrite!("srl-branch-guarded-log"; "(where (gt (mul ?y ?ig) ?t) (srl-glog ?y ?ig ?k ?t) (srl-tail ?y ?ig ?c0))" => "(srl-log ?y ?ig ?k)" if const_in("?t", -40.0, -5.0) if branches_agree),
         rewrite!("srl-branch-log";     "(where (gt (mul ?y ?ig) ?t) (srl-log ?y ?ig ?k) (srl-tail ?y ?ig ?c0))" => "(srl-log ?y ?ig ?k)" if const_in("?t", -40.0, -5.0) if branches_agree),
         rewrite!("srl-branch-den";     "(where (gt (mul ?y ?ig) ?t) (srl-den ?y ?ig ?k ?tm ?tr) (srl-tden ?y ?ig ?c0 ?tm ?tr))" => "(srl-den ?y ?ig ?k ?tm ?tr)" if const_in("?t", -40.0, -5.0) if branches_agree),
         rewrite!("srl-branch-rate";    "(where (gt (mul ?y ?ig) ?t) (srl-rate ?y ?ig ?k ?tm ?tr ?a) (srl-trate ?y ?ig ?c0 ?tm ?tr ?a))" => "(srl-rate ?y ?ig ?k ?tm ?tr ?a)" if const_in("?t", -40.0, -5.0) if branches_agree),
@@ -132,5 +175,7 @@ pub fn rules() -> Vec<Rule> {
         // ReLU.
         rewrite!("relu-where-gt";      "(where (gt ?x 0) ?x 0)"       => "(relu ?x)"),
         rewrite!("relu-where-lt";      "(where (lt ?x 0) 0 ?x)"       => "(relu ?x)"),
+        rewrite!("relu-mask";          "(mul ?x (where (gt ?x 0) 1 0))" => "(relu ?x)"),
+        rewrite!("relu-mask-left";     "(mul (where (gt ?x 0) 1 0) ?x)" => "(relu ?x)"),
     ]
 }

@@ -51,6 +51,15 @@ fn eval(expr: &RecExpr<Act>, vars: &[(&str, f64)]) -> f64 {
             Act::SrlTrate([y, ig, c0, tm, tr, a]) => {
                 c(a, &v) / (c(tr, &v) + c(tm, &v) * (c(c0, &v) - c(ig, &v) * c(y, &v)))
             }
+            Act::SrlGsp([s, t]) => sp(if c(s, &v) > c(t, &v) { c(s, &v) } else { 0.0 }),
+            Act::SrlGarg([y, ig, k, t]) => {
+                let s = c(ig, &v) * c(y, &v);
+                c(k, &v) / sp(if s > c(t, &v) { s } else { 0.0 })
+            }
+            Act::SrlGlog([y, ig, k, t]) => {
+                let s = c(ig, &v) * c(y, &v);
+                (c(k, &v) / sp(if s > c(t, &v) { s } else { 0.0 })).ln_1p()
+            }
             Act::SoftRellif([i, g, vt, tm, tr, a]) => SoftRellif {
                 gamma: c(g, &v),
                 v_th: c(vt, &v),
@@ -94,9 +103,14 @@ const CASES: &[Case] = &[
     Case { rule: "neg-neg",           lhs: "(neg (neg y))",              rhs: "y",                           var: "y", range: (-5.0, 5.0), tol: EXACT },
     Case { rule: "neg-of-mul-const",  lhs: "(neg (mul y 3))",            rhs: "(mul y -3)",                  var: "y", range: (-5.0, 5.0), tol: EXACT },
     Case { rule: "neg-of-add-const",  lhs: "(neg (add y 3))",            rhs: "(add (neg y) -3)",            var: "y", range: (-5.0, 5.0), tol: EXACT },
+    Case { rule: "gt-const-left",     lhs: "(gt 2 y)",                   rhs: "(lt y 2)",                    var: "y", range: (-5.0, 5.0), tol: EXACT },
+    Case { rule: "lt-const-left",     lhs: "(lt 2 y)",                   rhs: "(gt y 2)",                    var: "y", range: (-5.0, 5.0), tol: EXACT },
+    Case { rule: "softplus-log1p-exp", lhs: "(log1p (exp y))",           rhs: "(softplus y)",                var: "y", range: (-30.0, 30.0), tol: 1e-12 },
     Case { rule: "log-of-add-one",    lhs: "(log (add y 1))",            rhs: "(log1p y)",                   var: "y", range: (0.0, 5.0), tol: 1e-12 },
     // torch's F.softplus returns x above its threshold: off by log1p(e^-x) < 2.1e-9 at x > 20.
     Case { rule: "torch-softplus",    lhs: "(where (gt s 20) s (softplus s))", rhs: "(softplus s)",          var: "s", range: (-40.0, 60.0), tol: 3e-9 },
+    // torch's softplus(x, beta = 250): x where 250 x > 20, off by log1p(e^-20) / 250 < 1e-11 there.
+    Case { rule: "torch-softplus-beta", lhs: "(where (gt (mul y 250) 20) y (mul (softplus (mul y 250)) 0.004))", rhs: "(mul (softplus (mul y 250)) 0.004)", var: "y", range: (-0.5, 0.5), tol: 3e-9 },
     Case { rule: "srl-arg",           lhs: "(mul (recip (softplus (mul y 250))) 375)", rhs: "(srl-arg y 250 375)", var: "y", range: (-0.1, 3.0), tol: EXACT },
     Case { rule: "srl-arg-unit",      lhs: "(recip (softplus (mul y 250)))", rhs: "(srl-arg y 250 1)",       var: "y", range: (-0.1, 3.0), tol: EXACT },
     Case { rule: "srl-log",           lhs: "(log1p (srl-arg y 250 375))", rhs: "(srl-log y 250 375)",       var: "y", range: (-0.1, 3.0), tol: EXACT },
@@ -113,12 +127,20 @@ const CASES: &[Case] = &[
     Case { rule: "srl-tail-rate-amplitude", lhs: "(mul (srl-trate y 250 5.9 0.5 0.25 1) 2)", rhs: "(srl-trate y 250 5.9 0.5 0.25 2)", var: "y", range: (-3.0, -0.1), tol: EXACT },
     // The safe form's branches agree to ~e^{-20}: the tail replaces ln(1 + 1/z) by ln(1/z).
     // 5.926926025970411 = ln(375), the tail constant ln(V_th/γ) for V_th = 1.5, γ = 0.004.
+    Case { rule: "srl-guard",         lhs: "(softplus (where (gt s -20) s 0))", rhs: "(srl-gsp s -20)",        var: "s", range: (-40.0, 40.0), tol: EXACT },
+    Case { rule: "srl-guard-arg",     lhs: "(mul (recip (srl-gsp (mul y 250) -20)) 375)", rhs: "(srl-garg y 250 375 -20)", var: "y", range: (-1.0, 3.0), tol: EXACT },
+    Case { rule: "srl-guard-arg-unit", lhs: "(recip (srl-gsp (mul y 250) -20))", rhs: "(srl-garg y 250 1 -20)", var: "y", range: (-1.0, 3.0), tol: EXACT },
+    Case { rule: "srl-guard-log",     lhs: "(log1p (srl-garg y 250 375 -20))", rhs: "(srl-glog y 250 375 -20)", var: "y", range: (-1.0, 3.0), tol: EXACT },
+    // nengo-dl's guard: above the switch the guarded log is the plain one; below, the tail.
+    Case { rule: "srl-branch-guarded-log", lhs: "(where (gt (mul y 250) -20) (srl-glog y 250 375 -20) (srl-tail y 250 5.926926025970411))", rhs: "(srl-log y 250 375)", var: "y", range: (-1.0, 1.0), tol: 1e-8 },
     Case { rule: "srl-branch-log",    lhs: "(where (gt (mul y 250) -20) (srl-log y 250 375) (srl-tail y 250 5.926926025970411))", rhs: "(srl-log y 250 375)", var: "y", range: (-1.0, 1.0), tol: 1e-8 },
     Case { rule: "srl-branch-den",    lhs: "(where (gt (mul y 250) -20) (srl-den y 250 375 0.5 0.25) (srl-tden y 250 5.926926025970411 0.5 0.25))", rhs: "(srl-den y 250 375 0.5 0.25)", var: "y", range: (-1.0, 1.0), tol: 1e-8 },
     Case { rule: "srl-branch-rate",   lhs: "(where (gt (mul y 250) -20) (srl-rate y 250 375 0.5 0.25 2) (srl-trate y 250 5.926926025970411 0.5 0.25 2))", rhs: "(srl-rate y 250 375 0.5 0.25 2)", var: "y", range: (-1.0, 1.0), tol: 1e-8 },
     Case { rule: "srl-lower",         lhs: "(srl-rate y 250 375 0.5 0.25 2)", rhs: "(soft-rellif (add y 1.5) 0.004 1.5 0.5 0.25 2)", var: "y", range: (-1.0, 3.0), tol: 1e-12 },
     Case { rule: "relu-where-gt",     lhs: "(where (gt y 0) y 0)",        rhs: "(relu y)",                    var: "y", range: (-5.0, 5.0), tol: EXACT },
     Case { rule: "relu-where-lt",     lhs: "(where (lt y 0) 0 y)",        rhs: "(relu y)",                    var: "y", range: (-5.0, 5.0), tol: EXACT },
+    Case { rule: "relu-mask",         lhs: "(mul y (where (gt y 0) 1 0))", rhs: "(relu y)",                   var: "y", range: (-5.0, 5.0), tol: EXACT },
+    Case { rule: "relu-mask-left",    lhs: "(mul (where (gt y 0) 1 0) y)", rhs: "(relu y)",                   var: "y", range: (-5.0, 5.0), tol: EXACT },
 ];
 
 fn single_rule(name: &str) -> Vec<Rule> {
@@ -206,4 +228,37 @@ test_fn! {
     recognizes_where_relu, table(),
     runner = Runner::default(),
     "(where (lt x 0) 0 x)" => "(relu x)"
+}
+
+// nengo-dl's SoftLIFRate as torch exports it: the guard on the scaled input (inside torch's
+// thresholded softplus), the log of one plus the reciprocal, the asymptote -js - ln σ, and
+// τ_rc = amplitude = σ = 0.02 sharing one constant.
+test_fn! {
+    recognizes_nengo_dl_guarded_form, table(),
+    runner = Runner::default(),
+    "(mul (recip (add (mul (where (gt (div (sub j 1) 0.02) -20) (log (add (recip (mul (where (gt (where (gt (div (sub j 1) 0.02) -20) (div (sub j 1) 0.02) 0) 20) (where (gt (div (sub j 1) 0.02) -20) (div (sub j 1) 0.02) 0) (softplus (where (gt (div (sub j 1) 0.02) -20) (div (sub j 1) 0.02) 0))) 0.02)) 1)) (sub (neg (div (sub j 1) 0.02)) (log 0.02))) 0.02) 0.002)) 0.02)"
+    => "(soft-rellif j 0.02 1 0.02 0.002 0.02)"
+}
+
+// torch.nn.Softplus(beta = 250, threshold = 20) as Θ(y) = γ · softplus(y/γ), exported as
+// `Where(y·β > 20, y, Softplus(y·β) / β)`.
+test_fn! {
+    recognizes_softplus_beta_threshold, table(),
+    runner = Runner::default(),
+    "(recip (log (add (recip (where (gt (mul y 250) 20) y (div (softplus (mul y 250)) 250))) 1)))"
+    => "(soft-rellif (add y 1) 0.004 1 1 0 1)"
+}
+
+// ReLU as torch exports `x * (x > 0)` (the cast becomes `where(c, 1, 0)`) and `clamp(min=0)`
+// (imported as `where(x < 0, 0, x)`), and `Max(0, x)` (imported as `where(0 < x, x, 0)`).
+test_fn! {
+    recognizes_mask_relu, table(),
+    runner = Runner::default(),
+    "(mul x (where (gt x 0) 1 0))" => "(relu x)"
+}
+
+test_fn! {
+    recognizes_max_with_zero_first, table(),
+    runner = Runner::default(),
+    "(where (lt 0 x) x 0)" => "(relu x)"
 }
