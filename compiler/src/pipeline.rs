@@ -41,10 +41,19 @@ pub enum CompileError {
 }
 
 /// Front-half options.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 pub struct OptimizeOptions {
     /// E-graph runner limits of activation recognition.
     pub egraph: EgraphLimits,
+    /// The range every observation value lies in: it bounds the probes of activation
+    /// recognition's numeric check.
+    pub input_range: (f64, f64),
+}
+
+impl Default for OptimizeOptions {
+    fn default() -> OptimizeOptions {
+        OptimizeOptions { egraph: EgraphLimits::default(), input_range: crate::optimize::DEFAULT_INPUT_RANGE }
+    }
 }
 
 /// The front half, `imported` to `optimized`, in order.
@@ -54,7 +63,7 @@ pub fn front_half(options: &OptimizeOptions) -> Vec<Box<dyn Pass>> {
         Box::new(Simplify),
         Box::new(CanonicalizeDense),
         Box::new(DeadCode),
-        Box::new(RecognizeActivations::new(options.egraph)),
+        Box::new(RecognizeActivations::new(options.egraph, options.input_range)),
         Box::new(DeadCode),
         Box::new(FoldConstants),
         Box::new(FoldIntoDense),

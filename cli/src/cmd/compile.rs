@@ -63,7 +63,8 @@ pub struct Options {
     #[arg(long, value_name = "FILE.json")]
     pub calibration: Option<PathBuf>,
     /// Largest |observation| the network is compiled for when there is no --calibration set;
-    /// beyond it the chip's outputs stop tracking the float model's.
+    /// beyond it the chip's outputs stop tracking the float model's. It also bounds the range
+    /// on which an activation that no rule recognizes is checked against ReLU and soft-ReLLIF.
     #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = parse_input_range)]
     pub input_range: f64,
     /// How observations enter the chip: `spike` (the default, nengo-loihi's path: the host
@@ -202,8 +203,12 @@ pub fn run(o: &Options) -> Result<Status> {
             eprintln!("// after {pass}\n{}", s2act_ir::print(g, Form::Summary));
         }
     };
-    let (optimized, mut passes) = import_with(&bytes, &OptimizeOptions::default(), dump)
-        .with_context(|| format!("compiling {}", o.model.display()))?;
+    // The declared observation range also bounds activation recognition's numeric check.
+    let signed = options.quant.signed_inputs.unwrap_or(true);
+    let input_range = if signed { (-o.input_range, o.input_range) } else { (0.0, o.input_range) };
+    let front = OptimizeOptions { input_range, ..OptimizeOptions::default() };
+    let (optimized, mut passes) =
+        import_with(&bytes, &front, dump).with_context(|| format!("compiling {}", o.model.display()))?;
     let mut options = options;
     if options.quant.calibration.is_none() && o.emit != Emit::Ir {
         // Scales from bounds propagated through the weights are so loose that the network is
@@ -212,7 +217,6 @@ pub fn run(o: &Options) -> Result<Status> {
             .inputs
             .first()
             .map_or(0, |&i| optimized[i].outputs[0].shape.iter().skip(1).filter_map(|d| d.fixed()).product::<usize>());
-        let signed = options.quant.signed_inputs.unwrap_or(true);
         eprintln!(
             "note: no --calibration: scales and the chip calibration come from 256 observations spread uniformly \
              over {} (--input-range); for observations beyond it the outputs are not calibrated",
