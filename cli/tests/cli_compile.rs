@@ -190,3 +190,24 @@ fn compile_refuses_an_output_error_above_max_error_and_writes_nothing() {
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o.stderr).contains("is not a positive relative error"), "{}", text(&o.stderr));
 }
+
+#[test]
+fn compile_emits_a_program_for_every_torch_exported_activation_form() {
+    let forms: Vec<String> = std::fs::read_dir(root().join("tests/cases/onnx"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter_map(|p| p.file_stem()?.to_str().filter(|s| s.starts_with("torch-")).map(str::to_string))
+        .collect();
+    assert!(forms.len() >= 10, "only {forms:?}");
+    for form in forms {
+        let out = tmp(&format!("{form}.program.json"));
+        let o = compile(&[&onnx(&form), "-o", out.to_str().unwrap(), "--timings"]);
+        assert!(o.status.success(), "{form}: {}", text(&o.stderr));
+        s2act_ir::program::Program::from_json(&std::fs::read_to_string(&out).unwrap())
+            .unwrap_or_else(|e| panic!("{form}: {e}"));
+        // The timings carry the recognition notes: each hidden layer's activation and how.
+        let timings = text(&o.stderr);
+        let how = timings.matches(" by rules ").count() + timings.matches(" by fit ").count();
+        assert_eq!(how, 2, "{form}: {timings}");
+    }
+}

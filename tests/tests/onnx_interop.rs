@@ -1,6 +1,8 @@
 //! Interop suite for the compiler's front half, against things we did not write: the Python
 //! `onnx` package builds exporter-shaped models (committed as `tests/cases/onnx/py-*.onnx`,
-//! regenerated and compared here), `onnx.checker` validates the models our Rust builder
+//! regenerated and compared here), torch itself exported `tests/cases/onnx/torch-*.onnx` (by
+//! `tests/interop/onnx/export_torch_forms.py`, not rerun here: torch is not installed in CI),
+//! `onnx.checker` validates the models our Rust builder
 //! writes, and onnxruntime evaluates every original model on random inputs, which the
 //! optimized IR, run by our interpreter, must match within 1e-5 relative error.
 //!
