@@ -13,7 +13,7 @@
 //! than exported into something that computes differently: input written as biases (rate
 //! and host-affine encodings), refractory delays (Lava has none), voltage limits other than
 //! ±(2^23 − 1) that a negative input can reach (Lava always clips there; the ONNX path's
-//! spiking layers clip at 0), weights or biases that are not multiples of 64 or outside
+//! spiking layers clip at 0 unless quantized with `QuantOptions::lava_compatible`), weights or biases that are not multiples of 64 or outside
 //! netx's 8-bit range, all-zero or all-negative weight matrices (netx divides by zero, or
 //! loses bits), and layers whose synaptic input or current could reach the registers' edges,
 //! where Loihi 1 wraps and Lava does not.

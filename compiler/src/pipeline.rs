@@ -277,6 +277,9 @@ fn quant_options_record(o: &LowerOptions) -> BTreeMap<String, String> {
     if !q.per_value_input_scale {
         m.insert("input_scale".into(), "global".into());
     }
+    if q.lava_compatible {
+        m.insert("lava_compatible".into(), "true".into());
+    }
     if !q.corrections.is_empty() {
         m.insert("chip_calibration".into(), format!("per-neuron corrections on {} layers", q.corrections.len()));
     }

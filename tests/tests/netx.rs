@@ -125,6 +125,9 @@ fn lava_runs_exported_networks_bit_for_bit_like_our_simulator() {
             random_trains(1, 300, 0.2, 1),
         ),
         ("cuba_chain", import("cuba", cuba_chain(), 200), random_trains(5, 200, 0.3, 2)),
+        // A soft-ReLLIF actor from ONNX, quantized the way Lava computes like Loihi 1, driven
+        // by host spike trains on its 60 on/off channels.
+        ("actor", lava_actor(), random_trains(60, 64, 0.2, 3)),
     ];
     for (name, program, trains) in cases {
         let (a, b) = (ours(&program, &trains), lava(&program, &trains, name));
@@ -138,6 +141,19 @@ fn lava_runs_exported_networks_bit_for_bit_like_our_simulator() {
         }
         assert!(spikes > 0, "{name}: something spikes");
     }
+}
+
+/// The 30-64-64-5 soft-ReLLIF actor case compiled with `lava_compatible` (what
+/// `s2act-compile --emit lava-netx` does), its scales from random observations.
+fn lava_actor() -> Program {
+    let case = s2act_tests::onnx_cases::all_cases()
+        .into_iter()
+        .find(|c| c.name == "actor-soft-rellif-plain-30-64-64-5")
+        .expect("case");
+    let mut o = s2act_compiler::CompileOptions::default();
+    o.lower.quant.lava_compatible = true;
+    o.lower.quant.calibration = Some(s2act_tests::random_rows(256, 30, 5));
+    s2act_compiler::compile(&case.bytes, &o, |_, _| {}).expect("compiles").program
 }
 
 /// A 5 → 8 CubaLIF → 3 LIF → readout chain written as NIR, with biases and per-neuron

@@ -32,9 +32,11 @@ pub enum Emit {
     /// express is in the file's metadata and printed as warnings. ONNX models only.
     Nir,
     /// The compiled program as a lava-dl netx network (HDF5, `.net`) for Lava's fixed-point
-    /// CPU models or Loihi 2 (`lava.lib.dl.netx.hdf5.Network`): bit-exact, or refused with
-    /// every reason when the program uses what netx cannot carry (bias-written input,
-    /// refractory delays, voltage clipping at 0, out-of-range weights).
+    /// CPU models or Loihi 2 (`lava.lib.dl.netx.hdf5.Network`), bit-exact. An ONNX policy is
+    /// then quantized the way Lava computes like Loihi 1 (hidden voltages clip at ±(2^23 − 1)
+    /// instead of 0, biases in multiples of 64, readout weights at exponent 0, currents inside
+    /// 24 bits); what netx still cannot carry (bias-written input, refractory delays) is
+    /// refused with every reason.
     LavaNetx,
 }
 
@@ -144,6 +146,12 @@ pub struct Options {
     /// gives errors near 1, a good conversion about 1e-2.
     #[arg(long, value_name = "RELATIVE", default_value_t = 0.1, value_parser = parse_max_error)]
     pub max_error: f64,
+    /// Quantize so that Lava computes the program exactly as Loihi 1 does (implied by
+    /// `--emit lava-netx`): hidden voltages clip at ±(2^23 − 1) instead of 0, biases are
+    /// multiples of 64, readout weights stay at exponent 0 and currents inside 24 bits. With
+    /// `--emit program`, the simulator runs what Lava would.
+    #[arg(long)]
+    pub lava_compatible: bool,
     /// NIR input: the simulation step, in seconds, that the graph's time constants are
     /// discretized at (the NIR paper's graphs use 1e-4).
     #[arg(long, value_name = "SECONDS", default_value_t = 1e-4, value_parser = parse_dt)]
@@ -206,6 +214,7 @@ pub fn run(o: &Options) -> Result<Status> {
             input_rate: o.input_rate,
             input_tau_syn: o.input_tau_syn,
             per_value_input_scale: o.input_scale == "per-value",
+            lava_compatible: o.lava_compatible || o.emit == Emit::LavaNetx,
             ..QuantOptions::default()
         },
         board: Board::preset(&o.board).expect("validated by clap"),

@@ -140,6 +140,11 @@ pub struct QuantOptions {
     /// rarely and, where a folded normalization made its weights large, sets the first
     /// layer's weight scale.
     pub per_value_input_scale: bool,
+    /// Keep the program within what lava-dl netx and Lava's bit-accurate LIF compute the same
+    /// way as Loihi 1 (`--emit lava-netx`): hidden voltages clip at ±(2^23 − 1) instead of at
+    /// 0, biases are multiples of 64, readout weights stay at exponent 0, and every layer's
+    /// worst-case current stays inside 24 bits (where Loihi 1 wraps and Lava does not).
+    pub lava_compatible: bool,
 }
 
 /// A correction of one layer's pre-activation: neuron `j` computes
@@ -191,6 +196,7 @@ impl Default for QuantOptions {
             input_tau_syn: None,
             corrections: Vec::new(),
             per_value_input_scale: true,
+            lava_compatible: false,
         }
     }
 }
@@ -768,6 +774,11 @@ impl Builder<'_> {
         if !host && w_max > 0.0 {
             limits.push(("mantissa", f64::from(WGT_MANT_MAX) * 64.0 / (w_per_vth * w_max)));
             limits.push(("synaptic input", (Q_LIMIT - 1.0) / (w_per_vth * row_sum_max)));
+            if o.lava_compatible {
+                // u's worst case (every input spiking every step) plus the bias inside 24 bits.
+                let per_vth = w_per_vth * row_sum_max / one_minus_beta + k_per_vth * b_max;
+                limits.push(("current (Lava)", 0.99 * (UV_LIMIT - 1.0) / per_vth));
+            }
         }
         if host {
             // Host input: the bias carries all of J = W x + b.
@@ -792,7 +803,8 @@ impl Builder<'_> {
             let (syn, stats) = synapses(&w, w_scale, out, fan_in);
             (LifInput::Synapses(syn), stats)
         };
-        let (bias_mant, bias_exp, bias_err, saturated_biases) = biases(&bias, if host { 0.0 } else { k });
+        let (bias_mant, bias_exp, bias_err, saturated_biases) =
+            biases(&bias, if host { 0.0 } else { k }, o.lava_compatible);
         let name = layer_name(&self.chain.layers[l]);
         let (above, saturated) = match samples {
             Some(s) => scale::saturation(s, a_max, gain),
@@ -813,7 +825,8 @@ impl Builder<'_> {
             decay_v,
             vth_mant,
             refract_delay: refract,
-            neg_vm_limit: 0,
+            // nengo-loihi's LIF floor at 0; Lava always clips at ±(2^23 − 1) instead.
+            neg_vm_limit: if o.lava_compatible { 23 } else { 0 },
             pos_vm_limit: 7,
             w_scale,
             b_scale: k,
@@ -877,7 +890,13 @@ impl Builder<'_> {
         let vth = f64::from(VTH_MANT_MAX) * 64.0;
         let mut limits = vec![("readout window", vth / (1.25 * y_max * window))];
         if w_max > 0.0 {
-            limits.push(("mantissa", f64::from(WGT_MANT_MAX) * 2f64.powi(13) * gain_prev / w_max));
+            // Lava: weight exponent 0 at most (netx stores W_eff / 64 within ±254).
+            let top = if o.lava_compatible {
+                (f64::from(WGT_MANT_MAX) - 1.0) * 64.0
+            } else {
+                f64::from(WGT_MANT_MAX) * 2f64.powi(13)
+            };
+            limits.push(("mantissa", top * gain_prev / w_max));
             limits.push(("synaptic input", (Q_LIMIT - 1.0) * gain_prev / row_sum_max));
         }
         if b_max > 0.0 {
@@ -887,7 +906,7 @@ impl Builder<'_> {
             limits.iter().copied().fold(("readout window", f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
         let w_scale = s / gain_prev;
         let (syn, stats) = synapses(&w, w_scale, out, fan_in);
-        let (bias_mant, bias_exp, bias_err, saturated_biases) = biases(&bias, s);
+        let (bias_mant, bias_exp, bias_err, saturated_biases) = biases(&bias, s, o.lava_compatible);
         let name = layer_name(layer);
         let q_max = row_sum_max * w_scale;
         let v_max = window * (q_max + b_max * s);
@@ -1036,14 +1055,15 @@ fn outlier_warnings(layers: &[LayerReport]) -> Vec<String> {
         .collect()
 }
 
-/// Bias mantissas and exponents for `bias · scale`, the largest error in float units, and how
-/// many saturated.
-fn biases(bias: &[f64], scale: f64) -> (Tensor, Tensor, f64, usize) {
+/// Bias mantissas and exponents for `bias · scale` (in multiples of 64 with `lava`, which
+/// netx stores as `bias / 64`), the largest error in float units, and how many saturated.
+fn biases(bias: &[f64], scale: f64, lava: bool) -> (Tensor, Tensor, f64, usize) {
     let mut mants = Vec::with_capacity(bias.len());
     let mut exps = Vec::with_capacity(bias.len());
     let (mut err, mut sat) = (0.0f64, 0);
     for &b in bias {
-        let (m, e, s) = bias_manexp(b * scale);
+        let int = if lava { (b * scale / 64.0).round() * 64.0 } else { b * scale };
+        let (m, e, s) = bias_manexp(int);
         if scale > 0.0 {
             err = err.max((b - bias_value(m, e) / scale).abs());
         }
