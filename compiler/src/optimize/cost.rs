@@ -28,16 +28,7 @@ impl CostFunction<Act> for ChipCost {
         let own = match enode {
             Act::Num(_) | Act::Var(_) => 0.0,
             Act::Relu(_) | Act::SoftRellif(_) => CHIP_ACTIVATION,
-            Act::SrlArg(_)
-            | Act::SrlLog(_)
-            | Act::SrlDen(_)
-            | Act::SrlRate(_)
-            | Act::SrlTail(_)
-            | Act::SrlTden(_)
-            | Act::SrlTrate(_)
-            | Act::SrlGsp(_)
-            | Act::SrlGarg(_)
-            | Act::SrlGlog(_) => return f64::INFINITY,
+            n if n.is_named_stage() => return f64::INFINITY,
             _ => HOST_OP,
         };
         enode.fold(own, |sum, id| sum + costs(id))

@@ -89,16 +89,7 @@ pub fn single_variable(expr: &RecExpr<Act>) -> Option<Symbol> {
         match n {
             Act::Var(s) if var.is_some_and(|v| v != *s) => return None,
             Act::Var(s) => var = Some(*s),
-            Act::SrlArg(_)
-            | Act::SrlLog(_)
-            | Act::SrlDen(_)
-            | Act::SrlRate(_)
-            | Act::SrlTail(_)
-            | Act::SrlTden(_)
-            | Act::SrlTrate(_)
-            | Act::SrlGsp(_)
-            | Act::SrlGarg(_)
-            | Act::SrlGlog(_) => return None,
+            n if n.is_named_stage() => return None,
             _ => {}
         }
     }

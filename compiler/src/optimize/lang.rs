@@ -103,6 +103,26 @@ mod language {
 
 pub use language::Act;
 
+impl Act {
+    /// Whether the node is one of soft-ReLLIF's named intermediate stages (`srl-*`), which
+    /// only the rules create and extraction must never keep.
+    pub fn is_named_stage(&self) -> bool {
+        matches!(
+            self,
+            Act::SrlArg(_)
+                | Act::SrlLog(_)
+                | Act::SrlDen(_)
+                | Act::SrlRate(_)
+                | Act::SrlTail(_)
+                | Act::SrlTden(_)
+                | Act::SrlTrate(_)
+                | Act::SrlGsp(_)
+                | Act::SrlGarg(_)
+                | Act::SrlGlog(_)
+        )
+    }
+}
+
 /// Constant folding: every e-class whose value is a known scalar gets a `Num` node.
 #[derive(Default, Clone, Copy, Debug)]
 pub struct ConstFold;
