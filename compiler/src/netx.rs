@@ -30,7 +30,8 @@ pub struct NetxError(pub Vec<String>);
 
 const V_LIMIT: i64 = (1 << 23) - 1;
 
-/// The netx network of `program`.
+/// The netx network of `program`, which must be valid (`Program::validate`, as every loaded
+/// or emitted program is).
 pub fn export_netx(program: &Program) -> Result<Network, NetxError> {
     let mut problems = Vec::new();
     let port = match program.inputs.as_slice() {
@@ -105,10 +106,10 @@ pub fn export_netx(program: &Program) -> Result<Network, NetxError> {
         let name = &layer.name;
         let n = sizes[k];
         let mut regs = vec![(0i64, 0i64, 0i64, 0i64, 1u8); n];
-        let mut limits = (0u8, 7u8);
+        let mut all_limits = std::collections::BTreeSet::new();
         for p in &layer.parts {
             let c = program.core(p.core).expect("a validated program");
-            limits = (c.neg_vm_limit, c.pos_vm_limit);
+            all_limits.insert((c.neg_vm_limit, c.pos_vm_limit));
             for i in 0..p.len {
                 let cx = &c.compartments[usize::from(p.first_compartment + i)];
                 let prof = &c.cx_profiles[usize::from(cx.cx_profile)];
@@ -151,12 +152,15 @@ pub fn export_netx(program: &Program) -> Result<Network, NetxError> {
                 .push(format!("layer `{name}`: a bias is not a multiple of 64 (netx fixes the bias exponent at 6)"));
         }
         let negative = w.iter().any(|&x| x < 0) || regs.iter().any(|r| r.3 < 0);
-        let vmin = if limits.0 == 0 { 0 } else { -(((1i64 << limits.0.min(23)) - 1).min(V_LIMIT)) };
-        let vmax = ((1i64 << (9 + 2 * u32::from(limits.1))) - 1).min(V_LIMIT);
-        if vmax != V_LIMIT || (negative && vmin != -V_LIMIT) {
-            problems.push(format!(
-                "layer `{name}` clips its voltage at [{vmin}, {vmax}] and its inputs can reach the limit; Lava clips at ±{V_LIMIT} only"
-            ));
+        // Every core the layer has parts on.
+        for &(neg, pos) in &all_limits {
+            let vmin = if neg == 0 { 0 } else { -(((1i64 << neg.min(23)) - 1).min(V_LIMIT)) };
+            let vmax = ((1i64 << (9 + 2 * u32::from(pos))) - 1).min(V_LIMIT);
+            if vmax != V_LIMIT || (negative && vmin != -V_LIMIT) {
+                problems.push(format!(
+                    "layer `{name}` clips its voltage at [{vmin}, {vmax}] and its inputs can reach the limit; Lava clips at ±{V_LIMIT} only"
+                ));
+            }
         }
         for j in 0..n {
             let row = &w[j * fan..(j + 1) * fan];
@@ -180,7 +184,8 @@ pub fn export_netx(program: &Program) -> Result<Network, NetxError> {
             vth_mant: regs.iter().map(|r| r.2).collect(),
         });
     }
-    problems.dedup();
+    let mut seen = std::collections::HashSet::new();
+    problems.retain(|p| seen.insert(p.clone()));
     if problems.is_empty() {
         Ok(Network { inputs: channels.len(), layers, steps: program.timesteps })
     } else {

@@ -10,7 +10,7 @@
 //! /node/nodes/<name>/metadata/   optional group of text and numeric datasets (and groups)
 //! ```
 //!
-//! A node is kept as its type name and its numeric parameters, whatever the type, so files
+//! A node is kept as its type name and its parameters (numeric, and text), whatever the type, so files
 //! with node types s2act cannot compile still load and their nodes can be listed by name;
 //! nested `NIRGraph` nodes hold their own graph. Older files (NIR 0.1 and 0.2, as the
 //! conformance corpus in `shared/reference/nir/` has) use the same layout.
@@ -59,6 +59,8 @@ pub struct Node {
     pub kind: String,
     /// Numeric parameters by name (`weight`, `tau_mem`, `shape`, ...).
     pub params: BTreeMap<String, Array>,
+    /// Text parameters by name (NIR stores a few, e.g. a convolution's `padding = "same"`).
+    pub text: BTreeMap<String, String>,
     /// The node's metadata (empty when the file has none).
     pub metadata: Metadata,
     /// For a `NIRGraph` node: the nested graph.
@@ -71,6 +73,7 @@ impl Node {
         Node {
             kind: kind.into(),
             params: params.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+            text: BTreeMap::new(),
             metadata: Metadata::new(),
             graph: None,
         }
@@ -114,6 +117,7 @@ fn read_node(g: &Group, path: &str) -> Result<Node, Error> {
     let kind = h5::read_text(g, "type", path)?;
     let is_graph = kind == "NIRGraph";
     let mut params = BTreeMap::new();
+    let mut text = BTreeMap::new();
     let mut edges = Vec::new();
     for name in g.datasets().map_err(|e| Error::format(path, e.to_string()))? {
         let p = join(path, &name);
@@ -124,7 +128,8 @@ fn read_node(g: &Group, path: &str) -> Result<Node, Error> {
         if is_graph && name == "edges" {
             edges = read_edges(&ds, &p)?;
         } else if h5::is_text(&ds) {
-            return Err(Error::format(&p, format!("a `{kind}` parameter must be numeric, found text")));
+            let (_, strings) = h5::read_strings(&ds, &p)?;
+            text.insert(name, strings.join("\n"));
         } else {
             params.insert(name, h5::read_array(&ds, &p)?);
         }
@@ -155,7 +160,7 @@ fn read_node(g: &Group, path: &str) -> Result<Node, Error> {
         }
         None => (None, metadata),
     };
-    Ok(Node { kind, params, metadata, graph })
+    Ok(Node { kind, params, text, metadata, graph })
 }
 
 fn read_edges(ds: &hdf5_pure::Dataset, path: &str) -> Result<Vec<(String, String)>, Error> {
@@ -233,6 +238,9 @@ fn write_graph(g: &mut GroupBuilder, graph: &Graph) {
                 h5::write_text(&mut n, "type", &node.kind);
                 for (k, a) in &node.params {
                     h5::write_array(&mut n, k, a);
+                }
+                for (k, t) in &node.text {
+                    h5::write_text(&mut n, k, t);
                 }
                 write_metadata(&mut n, &node.metadata);
             }
@@ -313,12 +321,29 @@ mod tests {
     }
 
     #[test]
+    fn text_parameters_load_and_round_trip() {
+        let mut g = lif_graph();
+        let mut conv = Node::new("Conv2d", [("weight", Array::f32_shaped(vec![1, 1], vec![1.0]))]);
+        conv.text.insert("padding".into(), "same".into());
+        g.nodes.insert("conv".into(), conv);
+        let back = read(write(&g).expect("writes")).expect("reads");
+        assert_eq!(back.graph.nodes["conv"].text["padding"], "same");
+        assert_eq!(back.graph, g);
+    }
+
+    #[test]
     fn nested_graphs_round_trip() {
         let mut outer = lif_graph();
         let inner = lif_graph();
         outer.nodes.insert(
             "sub".into(),
-            Node { kind: "NIRGraph".into(), params: BTreeMap::new(), metadata: Metadata::new(), graph: Some(inner) },
+            Node {
+                kind: "NIRGraph".into(),
+                params: BTreeMap::new(),
+                text: BTreeMap::new(),
+                metadata: Metadata::new(),
+                graph: Some(inner),
+            },
         );
         outer.edges.push(("lif".into(), "sub".into()));
         let back = read(write(&outer).expect("writes")).expect("reads");

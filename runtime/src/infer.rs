@@ -1,6 +1,7 @@
 //! Inference: observations in through the program's input ports (host bias writes, or host
-//! spike trains injected every step), the program's `timesteps` steps, outputs decoded from voltage probes, and the action the
-//! program's head picks.
+//! spike trains injected every step), the program's `timesteps` steps, outputs decoded from
+//! voltage probes (readouts) or spike counts (spiking outputs), and the action the program's
+//! head picks.
 //!
 //! **Reset semantics.** By default every inference starts from zero state: `u`, `v`, `q`,
 //! refractory counters and spikes in flight are cleared and every bias is restored to the

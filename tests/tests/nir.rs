@@ -398,3 +398,60 @@ fn describe(g: &NirGraph) -> serde_json::Value {
     edges.sort();
     serde_json::json!({"nodes": nodes, "edges": edges})
 }
+
+/// `input(n) → nodes… → output(n_out)` as one chain.
+fn chain_graph(n: i64, nodes: Vec<(&str, Node)>, n_out: i64) -> NirGraph {
+    let mut g = NirGraph::default();
+    g.nodes.insert("in".into(), Node::new("Input", [("shape", Array::i64(vec![n]))]));
+    g.nodes.insert("out".into(), Node::new("Output", [("shape", Array::i64(vec![n_out]))]));
+    let mut prev = "in".to_string();
+    for (name, node) in nodes {
+        g.nodes.insert(name.into(), node);
+        g.edges.push((prev, name.into()));
+        prev = name.into();
+    }
+    g.edges.push((prev, "out".into()));
+    g
+}
+
+fn lif(n: usize) -> Node {
+    Node::new(
+        "LIF",
+        [("tau", arr(&[2e-3])), ("r", arr(&[10.0])), ("v_leak", arr(&[0.0])), ("v_threshold", arr(&vec![1.0; n]))],
+    )
+}
+
+#[test]
+fn bad_or_unusual_graphs_get_errors_or_the_right_program_never_a_panic() {
+    use s2act_ir::program::Decode;
+    let o = options("edge.nir", 16);
+    // A Scale after the last neuron is a linear map too: the output is a readout's voltage.
+    let g = chain_graph(2, vec![("lif", lif(2)), ("s", Node::new("Scale", [("scale", arr(&[2.0, 3.0]))]))], 2);
+    let p = import_nir(&g, &o).expect("imports").program;
+    assert!(matches!(p.outputs[0].decode, Decode::Voltage { .. }), "{:?}", p.outputs[0].decode);
+    // Without it, the spikes are the output.
+    let p = import_nir(&chain_graph(2, vec![("lif", lif(2))], 2), &o).expect("imports").program;
+    assert!(matches!(p.outputs[0].decode, Decode::Spikes { .. }));
+    // A duplicated edge is the same edge.
+    let mut g = chain_graph(2, vec![("lif", lif(2))], 2);
+    g.edges.push(("in".into(), "lif".into()));
+    import_nir(&g, &o).expect("a repeated edge is not a branch");
+    // No input values, a NaN weight, a one-to-one connection too wide to materialize.
+    let e = import_nir(&chain_graph(0, vec![("lif", lif(0))], 0), &o).err().expect("empty");
+    assert!(e.to_string().contains("`in`: declares no input values"), "{e}");
+    let affine = Node::new(
+        "Affine",
+        [("weight", Array::f32_shaped(vec![2, 2], vec![1.0, f32::NAN, 0.0, 1.0])), ("bias", Array::f32(vec![0.0; 2]))],
+    );
+    let e = import_nir(&chain_graph(2, vec![("fc", affine), ("lif", lif(2))], 2), &o).err().expect("NaN");
+    assert!(e.to_string().contains("NIR node `fc`: `weight` element 1 is NaN"), "{e}");
+    let e = import_nir(&chain_graph(5000, vec![("lif", lif(5000))], 5000), &o).err().expect("too wide");
+    assert!(e.to_string().contains("one to one to 5000 values"), "{e}");
+    // A membrane time constant the 12-bit decay cannot hold is imported with a warning.
+    let slow = Node::new(
+        "LIF",
+        [("tau", arr(&[1.0])), ("r", arr(&[1.0])), ("v_leak", arr(&[0.0])), ("v_threshold", arr(&[0.1]))],
+    );
+    let r = import_nir(&chain_graph(1, vec![("slow", slow)], 1), &o).expect("imports");
+    assert!(r.layers[0].warnings.iter().any(|w| w.contains("no leak at all")), "{:?}", r.layers[0].warnings);
+}

@@ -426,6 +426,20 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
         &bytes,
     );
     let file = s2act_hdf5::nir::read(bytes).with_context(|| format!("reading NIR file {}", o.model.display()))?;
+    // The ONNX path's conversion options have no meaning for a spiking network given by its
+    // own parameters; say so rather than ignore them quietly.
+    let ignored: Vec<&str> = [
+        (o.calibration.is_some(), "--calibration"),
+        (o.lava_compatible, "--lava-compatible (NIR imports are always Lava-compatible)"),
+        (o.no_chip_calibration, "--no-chip-calibration"),
+        (o.max_rate.is_some(), "--max-rate"),
+    ]
+    .into_iter()
+    .filter_map(|(given, name)| given.then_some(name))
+    .collect();
+    if !ignored.is_empty() {
+        eprintln!("warning: {} do not apply to NIR input and are ignored", ignored.join(", "));
+    }
     let options = NirImportOptions {
         dt: o.dt,
         timesteps: o.timesteps,
@@ -458,6 +472,9 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
         write_atomic(path, to_json_pretty(&report)?.as_bytes())?;
     }
     for l in &imported.layers {
+        for w in &l.warnings {
+            eprintln!("warning: layer `{}`: {w}", l.name);
+        }
         eprintln!(
             "  {:<16} {:<8} {:>5} neurons  decay_u {:>4}  decay_v {:>4}  vth_mant {:>6}  wgt_exp {:>2}  weight error {:.1e}, bias error {:.1e} of threshold (scale limited by {})",
             l.name,

@@ -107,6 +107,11 @@ pub struct NirLayerReport {
     pub max_weight_error: f64,
     /// Largest bias rounding error relative to the neuron's threshold.
     pub max_bias_error: f64,
+    /// Non-zero weights whose mantissa rounded to 0.
+    pub weights_zeroed: usize,
+    /// What the chip's integers change about the neuron (a decay rounded far from its time
+    /// constant, weights lost to rounding), one sentence each; the CLI prints them.
+    pub warnings: Vec<String>,
 }
 
 /// An imported and compiled NIR graph.
@@ -225,6 +230,8 @@ fn chain(flat: &mut Flat, problems: &mut Vec<String>) -> Vec<String> {
         }
         flat.nodes.remove(&p);
     }
+    flat.edges.sort();
+    flat.edges.dedup();
     let mut unsupported: Vec<String> = flat
         .nodes
         .iter()
@@ -322,23 +329,27 @@ fn cycles(edges: &[(String, String)]) -> Vec<Vec<String>> {
     found
 }
 
-/// A pending linear map `y = M x + b` from the last neuron layer (or the input).
+/// A pending linear map `y = M x + b` from the last neuron layer (or the input). `M` stays a
+/// diagonal (`diag`, ones for the identity) until a weight matrix is composed in, so wide
+/// inputs and `Scale` nodes never build an n × n matrix.
 struct Linear {
     rows: usize,
     cols: usize,
-    m: Vec<f64>,
+    /// The dense matrix, `[rows, cols]`; `None` while it is `diag(diag)`.
+    m: Option<Vec<f64>>,
+    diag: Vec<f64>,
     b: Vec<f64>,
     /// The nodes it was composed of (empty for the identity).
     from: Vec<String>,
 }
 
+/// The largest one-to-one connection (a neuron layer right after the input or another
+/// neuron layer, or after only `Scale` nodes) materialized as a dense synapse matrix.
+const MAX_DIAGONAL: usize = 4096;
+
 impl Linear {
     fn identity(n: usize) -> Linear {
-        let mut m = vec![0.0; n * n];
-        for i in 0..n {
-            m[i * n + i] = 1.0;
-        }
-        Linear { rows: n, cols: n, m, b: vec![0.0; n], from: Vec::new() }
+        Linear { rows: n, cols: n, m: None, diag: vec![1.0; n], b: vec![0.0; n], from: Vec::new() }
     }
 
     /// `W · self` (+ `bias`) for a weight `[out, rows]`.
@@ -349,8 +360,13 @@ impl Linear {
             for k in 0..self.rows {
                 let wk = w[r * self.rows + k];
                 if wk != 0.0 {
-                    for c in 0..self.cols {
-                        m[r * self.cols + c] += wk * self.m[k * self.cols + c];
+                    match &self.m {
+                        Some(old) => {
+                            for c in 0..self.cols {
+                                m[r * self.cols + c] += wk * old[k * self.cols + c];
+                            }
+                        }
+                        None => m[r * self.cols + k] += wk * self.diag[k],
                     }
                     b[r] += wk * self.b[k];
                 }
@@ -359,13 +375,52 @@ impl Linear {
                 b[r] += bias[r];
             }
         }
+        self.from.push(name.into());
         *self = Linear {
             rows: out,
             cols: self.cols,
-            m,
+            m: Some(m),
+            diag: Vec::new(),
             b,
-            from: [std::mem::take(&mut self.from), vec![name.into()]].concat(),
+            from: std::mem::take(&mut self.from),
         };
+    }
+
+    /// `diag(s) · self`.
+    fn scale(&mut self, name: &str, s: &[f64]) {
+        match &mut self.m {
+            Some(m) => {
+                for (r, &x) in s.iter().enumerate() {
+                    m[r * self.cols..(r + 1) * self.cols].iter_mut().for_each(|v| *v *= x);
+                }
+            }
+            None => self.diag.iter_mut().zip(s).for_each(|(d, &x)| *d *= x),
+        }
+        self.b.iter_mut().zip(s).for_each(|(b, &x)| *b *= x);
+        self.from.push(name.into());
+    }
+
+    /// The dense matrix (a diagonal is materialized, up to [`MAX_DIAGONAL`] wide).
+    fn dense(&self, node: &str) -> Result<Vec<f64>, NirError> {
+        if let Some(m) = &self.m {
+            return Ok(m.clone());
+        }
+        if self.rows > MAX_DIAGONAL {
+            return Err(NirError::Node {
+                node: node.into(),
+                what: format!(
+                    "is connected one to one to {} values without a weight matrix; s2act materializes such \
+                     connections as synapse matrices up to {MAX_DIAGONAL} wide",
+                    self.rows
+                ),
+            });
+        }
+        let n = self.rows;
+        let mut m = vec![0.0; n * n];
+        for i in 0..n {
+            m[i * n + i] = self.diag[i];
+        }
+        Ok(m)
     }
 }
 
@@ -416,11 +471,28 @@ struct Dynamics {
     bias_gain: Vec<f64>,
     leak: Vec<f64>,
     threshold: Vec<f64>,
+    /// How far the rounded decays are from the time constants.
+    warnings: Vec<String>,
 }
 
 fn decay_of(dt: f64, tau: f64) -> (f64, u16) {
     let keep = (-dt / tau).exp();
     (keep, (4096.0 * (1.0 - keep)).round().clamp(0.0, 4095.0) as u16)
+}
+
+/// A sentence when the 12-bit decay is more than 1 % from `1 − keep` (the leak per step,
+/// which sets the steady state), or rounds to no leak at all.
+fn decay_warning(what: &str, tau: f64, dt: f64, keep: f64, decay: f64) -> Option<String> {
+    let want = 1.0 - keep;
+    if decay == 0.0 {
+        return Some(format!(
+            "{what} = {tau} s at dt = {dt} s rounds to no leak at all on the chip (decay 0 of 4096); a larger --dt keeps it"
+        ));
+    }
+    let off = (decay / 4096.0 - want).abs() / want;
+    (off > 0.01).then(|| {
+        format!("{what} = {tau} s at dt = {dt} s leaks {:.1} % off per step on the chip (12-bit decay)", 100.0 * off)
+    })
 }
 
 fn dynamics(node: &Node, name: &str, n: usize, dt: f64) -> Result<Dynamics, NirError> {
@@ -443,6 +515,7 @@ fn dynamics(node: &Node, name: &str, n: usize, dt: f64) -> Result<Dynamics, NirE
             bias_gain: r,
             leak: vec![0.0; n],
             threshold,
+            warnings: Vec::new(),
         }),
         "LIF" => {
             let tau = uniform(name, "tau", &per_neuron(node, name, "tau", n, None)?)?;
@@ -457,14 +530,16 @@ fn dynamics(node: &Node, name: &str, n: usize, dt: f64) -> Result<Dynamics, NirE
                 gain,
                 leak: v_leak.iter().map(|&l| (1.0 - a) * l).collect(),
                 threshold,
+                warnings: decay_warning("tau", tau, dt, a, f64::from(decay_v)).into_iter().collect(),
             })
         }
         "CubaLIF" => {
             let tau_mem = uniform(name, "tau_mem", &per_neuron(node, name, "tau_mem", n, None)?)?;
             let tau_syn = uniform(name, "tau_syn", &per_neuron(node, name, "tau_syn", n, None)?)?;
             let (a_m, decay_v) = decay_of(dt, tau_mem);
-            let (a_s, d) = decay_of(dt, tau_syn);
-            let decay_u = d.saturating_sub(1);
+            let a_s = (-dt / tau_syn).exp();
+            // Rounded, less the chip's offset of 1, then clamped (fixed::decay_u_for's order).
+            let decay_u = ((4096.0 * (1.0 - a_s)).round() - 1.0).clamp(0.0, 4095.0) as u16;
             let w_in = per_neuron(node, name, "w_in", n, Some(1.0))?;
             let v_leak = per_neuron(node, name, "v_leak", n, Some(0.0))?;
             Ok(Dynamics {
@@ -475,6 +550,13 @@ fn dynamics(node: &Node, name: &str, n: usize, dt: f64) -> Result<Dynamics, NirE
                 bias_gain: r.iter().zip(&w_in).map(|(&r, &w)| (1.0 - a_m) * r * w).collect(),
                 leak: v_leak.iter().map(|&l| (1.0 - a_m) * l).collect(),
                 threshold,
+                warnings: [
+                    decay_warning("tau_mem", tau_mem, dt, a_m, f64::from(decay_v)),
+                    decay_warning("tau_syn", tau_syn, dt, a_s, f64::from(decay_u) + 1.0),
+                ]
+                .into_iter()
+                .flatten()
+                .collect(),
             })
         }
         other => Err(err(format!("`{other}` is not a neuron"))),
@@ -502,14 +584,15 @@ fn biases(b_int: &[f64], unit: &[f64]) -> (Tensor, Tensor, f64) {
 
 /// The synapses of a layer with effective weights `w_eff` (`[size, fan_in]`), and the largest
 /// rounding error relative to `unit[j]`.
-fn synapses(w_eff: &[f64], size: usize, fan_in: usize, unit: &[f64]) -> (Synapses, f64) {
+fn synapses(w_eff: &[f64], size: usize, fan_in: usize, unit: &[f64]) -> (Synapses, f64, usize) {
     let (mant, exp) = weight_mantissas(w_eff);
     let mut err: f64 = 0.0;
     for (k, (&w, &m)) in w_eff.iter().zip(&mant).enumerate() {
         err = err.max((weight_value(m, exp) - w).abs() / unit[k / fan_in.max(1)]);
     }
+    let zeroed = w_eff.iter().zip(&mant).filter(|&(&w, &m)| w != 0.0 && m == 0).count();
     let syn = Synapses { weight_mant: Tensor::from_i32(vec![size, fan_in], mant), wgt_exp: exp, weight_bits: 8 };
-    (syn, err)
+    (syn, err, zeroed)
 }
 
 /// Imports a NIR graph and compiles it to a placement program.
@@ -529,6 +612,9 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
     }
     let input = &flat.nodes[&order[0]];
     let n_in = shape_size(input, &order[0], "shape")?;
+    if n_in == 0 {
+        return Err(NirError::Node { node: order[0].clone(), what: "declares no input values".into() });
+    }
     let mut layers: Vec<(LifLayer, String)> = Vec::new();
     let mut reports = Vec::new();
     // The host's spike channels: one per input value, no compartments.
@@ -554,7 +640,6 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
         order[0].clone(),
     ));
     let mut lin = Linear::identity(n_in);
-    let mut spiking_output = true;
     for name in &order[1..] {
         let node = &flat.nodes[name];
         let err = |what: String| NirError::Node { node: name.clone(), what };
@@ -567,22 +652,26 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
                 if cols != lin.rows {
                     return Err(err(format!("`weight` reads {cols} values but receives {}", lin.rows)));
                 }
+                if out == 0 {
+                    return Err(err("`weight` has no rows: a layer needs at least one neuron".into()));
+                }
                 let bias = match (node.kind.as_str(), node.param("bias")) {
                     ("Affine", Some(b)) if b.len() == out => Some(b.to_f64()),
                     ("Affine", Some(b)) => return Err(err(format!("`bias` has {} values for {out} outputs", b.len()))),
                     ("Affine", None) => return Err(err("an Affine needs a `bias`".into())),
                     _ => None,
                 };
-                lin.then(name, &w.to_f64(), out, bias.as_deref());
-                spiking_output = false;
+                let weight = w.to_f64();
+                for (what, values) in [("weight", Some(&weight)), ("bias", bias.as_ref())] {
+                    if let Some((i, x)) = values.and_then(|v| v.iter().enumerate().find(|(_, x)| !x.is_finite())) {
+                        return Err(err(format!("`{what}` element {i} is {x}, expected finite numbers")));
+                    }
+                }
+                lin.then(name, &weight, out, bias.as_deref());
             }
             "Scale" => {
                 let s = per_neuron(node, name, "scale", lin.rows, None)?;
-                let mut diag = vec![0.0; lin.rows * lin.rows];
-                for (i, &x) in s.iter().enumerate() {
-                    diag[i * lin.rows + i] = x;
-                }
-                lin.then(name, &diag, lin.rows, None);
+                lin.scale(name, &s);
             }
             "Flatten" => {}
             "LIF" | "CubaLIF" | "IF" => {
@@ -591,10 +680,9 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
                 let layer = spiking_layer(name, &node.kind, &lin, &d, &mut reports)?;
                 layers.push((layer, name.clone()));
                 lin = Linear::identity(n);
-                spiking_output = true;
             }
             "Output" => {
-                if !spiking_output {
+                if !lin.from.is_empty() {
                     let (layer, name) = readout(&lin, o.timesteps, &mut reports)?;
                     layers.push((layer, name));
                 }
@@ -670,7 +758,9 @@ fn shape_size(node: &Node, name: &str, key: &str) -> Result<usize, NirError> {
     if dims.iter().any(|&d| d < 0.0 || d.fract() != 0.0) {
         return Err(NirError::Node { node: name.into(), what: format!("`{key}` {dims:?} is not a shape") });
     }
-    Ok(dims.iter().map(|&d| d as usize).product())
+    dims.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d as usize)).filter(|&n| n <= 1 << 24).ok_or_else(|| {
+        NirError::Node { node: name.into(), what: format!("`{key}` {dims:?} declares more than 2^24 values") }
+    })
 }
 
 /// A spiking layer: integer registers for the neuron `d` reading `lin` of spikes.
@@ -682,9 +772,10 @@ fn spiking_layer(
     reports: &mut Vec<NirLayerReport>,
 ) -> Result<LifLayer, NirError> {
     let (n, fan_in) = (lin.rows, lin.cols);
+    let m = lin.dense(name)?;
     // Per neuron, weights and bias relative to the threshold: the integer threshold `vth`
     // then gives every neuron's integers at once.
-    let omega: Vec<f64> = (0..n * fan_in).map(|k| d.gain[k / fan_in] * lin.m[k] / d.threshold[k / fan_in]).collect();
+    let omega: Vec<f64> = (0..n * fan_in).map(|k| d.gain[k / fan_in] * m[k] / d.threshold[k / fan_in]).collect();
     let beta: Vec<f64> = (0..n).map(|j| (d.bias_gain[j] * lin.b[j] + d.leak[j]) / d.threshold[j]).collect();
     let row_sum =
         (0..n).map(|j| omega[j * fan_in..(j + 1) * fan_in].iter().map(|w| w.abs()).sum::<f64>()).fold(0.0, f64::max);
@@ -705,9 +796,13 @@ fn spiking_layer(
         limit((f64::from(WGT_MANT_MAX) - 1.0) * 64.0 / w_max, "weight range");
     }
     if row_sum > 0.0 {
-        // Every input spiking in one step: the 21-bit accumulator, then `u`'s steady state.
-        limit((Q_LIMIT - 1.0) / row_sum, "synaptic input");
-        limit((UV_LIMIT - 1.0) * (1.0 - d.u_retention) / row_sum, "current");
+        // Every input spiking in one step: the 21-bit accumulator, then `u`'s steady state
+        // plus the bias inside 24 bits (Loihi 1 wraps u + bias), with room for each weight's
+        // rounding (≤ 64 at exponent 0) and the bias's (≤ 128).
+        let round = 64.0 * fan_in as f64;
+        limit((Q_LIMIT - 1.0 - round) / row_sum, "synaptic input");
+        let keep = 1.0 - d.u_retention;
+        limit((UV_LIMIT - 1.0 - 128.0 - round / keep) / (row_sum / keep + b_max), "current");
     }
     if b_max > 0.0 {
         limit(BIAS_MAX / b_max, "bias");
@@ -724,8 +819,9 @@ fn spiking_layer(
     let vth_mant = vth_mant as u32;
     let unit = f64::from(vth_mant) * 64.0;
     let w_eff: Vec<f64> = omega.iter().map(|w| w * unit).collect();
-    let (syn, w_err) = synapses(&w_eff, n, fan_in, &vec![unit; n]);
-    // Biases in multiples of 64 (lava-dl netx stores bias / 64), at most 32 integer units off.
+    let (syn, w_err, zeroed) = synapses(&w_eff, n, fan_in, &vec![unit; n]);
+    // Biases in multiples of 64 (lava-dl netx stores bias / 64): 32 integer units off at most,
+    // 128 beyond 4095 · 64 where the exponent-7 split rounds to 128.
     let b_int: Vec<f64> = beta.iter().map(|b| b * unit).collect();
     let (bias_mant, bias_exp, b_err) = biases(&b_int, &vec![unit; n]);
     let wgt_exp = syn.wgt_exp;
@@ -742,6 +838,13 @@ fn spiking_layer(
         limited_by,
         max_weight_error: w_err,
         max_bias_error: b_err,
+        weights_zeroed: zeroed,
+        warnings: d
+            .warnings
+            .iter()
+            .cloned()
+            .chain((zeroed > 0).then(|| format!("{zeroed} non-zero weights round to 0 in 8 bits")))
+            .collect(),
     });
     Ok(LifLayer {
         role: LifRole::Hidden,
@@ -768,8 +871,9 @@ fn spiking_layer(
 fn readout(lin: &Linear, timesteps: u32, reports: &mut Vec<NirLayerReport>) -> Result<(LifLayer, String), NirError> {
     let (n, fan_in) = (lin.rows, lin.cols);
     let name = lin.from.last().cloned().unwrap_or_else(|| "readout".into());
+    let m = lin.dense(&name)?;
     let row_sum =
-        (0..n).map(|j| lin.m[j * fan_in..(j + 1) * fan_in].iter().map(|w| w.abs()).sum::<f64>()).fold(0.0, f64::max);
+        (0..n).map(|j| m[j * fan_in..(j + 1) * fan_in].iter().map(|w| w.abs()).sum::<f64>()).fold(0.0, f64::max);
     let b_max = lin.b.iter().fold(0.0f64, |m, b| m.max(b.abs()));
     // Integer voltage per unit of output per step: the whole window must stay below the
     // (never reached) threshold and the 24-bit voltage.
@@ -781,7 +885,7 @@ fn readout(lin: &Linear, timesteps: u32, reports: &mut Vec<NirLayerReport>) -> R
     if per_step > 0.0 {
         scale = v_top / (f64::from(timesteps) * per_step);
     }
-    let w_max = lin.m.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    let w_max = m.iter().fold(0.0f64, |a, w| a.max(w.abs()));
     if w_max > 0.0 && (f64::from(WGT_MANT_MAX) - 1.0) * 64.0 / w_max < scale {
         scale = (f64::from(WGT_MANT_MAX) - 1.0) * 64.0 / w_max;
         limited_by = "weight range";
@@ -797,8 +901,8 @@ fn readout(lin: &Linear, timesteps: u32, reports: &mut Vec<NirLayerReport>) -> R
     if !scale.is_finite() {
         scale = 1.0;
     }
-    let w_eff: Vec<f64> = lin.m.iter().map(|w| w * scale).collect();
-    let (syn, w_err) = synapses(&w_eff, n, fan_in, &vec![scale; n]);
+    let w_eff: Vec<f64> = m.iter().map(|w| w * scale).collect();
+    let (syn, w_err, zeroed) = synapses(&w_eff, n, fan_in, &vec![scale; n]);
     let b_int: Vec<f64> = lin.b.iter().map(|b| b * scale).collect();
     let (bias_mant, bias_exp, b_err) = biases(&b_int, &vec![scale; n]);
     reports.push(NirLayerReport {
@@ -813,6 +917,8 @@ fn readout(lin: &Linear, timesteps: u32, reports: &mut Vec<NirLayerReport>) -> R
         limited_by,
         max_weight_error: w_err,
         max_bias_error: b_err,
+        weights_zeroed: zeroed,
+        warnings: (zeroed > 0).then(|| format!("{zeroed} non-zero weights round to 0 in 8 bits")).into_iter().collect(),
     });
     let layer = LifLayer {
         role: LifRole::Readout,
