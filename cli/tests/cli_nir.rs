@@ -110,3 +110,30 @@ fn graphs_and_programs_that_cannot_be_taken_list_every_reason_and_write_nothing(
     assert!(text(&o.stderr).contains("netx networks take input spikes"), "{}", text(&o.stderr));
     assert!(!net.exists());
 }
+
+/// An activation neither the rules nor the fit accept (swish, `x · σ(x)`): the error that
+/// stops compilation comes with the fit's note on how far it is from the family.
+#[test]
+fn an_unrecognized_activation_is_reported_with_what_recognition_found() {
+    use s2act_ir::{DType, Dim};
+    use s2act_onnx::ModelBuilder;
+    let mut m = ModelBuilder::new("main_graph", 17);
+    m.input("obs", DType::F32, &[Dim::Sym("batch".into()), Dim::Fixed(3)]);
+    m.init_f32("w1", &[4, 3], &[0.5, -0.2, 0.1, 0.3, 0.8, -0.4, -0.6, 0.2, 0.9, 0.1, 0.1, 0.1]);
+    m.init_f32("b1", &[4], &[0.1, -0.1, 0.2, 0.0]);
+    m.init_f32("w2", &[2, 4], &[0.3, -0.5, 0.2, 0.7, -0.1, 0.4, 0.6, -0.3]);
+    m.init_f32("b2", &[2], &[0.0, 0.1]);
+    let trans_b = [("transB", s2act_onnx::NodeAttr::Int(1))];
+    m.node("Gemm", &["obs", "w1", "b1"], &["h"], &trans_b);
+    m.node("Sigmoid", &["h"], &["s"], &[]);
+    m.node("Mul", &["h", "s"], &["a"], &[]);
+    m.node("Gemm", &["a", "w2", "b2"], &["logits"], &trans_b);
+    m.output("logits", DType::F32, &[Dim::Sym("batch".into()), Dim::Fixed(2)]);
+    let model = tmp("swish.onnx");
+    std::fs::write(&model, m.to_bytes()).unwrap();
+    let o = compile(&[path(&model), "-o", path(&tmp("swish.program.json")), "--no-chip-calibration"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    let err = text(&o.stderr);
+    assert!(err.contains("note: activation recognition left these subgraphs as written"), "{err}");
+    assert!(err.contains("not recognized"), "{err}");
+}

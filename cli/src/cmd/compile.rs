@@ -294,8 +294,9 @@ pub fn run(o: &Options) -> Result<Status> {
         eprintln!("wrote {}: the optimized graph, {} nodes", out.display(), optimized.len());
         return Ok(0);
     }
-    let mut lowered =
-        lower_with(&optimized, &options, dump).with_context(|| format!("compiling {}", o.model.display()))?;
+    let mut lowered = lower_with(&optimized, &options, dump)
+        .with_context(|| format!("compiling {}", o.model.display()))
+        .map_err(|e| with_recognition_notes(e, &passes))?;
     let calibration = match (&options.quant.calibration, o.no_chip_calibration) {
         (Some(rows), false) => {
             let c = calibrate(&optimized, &options, rows).with_context(|| {
@@ -514,4 +515,22 @@ fn write_output(o: &Options, out: &std::path::Path, program: &Program, placed: &
         }
         _ => write_atomic(out, format!("{}\n", program.to_json()).as_bytes()),
     }
+}
+
+/// `e`, followed by what activation recognition said about the subgraphs it did not
+/// recognize: a lowering that fails on an element-wise node is most often an activation
+/// written in a form neither the rules nor the numeric fit accept, and the fit's note says
+/// how far from the family it is and where.
+fn with_recognition_notes(e: anyhow::Error, passes: &[s2act_compiler::passes::PassReport]) -> anyhow::Error {
+    let refused: Vec<&String> = passes
+        .iter()
+        .filter(|r| r.pass == "recognize-activations")
+        .flat_map(|r| &r.notes)
+        .filter(|n| n.contains("not recognized"))
+        .collect();
+    if refused.is_empty() {
+        return e;
+    }
+    let notes: Vec<String> = refused.iter().map(|n| format!("  {n}")).collect();
+    anyhow::anyhow!("{e:#}\nnote: activation recognition left these subgraphs as written:\n{}", notes.join("\n"))
 }
