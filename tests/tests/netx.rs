@@ -86,6 +86,7 @@ fn import(name: &str, bytes: Vec<u8>, steps: u32) -> Program {
     let graph = nirfile::read(bytes).expect("reads").graph;
     let o = NirImportOptions {
         dt: 1e-4,
+        discretization: Default::default(),
         timesteps: steps,
         warmup: Some(0),
         board: Board::preset("kapoho-bay").expect("preset"),

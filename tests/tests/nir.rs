@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use s2act_compiler::nir::{NirError, NirImportOptions, export_nir, import_nir};
+use s2act_compiler::nir::{Discretization, NirError, NirImportOptions, export_nir, import_nir};
 use s2act_compiler::{Source, import};
 use s2act_hdf5::nir::{self as nirfile, Graph as NirGraph, Node};
 use s2act_hdf5::{Array, Data};
@@ -19,6 +19,7 @@ fn corpus() -> PathBuf {
 fn options(name: &str, timesteps: u32) -> NirImportOptions {
     NirImportOptions {
         dt: 1e-4,
+        discretization: Default::default(),
         timesteps,
         warmup: Some(0),
         board: Board::preset("kapoho-bay").expect("preset"),
@@ -144,6 +145,20 @@ fn the_single_lif_graph_fires_one_step_after_the_exact_solution_exactly_as_loihi
     let after = error(exact_steps[0]..exact.len() - 1);
     assert!(before < 0.006, "before the first spike the voltage is off by {before:.4} of threshold");
     assert!(after < 0.065, "after it, by {after:.4} of threshold (the exact solution's in-step residue)");
+    // Discretized as Norse does (Euler, reset to 0), the import follows Norse's own trace of
+    // the same input everywhere, one step later.
+    let norse = trace("lif_norse.csv");
+    let o = NirImportOptions { discretization: Discretization::Euler, ..options("lif_norse.nir", 1000) };
+    let imported = import_nir(&read("lif_norse.nir"), &o).expect("imports");
+    let euler = drive(&imported.program, &inputs, probe);
+    let steps: Vec<usize> = euler.iter().enumerate().filter(|(_, r)| r.0).map(|(t, _)| t).collect();
+    assert_eq!(steps, spike_steps(&norse).iter().map(|t| t + 1).collect::<Vec<_>>());
+    let vth = f64::from(imported.layers[0].vth_mant) * 64.0;
+    let worst = (0..norse.len() - 1)
+        .filter(|&t| !norse[t].2 && !euler[t + 1].0)
+        .map(|t| (f64::from(euler[t + 1].1) / vth - norse[t].1 / 0.1).abs())
+        .fold(0.0f64, f64::max);
+    assert!(worst < 0.005, "off Norse's trace by {worst:.4} of threshold");
 }
 
 /// A float model of the chain the import builds: the same exponential discretization and
@@ -205,7 +220,12 @@ fn arr(values: &[f64]) -> Array {
 }
 
 #[test]
-fn imported_spiking_chains_fire_like_their_float_model() {
+fn imported_spiking_chains_fire_like_their_float_model_in_both_discretizations() {
+    chain_fires_like_its_float_model(Discretization::Exact);
+    chain_fires_like_its_float_model(Discretization::Euler);
+}
+
+fn chain_fires_like_its_float_model(disc: Discretization) {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let (n_in, n_h, n_out, steps) = (5, 12, 4, 400);
@@ -258,14 +278,18 @@ fn imported_spiking_chains_fire_like_their_float_model() {
     }
     // Through the file format, as a user's graph would come.
     let g = nirfile::read(nirfile::write(&g).expect("writes")).expect("reads").graph;
-    let imported = import_nir(&g, &options("random.nir", steps as u32)).expect("imports");
+    let o = NirImportOptions { discretization: disc, ..options("random.nir", steps as u32) };
+    let imported = import_nir(&g, &o).expect("imports");
     let inputs: Vec<Vec<bool>> = (0..steps).map(|_| (0..n_in).map(|_| rng.random_bool(0.3)).collect()).collect();
     let trains: Vec<Vec<u32>> =
         inputs.iter().map(|x| x.iter().enumerate().filter(|(_, b)| **b).map(|(i, _)| i as u32).collect()).collect();
     let mut sim = Simulator::new(&imported.program).expect("loads");
     let inference = sim.infer_spike_trains(&trains).expect("runs");
     let chip: Vec<Vec<u32>> = (0..2).map(|l| sim.layer_spike_counts(l)).collect();
-    let e = |t: f64| (-dt / t).exp();
+    let e = |t: f64| match disc {
+        Discretization::Exact => (-dt / t).exp(),
+        Discretization::Euler => 1.0 - dt / t,
+    };
     let f64s = |v: &[f64]| v.iter().map(|&x| f64::from(x as f32)).collect::<Vec<f64>>();
     let float = float_run(
         &[
@@ -298,7 +322,10 @@ fn imported_spiking_chains_fire_like_their_float_model() {
     for (k, (chip, float)) in chip.iter().zip(&float).enumerate() {
         for (j, (c, f)) in chip.iter().zip(float).enumerate() {
             let tol = (f64::from(*f) * 0.05).max(2.0);
-            assert!((f64::from(*c) - f64::from(*f)).abs() <= tol, "layer {k} neuron {j}: chip {c} spikes, float {f}");
+            assert!(
+                (f64::from(*c) - f64::from(*f)).abs() <= tol,
+                "{disc:?}: layer {k} neuron {j}: chip {c} spikes, float {f}"
+            );
         }
     }
     assert_eq!(inference.outputs.len(), n_out);
@@ -452,6 +479,13 @@ fn bad_or_unusual_graphs_get_errors_or_the_right_program_never_a_panic() {
         "LIF",
         [("tau", arr(&[1.0])), ("r", arr(&[1.0])), ("v_leak", arr(&[0.0])), ("v_threshold", arr(&[0.1]))],
     );
+    let fast = Node::new(
+        "LIF",
+        [("tau", arr(&[5e-5])), ("r", arr(&[1.0])), ("v_leak", arr(&[0.0])), ("v_threshold", arr(&[0.1]))],
+    );
+    let euler = NirImportOptions { discretization: Discretization::Euler, ..options("edge.nir", 16) };
+    let e = import_nir(&chain_graph(1, vec![("fast", fast)], 1), &euler).err().expect("unstable");
+    assert!(e.to_string().contains("shorter than dt = 0.0001 s"), "{e}");
     let r = import_nir(&chain_graph(1, vec![("slow", slow)], 1), &o).expect("imports");
     assert!(r.layers[0].warnings.iter().any(|w| w.contains("no leak at all")), "{:?}", r.layers[0].warnings);
 }

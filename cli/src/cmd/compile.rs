@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::builder::TypedValueParser;
 use clap::{Parser, ValueEnum};
 use s2act_compiler::netx::export_netx;
-use s2act_compiler::nir::{NirImportOptions, export_nir, import_nir};
+use s2act_compiler::nir::{Discretization, NirImportOptions, export_nir, import_nir};
 use s2act_compiler::pipeline::pass_names;
 use s2act_compiler::quantize::{InputEncoding, QuantOptions, box_rows};
 use s2act_compiler::{LowerOptions, OptimizeOptions, Source, import_with, lower_with};
@@ -156,6 +156,11 @@ pub struct Options {
     /// discretized at (the NIR paper's graphs use 1e-4).
     #[arg(long, value_name = "SECONDS", default_value_t = 1e-4, value_parser = parse_dt)]
     pub dt: f64,
+    /// NIR input: how time constants become retentions per step: `exact` (`e^(−dt/τ)`, the
+    /// exact solution for an input held over a step) or `euler` (`1 − dt/τ`, how snnTorch
+    /// defines the parameters it exports, so its networks keep their own dynamics).
+    #[arg(long, value_name = "HOW", default_value = "exact", value_parser = ["exact", "euler"])]
+    pub nir_discretization: String,
     /// Skip the closed-loop calibration: by default the program is run on the simulator on
     /// the calibration observations and every layer is corrected, neuron by neuron, until its
     /// spike rates track the float activations; every fifth observation is held out to
@@ -443,6 +448,7 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
     }
     let options = NirImportOptions {
         dt: o.dt,
+        discretization: if o.nir_discretization == "euler" { Discretization::Euler } else { Discretization::Exact },
         timesteps: o.timesteps,
         warmup: o.warmup,
         board: Board::preset(&o.board).expect("validated by clap"),

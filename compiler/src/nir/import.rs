@@ -6,7 +6,8 @@
 //!
 //! Unlike the ONNX path, nothing is rate-coded: each NIR neuron becomes a Loihi CUBA
 //! compartment with the same dynamics, discretized at the step `dt` (LOIHI.md §11.2, s2act's
-//! choice, written in ARCHITECTURE.md "NIR"):
+//! choice, written in ARCHITECTURE.md "NIR"; [`Discretization::Euler`] puts `1 − dt/τ` for
+//! every `e^(−dt/τ)` below):
 //!
 //! * `LIF` (`τ v̇ = (v_leak − v) + R I`): `a = e^(−dt/τ)`, `decayV = round(4096 (1 − a))`,
 //!   `decayU = 4095` (no synaptic memory), input gain `(1 − a) R` per unit of `I`: the exact
@@ -59,11 +60,43 @@ pub const SUPPORTED: [&str; 10] =
 /// so that voltages and currents above threshold have room before they clip or wrap.
 const VTH_TARGET: f64 = 1_048_576.0;
 
+/// How a NIR time constant becomes a retention per step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Discretization {
+    /// `a = e^(−dt/τ)`: the exact solution for inputs held over a step (LOIHI.md §11.2).
+    #[default]
+    Exact,
+    /// `a = 1 − dt/τ`: forward Euler, how snnTorch defines the parameters it writes to NIR
+    /// (its `β = 1 − dt/τ_mem` with `r = τ_mem/dt`), so an snnTorch network keeps its own
+    /// dynamics; needs `dt ≤ τ`.
+    Euler,
+}
+
+impl Discretization {
+    /// The name the command line uses.
+    pub fn name(self) -> &'static str {
+        match self {
+            Discretization::Exact => "exact",
+            Discretization::Euler => "euler",
+        }
+    }
+
+    /// The retention per step of time constant `tau` at step `dt`.
+    fn retention(self, dt: f64, tau: f64) -> f64 {
+        match self {
+            Discretization::Exact => (-dt / tau).exp(),
+            Discretization::Euler => 1.0 - dt / tau,
+        }
+    }
+}
+
 /// Options of a NIR import.
 #[derive(Clone, Debug)]
 pub struct NirImportOptions {
     /// The simulation step in seconds that the NIR time constants are discretized at.
     pub dt: f64,
+    /// How time constants become retentions per step.
+    pub discretization: Discretization,
     /// Steps per inference (the decoding window of [`s2act_runtime`-style] `infer`).
     pub timesteps: u32,
     /// Leading steps the readout ignores (default: the number of chip layers, the hops from
@@ -475,9 +508,24 @@ struct Dynamics {
     warnings: Vec<String>,
 }
 
-fn decay_of(dt: f64, tau: f64) -> (f64, u16) {
-    let keep = (-dt / tau).exp();
+/// The retention per step and its `decayV`; the input gain is `1 − retention` either way
+/// (the exact solution's, or Euler's `dt/τ`).
+fn decay_of(disc: Discretization, dt: f64, tau: f64) -> (f64, u16) {
+    let keep = disc.retention(dt, tau);
     (keep, (4096.0 * (1.0 - keep)).round().clamp(0.0, 4095.0) as u16)
+}
+
+/// Euler's retention `1 − dt/τ` is negative beyond `dt = τ`.
+fn euler_step(disc: Discretization, name: &str, key: &str, tau: f64, dt: f64) -> Result<(), NirError> {
+    if disc == Discretization::Euler && dt > tau {
+        return Err(NirError::Node {
+            node: name.into(),
+            what: format!(
+                "`{key}` = {tau} s is shorter than dt = {dt} s, where Euler's step is unstable (use --nir-discretization exact)"
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// A sentence when the 12-bit decay is more than 1 % from `1 − keep` (the leak per step,
@@ -495,7 +543,7 @@ fn decay_warning(what: &str, tau: f64, dt: f64, keep: f64, decay: f64) -> Option
     })
 }
 
-fn dynamics(node: &Node, name: &str, n: usize, dt: f64) -> Result<Dynamics, NirError> {
+fn dynamics(node: &Node, name: &str, n: usize, dt: f64, disc: Discretization) -> Result<Dynamics, NirError> {
     let err = |what: String| NirError::Node { node: name.into(), what };
     let threshold = per_neuron(node, name, "v_threshold", n, None)?;
     if let Some(t) = threshold.iter().find(|&&t| t <= 0.0) {
@@ -519,7 +567,8 @@ fn dynamics(node: &Node, name: &str, n: usize, dt: f64) -> Result<Dynamics, NirE
         }),
         "LIF" => {
             let tau = uniform(name, "tau", &per_neuron(node, name, "tau", n, None)?)?;
-            let (a, decay_v) = decay_of(dt, tau);
+            euler_step(disc, name, "tau", tau, dt)?;
+            let (a, decay_v) = decay_of(disc, dt, tau);
             let v_leak = per_neuron(node, name, "v_leak", n, Some(0.0))?;
             let gain: Vec<f64> = r.iter().map(|&r| (1.0 - a) * r).collect();
             Ok(Dynamics {
@@ -536,8 +585,10 @@ fn dynamics(node: &Node, name: &str, n: usize, dt: f64) -> Result<Dynamics, NirE
         "CubaLIF" => {
             let tau_mem = uniform(name, "tau_mem", &per_neuron(node, name, "tau_mem", n, None)?)?;
             let tau_syn = uniform(name, "tau_syn", &per_neuron(node, name, "tau_syn", n, None)?)?;
-            let (a_m, decay_v) = decay_of(dt, tau_mem);
-            let a_s = (-dt / tau_syn).exp();
+            euler_step(disc, name, "tau_mem", tau_mem, dt)?;
+            euler_step(disc, name, "tau_syn", tau_syn, dt)?;
+            let (a_m, decay_v) = decay_of(disc, dt, tau_mem);
+            let a_s = disc.retention(dt, tau_syn);
             // Rounded, less the chip's offset of 1, then clamped (fixed::decay_u_for's order).
             let decay_u = ((4096.0 * (1.0 - a_s)).round() - 1.0).clamp(0.0, 4095.0) as u16;
             let w_in = per_neuron(node, name, "w_in", n, Some(1.0))?;
@@ -676,7 +727,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
             "Flatten" => {}
             "LIF" | "CubaLIF" | "IF" => {
                 let n = lin.rows;
-                let d = dynamics(node, name, n, o.dt)?;
+                let d = dynamics(node, name, n, o.dt, o.discretization)?;
                 let layer = spiking_layer(name, &node.kind, &lin, &d, &mut reports)?;
                 layers.push((layer, name.clone()));
                 lin = Linear::identity(n);
@@ -734,6 +785,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
     let mut record = BTreeMap::new();
     record.insert("frontend".to_string(), "nir".to_string());
     record.insert("dt".into(), o.dt.to_string());
+    record.insert("discretization".into(), o.discretization.name().into());
     record.insert("timesteps".into(), o.timesteps.to_string());
     record.insert("warmup".into(), warmup.to_string());
     record.insert("board".into(), o.board.name.clone());

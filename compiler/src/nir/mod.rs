@@ -17,7 +17,7 @@ pub mod export;
 pub mod import;
 
 pub use export::{NirExport, export_nir};
-pub use import::{NirImportOptions, NirImported, NirLayerReport, import_nir};
+pub use import::{Discretization, NirImportOptions, NirImported, NirLayerReport, import_nir};
 
 use crate::emit::EmitError;
 use crate::passes::PassError;
