@@ -206,10 +206,21 @@ pub fn lower_with(
         compiler: format!("s2act-compile {}", env!("CARGO_PKG_VERSION")),
         options: record,
     };
-    let program = emit_program(&placed, &options.board, provenance, options.head.as_deref())?;
-    // A program the runtime would refuse is our bug, never written.
-    program.validate().map_err(|e| EmitError::NotPlaced(format!("the emitted program does not validate: {e}")))?;
+    let program = emit_validated(&placed, &options.board, provenance, options.head.as_deref())?;
     Ok(Lowered { program, placed, passes, quant })
+}
+
+/// Emits the program of a placed graph and validates it: a program the runtime would refuse
+/// is our bug, never written. Both front ends (ONNX through [`lower`], NIR) end here.
+pub(crate) fn emit_validated(
+    placed: &Graph,
+    board: &Board,
+    provenance: Provenance,
+    head: Option<&str>,
+) -> Result<Program, EmitError> {
+    let program = emit_program(placed, board, provenance, head)?;
+    program.validate().map_err(|e| EmitError::NotPlaced(format!("the emitted program does not validate: {e}")))?;
+    Ok(program)
 }
 
 /// Everything that shapes a compiled program, front and back half.

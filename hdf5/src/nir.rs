@@ -151,16 +151,12 @@ fn read_node(g: &Group, path: &str) -> Result<Node, Error> {
             _ => return Err(Error::format(&p, format!("unexpected group in a `{kind}` node"))),
         }
     }
-    let graph = is_graph.then(|| Graph { nodes, edges, metadata: Metadata::new() });
     // A graph's metadata belongs to the graph; other nodes keep their own.
-    let (graph, metadata) = match graph {
-        Some(mut gr) => {
-            gr.metadata = metadata;
-            (Some(gr), Metadata::new())
-        }
-        None => (None, metadata),
-    };
-    Ok(Node { kind, params, text, metadata, graph })
+    if is_graph {
+        let graph = Graph { nodes, edges, metadata };
+        return Ok(Node { kind, params, text, metadata: Metadata::new(), graph: Some(graph) });
+    }
+    Ok(Node { kind, params, text, metadata, graph: None })
 }
 
 fn read_edges(ds: &hdf5_pure::Dataset, path: &str) -> Result<Vec<(String, String)>, Error> {

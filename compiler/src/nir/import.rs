@@ -37,20 +37,16 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use s2act_hdf5::nir::{Graph as NirGraph, Meta, Node};
 use s2act_ir::program::{Board, Program, Provenance};
-use s2act_ir::{
-    Graph, LifInput, LifLayer, LifRole, Node as IrNode, Op, Phase, RateModel, Synapses, Tensor, TensorType,
-};
+use s2act_ir::{Graph, LifInput, LifLayer, LifRole, Node as IrNode, Op, Phase, RateModel, TensorType};
 use serde::Serialize;
 
 use super::NirError;
-use crate::emit::emit_program;
 use crate::partition::Partition;
 use crate::passes::{PassManager, PassReport};
-use crate::pipeline::Source;
+use crate::pipeline::{Source, emit_validated};
 use crate::place::{Place, PlaceOptions};
-use crate::quantize::fixed::{
-    BIAS_MAX, Q_LIMIT, UV_LIMIT, VTH_MANT_MAX, WGT_MANT_MAX, bias_manexp, weight_mantissas, weight_value,
-};
+use crate::quantize::fixed::{BIAS_MAX, Q_LIMIT, UV_LIMIT, VTH_MANT_MAX, WGT_MANT_MAX};
+use crate::quantize::{biases, i32_tensor, synapses};
 
 /// The NIR node types the chip path compiles.
 pub const SUPPORTED: [&str; 10] =
@@ -614,38 +610,6 @@ fn dynamics(node: &Node, name: &str, n: usize, dt: f64, disc: Discretization) ->
     }
 }
 
-fn i32_tensor(v: Vec<i32>) -> Tensor {
-    Tensor::from_i32(vec![v.len()], v)
-}
-
-/// Splits biases into mantissas and exponents; returns them with the largest rounding error
-/// relative to `unit[j]` (each neuron's integer threshold).
-fn biases(b_int: &[f64], unit: &[f64]) -> (Tensor, Tensor, f64) {
-    let mut mant = Vec::with_capacity(b_int.len());
-    let mut exp = Vec::with_capacity(b_int.len());
-    let mut err: f64 = 0.0;
-    for (&b, &u) in b_int.iter().zip(unit) {
-        let (m, e, _) = bias_manexp((b / 64.0).round() * 64.0);
-        err = err.max((crate::quantize::fixed::bias_value(m, e) - b).abs() / u);
-        mant.push(m);
-        exp.push(i32::from(e));
-    }
-    (i32_tensor(mant), i32_tensor(exp), err)
-}
-
-/// The synapses of a layer with effective weights `w_eff` (`[size, fan_in]`), and the largest
-/// rounding error relative to `unit[j]`.
-fn synapses(w_eff: &[f64], size: usize, fan_in: usize, unit: &[f64]) -> (Synapses, f64, usize) {
-    let (mant, exp) = weight_mantissas(w_eff);
-    let mut err: f64 = 0.0;
-    for (k, (&w, &m)) in w_eff.iter().zip(&mant).enumerate() {
-        err = err.max((weight_value(m, exp) - w).abs() / unit[k / fan_in.max(1)]);
-    }
-    let zeroed = w_eff.iter().zip(&mant).filter(|&(&w, &m)| w != 0.0 && m == 0).count();
-    let syn = Synapses { weight_mant: Tensor::from_i32(vec![size, fan_in], mant), wgt_exp: exp, weight_bits: 8 };
-    (syn, err, zeroed)
-}
-
 /// Imports a NIR graph and compiles it to a placement program.
 pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported, NirError> {
     if !(o.dt.is_finite() && o.dt > 0.0) {
@@ -796,10 +760,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
         compiler: format!("s2act-compile {}", env!("CARGO_PKG_VERSION")),
         options: record,
     };
-    let program = emit_program(&g, &o.board, provenance, Some(&head))?;
-    program
-        .validate()
-        .map_err(|e| crate::emit::EmitError::NotPlaced(format!("the emitted program does not validate: {e}")))?;
+    let program = emit_validated(&g, &o.board, provenance, Some(&head))?;
     Ok(NirImported { program, placed: g, passes, layers: reports })
 }
 
@@ -870,12 +831,13 @@ fn spiking_layer(
     }
     let vth_mant = vth_mant as u32;
     let unit = f64::from(vth_mant) * 64.0;
-    let w_eff: Vec<f64> = omega.iter().map(|w| w * unit).collect();
-    let (syn, w_err, zeroed) = synapses(&w_eff, n, fan_in, &vec![unit; n]);
-    // Biases in multiples of 64 (lava-dl netx stores bias / 64): 32 integer units off at most,
-    // 128 beyond 4095 · 64 where the exponent-7 split rounds to 128.
-    let b_int: Vec<f64> = beta.iter().map(|b| b * unit).collect();
-    let (bias_mant, bias_exp, b_err) = biases(&b_int, &vec![unit; n]);
+    // Weights and biases relative to the threshold, at `unit` integers per threshold, so the
+    // rounding errors come out relative to each neuron's threshold. Biases in multiples of 64
+    // (lava-dl netx stores bias / 64): 32 integer units off at most, 128 beyond 4095 · 64
+    // where the exponent-7 split rounds to 128.
+    let (syn, w_stats) = synapses(&omega, unit, n, fan_in);
+    let (w_err, zeroed) = (w_stats.max_error, w_stats.zeroed);
+    let (bias_mant, bias_exp, b_err, _) = biases(&beta, unit, true);
     let wgt_exp = syn.wgt_exp;
     let scale = (0..n).map(|j| unit / d.threshold[j]).fold(f64::INFINITY, f64::min);
     reports.push(NirLayerReport {
@@ -953,10 +915,9 @@ fn readout(lin: &Linear, timesteps: u32, reports: &mut Vec<NirLayerReport>) -> R
     if !scale.is_finite() {
         scale = 1.0;
     }
-    let w_eff: Vec<f64> = m.iter().map(|w| w * scale).collect();
-    let (syn, w_err, zeroed) = synapses(&w_eff, n, fan_in, &vec![scale; n]);
-    let b_int: Vec<f64> = lin.b.iter().map(|b| b * scale).collect();
-    let (bias_mant, bias_exp, b_err) = biases(&b_int, &vec![scale; n]);
+    let (syn, w_stats) = synapses(&m, scale, n, fan_in);
+    let (w_err, zeroed) = (w_stats.max_error, w_stats.zeroed);
+    let (bias_mant, bias_exp, b_err, _) = biases(&lin.b, scale, true);
     reports.push(NirLayerReport {
         name: name.clone(),
         neuron: "Affine".into(),

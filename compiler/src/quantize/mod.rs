@@ -613,7 +613,8 @@ struct Builder<'a> {
     layers: Vec<(LifLayer, Option<String>)>,
 }
 
-fn i32_tensor(v: Vec<i32>) -> Tensor {
+/// A 1-D `i32` tensor.
+pub(crate) fn i32_tensor(v: Vec<i32>) -> Tensor {
     Tensor::from_i32(vec![v.len()], v)
 }
 
@@ -997,16 +998,21 @@ fn layer_name(layer: &FloatLayer) -> String {
     layer.name.clone()
 }
 
+/// How a layer's weights fared in 8 bits.
 #[derive(Default)]
-struct WeightStats {
+pub(crate) struct WeightStats {
     exp: Option<i8>,
-    max_error: f64,
-    zeroed: usize,
+    /// Largest rounding error, in the units of the weights given.
+    pub(crate) max_error: f64,
+    /// Non-zero weights whose mantissa is 0.
+    pub(crate) zeroed: usize,
     sign_changed: usize,
     outlier_ratio: f64,
 }
 
-fn synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (Synapses, WeightStats) {
+/// The 8-bit synapses of weights `w` (`[out, fan_in]`) at `w_scale` integer units per unit,
+/// and what rounding did to them.
+pub(crate) fn synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (Synapses, WeightStats) {
     let eff: Vec<f64> = w.iter().map(|x| x * w_scale).collect();
     let (mant, exp) = weight_mantissas(&eff);
     let mut stats = WeightStats { exp: Some(exp), outlier_ratio: outlier_ratio(w), ..WeightStats::default() };
@@ -1057,7 +1063,7 @@ fn outlier_warnings(layers: &[LayerReport]) -> Vec<String> {
 
 /// Bias mantissas and exponents for `bias · scale` (in multiples of 64 with `lava`, which
 /// netx stores as `bias / 64`), the largest error in float units, and how many saturated.
-fn biases(bias: &[f64], scale: f64, lava: bool) -> (Tensor, Tensor, f64, usize) {
+pub(crate) fn biases(bias: &[f64], scale: f64, lava: bool) -> (Tensor, Tensor, f64, usize) {
     let mut mants = Vec::with_capacity(bias.len());
     let mut exps = Vec::with_capacity(bias.len());
     let (mut err, mut sat) = (0.0f64, 0);
