@@ -46,10 +46,205 @@ impl ActivationKind {
     }
 }
 
+/// Which learning method a run trains (`s2act train --method`; METHOD.md §6 for the
+/// baselines).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// S2Act: a soft-ReLLIF actor-critic trained with PPO, exported as ONNX, converted to a
+    /// rate-coded chip program.
+    #[default]
+    S2act,
+    /// A plain ANN of the same size and PPO (ReLU by default, `activation = "tanh"` allowed):
+    /// the float reference every conversion loses against.
+    Ann,
+    /// PopSAN (Tang et al. 2020, METHOD.md §6.1): population-coded spiking actor trained with
+    /// PPO through the pseudo-gradient, exported as NIR.
+    Popsan,
+    /// RSNN (Bellec et al. 2020, METHOD.md §6.2): a recurrent LIF/ALIF network with leaky
+    /// readouts, trained by PPO with e-prop's truncated gradient.
+    Rsnn,
+    /// Hybrid SNN (Chevtchenko & Ludermir 2021, METHOD.md §6.3): binary features, a fixed
+    /// sparse spiking layer and reward-modulated STDP; no gradients.
+    HybridSnn,
+}
+
+impl Method {
+    /// Every method, in the table's order.
+    pub const ALL: [Method; 5] = [Method::S2act, Method::Ann, Method::Popsan, Method::Rsnn, Method::HybridSnn];
+
+    /// The kebab-case name (`config.json`, `--method`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::S2act => "s2act",
+            Method::Ann => "ann",
+            Method::Popsan => "popsan",
+            Method::Rsnn => "rsnn",
+            Method::HybridSnn => "hybrid-snn",
+        }
+    }
+
+    /// The method named `name`.
+    pub fn from_name(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// The name of the actor file a run of this method writes: `actor.onnx` for the ANN-shaped
+    /// actors, `actor.nir` for PopSAN (spiking over time steps, which ONNX cannot carry), and
+    /// `actor.json` for the recurrent and the R-STDP networks, which neither format carries
+    /// (threshold adaptation; winner-take-all layers).
+    pub fn actor_file(self) -> &'static str {
+        match self {
+            Method::S2act | Method::Ann => "actor.onnx",
+            Method::Popsan => "actor.nir",
+            Method::Rsnn | Method::HybridSnn => "actor.json",
+        }
+    }
+}
+
+/// PopSAN's settings (METHOD.md §6.1, the constants of `popsan.py`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PopSanConfig {
+    /// Encoder neurons per observation value (`pop_dim`, 10).
+    pub encoder_pop: usize,
+    /// Output neurons per action value (10), decoded by a grouped linear layer.
+    pub decoder_pop: usize,
+    /// Spiking time steps per inference (`spike_ts`, 5).
+    pub timesteps: u32,
+    /// The receptive-field centers start evenly spaced over `[−mu_range, mu_range]` (3).
+    pub mu_range: f64,
+    /// The receptive fields' initial standard deviation (√0.15).
+    pub sigma: f64,
+    /// Threshold of the deterministic (regular-spiking) encoder (0.999).
+    pub encoder_vth: f64,
+    /// Threshold of the hidden and output neurons (0.5).
+    pub vth: f64,
+    /// Current retention per step (1/2).
+    pub current_decay: f64,
+    /// Voltage retention per step (3/4).
+    pub voltage_decay: f64,
+    /// Half-width of the rectangular pseudo-gradient around the threshold (0.5).
+    pub grad_window: f64,
+}
+
+impl Default for PopSanConfig {
+    fn default() -> Self {
+        PopSanConfig {
+            encoder_pop: 10,
+            decoder_pop: 10,
+            timesteps: 5,
+            mu_range: 3.0,
+            sigma: 0.15f64.sqrt(),
+            encoder_vth: 0.999,
+            vth: 0.5,
+            current_decay: 0.5,
+            voltage_decay: 0.75,
+            grad_window: 0.5,
+        }
+    }
+}
+
+/// RSNN's settings (METHOD.md §6.2, the Atari flags of Bellec et al.'s `main.py`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RsnnConfig {
+    /// Recurrent units (64 for the equal-size comparison).
+    pub n_rec: usize,
+    /// Fraction of them with an adaptive threshold (ALIF; 0.4).
+    pub alif_fraction: f64,
+    /// Membrane time constant in steps (15).
+    pub tau_m: f64,
+    /// Adaptation time constant in steps (70).
+    pub tau_a: f64,
+    /// Readout time constant in steps (2).
+    pub tau_readout: f64,
+    /// Threshold (1.0).
+    pub v_th: f64,
+    /// Threshold adaptation strength of the ALIF units (0.1).
+    pub beta: f64,
+    /// Refractory steps after a spike (5).
+    pub n_refractory: u32,
+    /// Network steps per environment step, the observation repeated (5).
+    pub steps_per_action: u32,
+    /// Pseudo-derivative dampening (0.3).
+    pub dampening: f64,
+    /// Target spikes per step of the rate regularizer (0.02).
+    pub rate_target: f64,
+    /// Weight of the rate regularizer `Σ (rate − target)²` (50).
+    pub rate_cost: f64,
+}
+
+impl Default for RsnnConfig {
+    fn default() -> Self {
+        RsnnConfig {
+            n_rec: 64,
+            alif_fraction: 0.4,
+            tau_m: 15.0,
+            tau_a: 70.0,
+            tau_readout: 2.0,
+            v_th: 1.0,
+            beta: 0.1,
+            n_refractory: 5,
+            steps_per_action: 5,
+            dampening: 0.3,
+            rate_target: 0.02,
+            rate_cost: 50.0,
+        }
+    }
+}
+
+/// Hybrid SNN's settings (METHOD.md §6.3, `SNN_v2.py` of Chevtchenko & Ludermir's sample code).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HybridConfig {
+    /// Binary features per observation value (the thresholded code that replaces the binary
+    /// CNN).
+    pub bits_per_value: usize,
+    /// Hidden (fixed, sparse) spiking units (1000).
+    pub n_hidden: usize,
+    /// Place (winner-take-all, learned) units (100).
+    pub n_place: usize,
+    /// Noise deviation of the place layer (0.4).
+    pub place_noise: f64,
+    /// Action-layer noise at the start and at the end of its annealing (0.4 → 0.1).
+    pub action_noise: (f64, f64),
+    /// Steps over which the action noise anneals (10⁴).
+    pub action_noise_steps: u64,
+    /// Eligibility time constants of the action layer, start and end (1 → 10).
+    pub tau_e_action: (f64, f64),
+    /// Eligibility time constants of the place layer, start and end (1 → 40).
+    pub tau_e_place: (f64, f64),
+    /// Steps over which the eligibility time constants grow (10⁵).
+    pub tau_e_steps: u64,
+    /// Weight decay time constants of the place and the action weights (2000, 1000 steps).
+    pub weight_decay: (f64, f64),
+}
+
+impl Default for HybridConfig {
+    fn default() -> Self {
+        HybridConfig {
+            bits_per_value: 10,
+            n_hidden: 1000,
+            n_place: 100,
+            place_noise: 0.4,
+            action_noise: (0.4, 0.1),
+            action_noise_steps: 10_000,
+            tau_e_action: (1.0, 10.0),
+            tau_e_place: (1.0, 40.0),
+            tau_e_steps: 100_000,
+            weight_decay: (2000.0, 1000.0),
+        }
+    }
+}
+
 /// A complete training configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
+    /// The learning method (absent in configurations written before the baselines: S2Act).
+    #[serde(default)]
+    pub method: Method,
     /// The scenario.
     pub env: Scenario,
     /// Seed of every random draw of the run (weights, actions, minibatch order, environments).
@@ -118,6 +313,15 @@ pub struct TrainConfig {
     /// fine-tuning of a float run (`--fine-tune-from`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fine_tune_from: Option<std::path::PathBuf>,
+    /// PopSAN's settings (`method = "popsan"` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub popsan: Option<PopSanConfig>,
+    /// RSNN's settings (`method = "rsnn"` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rsnn: Option<RsnnConfig>,
+    /// Hybrid SNN's settings (`method = "hybrid-snn"` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hybrid: Option<HybridConfig>,
 }
 
 /// Bad input: a configuration that cannot be trained.
@@ -151,6 +355,7 @@ pub enum ConfigError {
 #[serde(deny_unknown_fields)]
 #[allow(missing_docs)] // the fields mirror TrainConfig's one to one
 pub struct ConfigPatch {
+    pub method: Option<Method>,
     pub env: Option<Scenario>,
     pub seed: Option<u64>,
     pub total_timesteps: Option<u64>,
@@ -182,6 +387,9 @@ pub struct ConfigPatch {
     pub checkpoint_every: Option<u64>,
     pub chip_aware: Option<ChipAware>,
     pub fine_tune_from: Option<std::path::PathBuf>,
+    pub popsan: Option<PopSanConfig>,
+    pub rsnn: Option<RsnnConfig>,
+    pub hybrid: Option<HybridConfig>,
 }
 
 impl ConfigPatch {
@@ -196,6 +404,7 @@ impl ConfigPatch {
             ($($f:ident),*) => { $( if other.$f.is_some() { self.$f = other.$f; } )* };
         }
         take!(
+            method,
             env,
             seed,
             total_timesteps,
@@ -226,7 +435,10 @@ impl ConfigPatch {
             calibration_size,
             checkpoint_every,
             chip_aware,
-            fine_tune_from
+            fine_tune_from,
+            popsan,
+            rsnn,
+            hybrid
         );
         self
     }
@@ -235,6 +447,33 @@ impl ConfigPatch {
     pub fn resolve(self) -> Result<TrainConfig, ConfigError> {
         let env = self.env.ok_or(ConfigError::NoEnv)?;
         let mut c = TrainConfig::defaults(env);
+        let method = self.method.unwrap_or_default();
+        c.method = method;
+        // Each baseline's own settings, at their defaults unless given; the ANN and PopSAN's
+        // critic are ReLU networks (METHOD.md §6.1) unless an activation is given.
+        match method {
+            Method::S2act => {}
+            Method::Ann => c.activation = ActivationKind::Relu,
+            Method::Popsan => {
+                c.activation = ActivationKind::Relu;
+                c.popsan = Some(self.popsan.clone().unwrap_or_default());
+            }
+            Method::Rsnn => c.rsnn = Some(self.rsnn.clone().unwrap_or_default()),
+            Method::HybridSnn => c.hybrid = Some(self.hybrid.clone().unwrap_or_default()),
+        }
+        for (key, given, wanted) in [
+            ("popsan", self.popsan.is_some(), Method::Popsan),
+            ("rsnn", self.rsnn.is_some(), Method::Rsnn),
+            ("hybrid", self.hybrid.is_some(), Method::HybridSnn),
+        ] {
+            if given && method != wanted {
+                return Err(ConfigError::Invalid {
+                    key,
+                    value: "a table".into(),
+                    reason: format!("applies to method = \"{}\" only; this run's method is {}", wanted.name(), method.name()),
+                });
+            }
+        }
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
         }
@@ -287,6 +526,7 @@ impl TrainConfig {
     pub fn defaults(env: Scenario) -> TrainConfig {
         let continuous = matches!(env, Scenario::Parking);
         TrainConfig {
+            method: Method::S2act,
             env,
             seed: 1,
             total_timesteps: if continuous { 1_000_000 } else { 500_000 },
@@ -318,6 +558,9 @@ impl TrainConfig {
             checkpoint_every: 20,
             chip_aware: None,
             fine_tune_from: None,
+            popsan: None,
+            rsnn: None,
+            hybrid: None,
         }
     }
 
@@ -445,6 +688,39 @@ impl TrainConfig {
         }
         if let Err(reason) = self.soft_rellif.validate() {
             return bad("soft_rellif", format!("{:?}", self.soft_rellif), &reason);
+        }
+        if !matches!(self.method, Method::S2act | Method::Ann) {
+            let m = self.method.name();
+            if self.chip_aware.is_some() {
+                return bad("chip_aware", "set", &format!("is S2Act's rate rounding; method {m} has no rate layers"));
+            }
+            if self.fine_tune_from.is_some() {
+                return bad("fine_tune_from", "set", &format!("is not supported for method {m}"));
+            }
+        }
+        let (needs, has) = match self.method {
+            Method::Popsan => ("popsan", self.popsan.is_some()),
+            Method::Rsnn => ("rsnn", self.rsnn.is_some()),
+            Method::HybridSnn => ("hybrid", self.hybrid.is_some()),
+            Method::S2act | Method::Ann => ("", true),
+        };
+        if !has {
+            return bad("method", self.method.name(), &format!("needs its `{needs}` settings"));
+        }
+        if let Some(p) = &self.popsan {
+            if p.encoder_pop == 0 || p.decoder_pop == 0 || p.timesteps == 0 {
+                return bad("popsan", format!("{p:?}"), "encoder_pop, decoder_pop and timesteps must be at least 1");
+            }
+            for (key, v) in [("current_decay", p.current_decay), ("voltage_decay", p.voltage_decay)] {
+                if !(0.0..1.0).contains(&v) {
+                    return bad("popsan", format!("{key} = {v}"), "must be in [0, 1)");
+                }
+            }
+            for (key, v) in [("sigma", p.sigma), ("encoder_vth", p.encoder_vth), ("vth", p.vth), ("grad_window", p.grad_window)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return bad("popsan", format!("{key} = {v}"), "must be a positive finite number");
+                }
+            }
         }
         Ok(())
     }

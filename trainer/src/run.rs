@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::chip_aware::{ChipQuant, ChipScales, measure_scales};
-use crate::config::{ConfigError, TrainConfig, Truncation};
+use crate::config::{ConfigError, Method, TrainConfig, Truncation};
 use crate::export::{ExportInfo, export_actor};
 use crate::files::write_atomic;
 use crate::head::{Head, PolicyHead, head_for_space};
@@ -367,6 +367,14 @@ pub fn train(
     progress: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
 ) -> Result<TrainSummary, TrainError> {
     config.validate()?;
+    // The recurrent and the R-STDP baselines have their own loops (METHOD.md §6.2, §6.3).
+    if let Method::Rsnn | Method::HybridSnn = config.method {
+        return Err(TrainError::Config(ConfigError::Invalid {
+            key: "method",
+            value: config.method.name().into(),
+            reason: "is not built into this s2act yet".into(),
+        }));
+    }
     let files = RunFiles::new(out_dir);
     let exists = files.checkpoint.exists();
     let (mut st, mut learner) = match (options.resume, exists) {
