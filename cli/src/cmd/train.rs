@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use plotters::prelude::*;
 use s2act_envs::Scenario;
 use s2act_trainer::activation::SoftRellif;
-use s2act_trainer::config::{ActivationKind, ConfigPatch, TrainConfig, Truncation};
+use s2act_trainer::config::{ActivationKind, ConfigPatch, Method, TrainConfig, Truncation};
 use s2act_trainer::run::{IterationMetrics, Progress, RunOptions, TrainSummary, train};
 use serde::Serialize;
 
@@ -27,6 +27,13 @@ use crate::plot::{draw_legend, ensure_font, finish_png, palette, plot_err, png_t
 /// here override the file.
 #[derive(Args)]
 pub struct Options {
+    /// The learning method: s2act (soft-ReLLIF, the default), ann (a ReLU MLP of the same
+    /// size: the float reference), popsan (population-coded spiking actor, written as
+    /// actor.nir), rsnn (recurrent LIF/ALIF network trained with e-prop's gradient) or
+    /// hybrid-snn (binary features and R-STDP); the last two write actor.json (or `method`
+    /// in the config file).
+    #[arg(long, value_parser = parse_method)]
+    pub method: Option<Method>,
     /// The environment: ctf-1v1, ctf-2v2 or parking (or `env` in the config file).
     #[arg(long = "env", value_parser = parse_scenario)]
     pub env: Option<Scenario>,
@@ -178,6 +185,14 @@ pub struct Hyper {
     pub fine_tune_from: Option<PathBuf>,
 }
 
+/// Parses `--method`.
+fn parse_method(s: &str) -> Result<Method, String> {
+    Method::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+        format!("unknown method `{s}`; expected one of {}", names.join(", "))
+    })
+}
+
 /// `--activation` values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ActivationArg {
@@ -225,6 +240,7 @@ pub fn resolve_config(o: &Options) -> Result<TrainConfig> {
         c
     });
     let cli = ConfigPatch {
+        method: o.method,
         env: o.env,
         seed: o.seed,
         total_timesteps: o.steps,
@@ -263,6 +279,7 @@ pub fn resolve_config(o: &Options) -> Result<TrainConfig> {
         checkpoint_every: h.checkpoint_every,
         chip_aware,
         fine_tune_from: h.fine_tune_from.clone(),
+        ..ConfigPatch::default()
     };
     Ok(file.merge(cli).resolve()?)
 }
@@ -271,6 +288,7 @@ pub fn resolve_config(o: &Options) -> Result<TrainConfig> {
 #[derive(Serialize)]
 struct Summary<'a> {
     out: &'a Path,
+    method: &'a str,
     env: &'a str,
     seed: u64,
     iterations: u64,
@@ -325,6 +343,7 @@ fn print_summary(o: &Options, config: &TrainConfig, s: &TrainSummary) -> Result<
     let last = s.metrics.last();
     let summary = Summary {
         out: &s.out_dir,
+        method: config.method.name(),
         env: config.env.name(),
         seed: config.seed,
         iterations: s.iterations,
@@ -350,7 +369,10 @@ fn print_summary(o: &Options, config: &TrainConfig, s: &TrainSummary) -> Result<
         if let Some(m) = last {
             println!("  last iteration: {}", status_line(m));
         }
-        println!("  wrote actor.onnx, metrics.csv, curve.png, config.json, calibration.json, checkpoint.json");
+        println!(
+            "  wrote {}, metrics.csv, curve.png, config.json, calibration.json, checkpoint.json",
+            config.method.actor_file()
+        );
     }
     Ok(())
 }
@@ -371,7 +393,12 @@ pub fn write_curve(path: &Path, config: &TrainConfig, metrics: &[IterationMetric
     {
         let root = BitMapBackend::new(&tmp, (900, 760)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
-        let title = format!("{} seed {} ({} activation)", config.env, config.seed, config.activation.name());
+        let title = match config.method {
+            Method::S2act | Method::Ann => {
+                format!("{} {} seed {} ({} activation)", config.method.name(), config.env, config.seed, config.activation.name())
+            }
+            m => format!("{} {} seed {}", m.name(), config.env, config.seed),
+        };
         let root = root.titled(&title, ("sans-serif", 22)).map_err(plot_err)?;
         let panels = root.split_evenly((2, 1));
         let x_max = metrics.last().map_or(1.0, |m| m.env_steps as f64).max(1.0);
