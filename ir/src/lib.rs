@@ -61,6 +61,7 @@ mod lif;
 mod op;
 mod phase;
 pub mod placement;
+pub mod population;
 pub mod program;
 pub mod rate_code;
 mod serde_graph;

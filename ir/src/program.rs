@@ -19,9 +19,11 @@ use serde::{Deserialize, Serialize};
 /// The newest program format this build writes and reads. Version 2 adds host spike input
 /// ([`InputEncoding::HostSpikes`]) and per-value input scales ([`InputPort::scale`]); version 3
 /// adds outputs decoded from spike counts ([`Decode::Spikes`], spiking networks imported from
-/// NIR). A program is written as the oldest version that holds it, so builds that read only
-/// older versions keep running what they can.
-pub const FORMAT_VERSION: u32 = 3;
+/// NIR); version 4 adds PopSAN's host population encoder ([`InputEncoding::Population`]) and
+/// host decoders on outputs ([`OutputProbe::host_affine`]). A program is written as the
+/// oldest version that holds it, so builds that read only older versions keep running what
+/// they can.
+pub const FORMAT_VERSION: u32 = 4;
 
 /// The oldest program format this build reads.
 pub const OLDEST_FORMAT_VERSION: u32 = 1;
@@ -455,6 +457,27 @@ pub enum InputEncoding {
         /// One entry per channel.
         targets: Vec<SpikeChannel>,
     },
+    /// PopSAN's population encoder on the host (format version 4; METHOD.md §6.1,
+    /// `s2act_ir::population`): each channel is an encoder neuron with a Gaussian receptive
+    /// field on one observation value, `a = exp(−½ ((x − μ)/σ)²)`, integrating `v += a` from
+    /// 0 at the start of each inference and sending a spike to its axons when `v > vth`
+    /// (then `v −= vth`), to arrive one step later. The `always` axons get a spike every
+    /// step: the source of biases that reach a layer through its synapses, as PopSAN's bias
+    /// neurons do on Loihi.
+    Population {
+        /// The encoder neurons' threshold.
+        vth: f64,
+        /// The encoder (and the `always` axons) spike during the first `steps` steps of an
+        /// inference only, the network's own window; the steps after it drain the chip's
+        /// pipeline. Absent: every step.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        steps: Option<u32>,
+        /// One entry per encoder neuron.
+        channels: Vec<PopulationChannel>,
+        /// Axons that receive a spike every step.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        always: Vec<AxonRef>,
+    },
     /// Bias encoding: the host computes `J = W x + b` and writes `bias = round(scale · J_i)`
     /// into target `i` (the first layer's compartments) before the window.
     HostAffine {
@@ -467,6 +490,19 @@ pub enum InputEncoding {
         /// The compartments that receive `J`, in row order.
         targets: Vec<CompartmentRef>,
     },
+}
+
+/// One encoder neuron of a [`InputEncoding::Population`] port.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PopulationChannel {
+    /// Which observation value it reads.
+    pub index: u32,
+    /// Receptive-field center, in the (clipped) observation's units.
+    pub mu: f64,
+    /// Receptive-field width (positive).
+    pub sigma: f64,
+    /// The input axons each of its spikes is sent to.
+    pub axons: Vec<AxonRef>,
 }
 
 /// One host spike channel: an observation value's positive or negative part.
@@ -510,6 +546,32 @@ pub struct OutputProbe {
     pub targets: Vec<CompartmentRef>,
     /// How the probed state becomes values.
     pub decode: Decode,
+    /// A linear map the host applies to the decoded values (format version 4): the output
+    /// is `weight · y + bias`, one value per bias (PopSAN's population decoder, which its
+    /// authors ran on Loihi's embedded cores).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host_affine: Option<HostLinear>,
+}
+
+/// A host-side linear map `y ↦ W y + b`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HostLinear {
+    /// `f32[outputs, inputs]`, row-major.
+    pub weight: Vec<f32>,
+    /// `f32[outputs]`.
+    pub bias: Vec<f32>,
+}
+
+impl HostLinear {
+    /// `W y + b`.
+    pub fn apply(&self, y: &[f64]) -> Vec<f64> {
+        let n_in = y.len();
+        self.bias
+            .iter()
+            .zip(self.weight.chunks_exact(n_in.max(1)))
+            .map(|(&b, row)| f64::from(b) + row.iter().zip(y).map(|(&w, &v)| f64::from(w) * v).sum::<f64>())
+            .collect()
+    }
 }
 
 /// Output decodings.
@@ -744,7 +806,7 @@ impl Program {
 
     /// Number of output values.
     pub fn n_outputs(&self) -> usize {
-        self.outputs.iter().map(|o| o.targets.len()).sum()
+        self.outputs.iter().map(|o| o.host_affine.as_ref().map_or(o.targets.len(), |a| a.bias.len())).sum()
     }
 
     /// Number of observation values the inputs expect.
@@ -940,6 +1002,36 @@ impl Validator<'_> {
         }
     }
 
+    /// Every axon of `axons` exists.
+    fn check_axons(&mut self, port: &InputPort, axons: &[AxonRef]) {
+        for a in axons {
+            match self.p.core(a.core) {
+                None => self.bad(format!(
+                    "input `{}` sends spikes to core {}, which the program does not use",
+                    port.name, a.core
+                )),
+                Some(c) if a.axon as usize >= c.input_axons.len() => self.bad(format!(
+                    "input `{}` sends spikes to input axon {} of core {}, which has {}",
+                    port.name,
+                    a.axon,
+                    a.core,
+                    c.input_axons.len()
+                )),
+                Some(_) => {}
+            }
+        }
+    }
+
+    /// `feature` of a port needs format `version` or later.
+    fn needs_version(&mut self, port: &InputPort, version: u32, feature: &str) {
+        if self.p.format_version < version {
+            self.bad(format!(
+                "input `{}`: {feature} needs program format version {version}, the file says {}",
+                port.name, self.p.format_version
+            ));
+        }
+    }
+
     /// `feature` of a port is a format version 2 layout.
     fn needs_version_2(&mut self, port: &InputPort, feature: &str) {
         if self.p.format_version < 2 {
@@ -1041,23 +1133,23 @@ impl Validator<'_> {
                     self.check_positive(port, "gain", *gain);
                     for t in targets {
                         self.check_value(port, "channel", t.index, t.sign);
-                        for a in &t.axons {
-                            match p.core(a.core) {
-                                None => self.bad(format!(
-                                    "input `{}` sends spikes to core {}, which the program does not use",
-                                    port.name, a.core
-                                )),
-                                Some(c) if a.axon as usize >= c.input_axons.len() => self.bad(format!(
-                                    "input `{}` sends spikes to input axon {} of core {}, which has {}",
-                                    port.name,
-                                    a.axon,
-                                    a.core,
-                                    c.input_axons.len()
-                                )),
-                                Some(_) => {}
-                            }
-                        }
+                        self.check_axons(port, &t.axons);
                     }
+                }
+                InputEncoding::Population { vth, channels, always, .. } => {
+                    self.needs_version(port, 4, "the population encoder");
+                    self.check_positive(port, "vth", *vth);
+                    for c in channels {
+                        self.check_value(port, "channel", c.index, 1);
+                        if !(c.mu.is_finite() && c.sigma.is_finite() && c.sigma > 0.0) {
+                            self.bad(format!(
+                                "input `{}`: encoder neuron for value {} needs a finite center and a positive width, has μ = {}, σ = {}",
+                                port.name, c.index, c.mu, c.sigma
+                            ));
+                        }
+                        self.check_axons(port, &c.axons);
+                    }
+                    self.check_axons(port, always);
                 }
                 InputEncoding::HostAffine { scale, weight, bias, targets } => {
                     self.check_positive(port, "scale", *scale);
@@ -1094,6 +1186,26 @@ impl Validator<'_> {
             }
             for &t in &probe.targets {
                 self.check_ref(&format!("output `{}`", probe.name), t);
+            }
+            if let Some(a) = &probe.host_affine {
+                if self.p.format_version < 4 {
+                    self.bad(format!(
+                        "output `{}`: a host decoder needs program format version 4, the file says {}",
+                        probe.name, self.p.format_version
+                    ));
+                }
+                if a.weight.len() != a.bias.len() * probe.targets.len() {
+                    self.bad(format!(
+                        "output `{}`: the host decoder's weight has {} values, expected {} outputs × {} probes",
+                        probe.name,
+                        a.weight.len(),
+                        a.bias.len(),
+                        probe.targets.len()
+                    ));
+                }
+                if let Some(i) = a.weight.iter().chain(&a.bias).position(|x| !x.is_finite()) {
+                    self.bad(format!("output `{}`: host decoder value {i} is not a finite number", probe.name));
+                }
             }
         }
         let n_out = p.n_outputs() as u64;

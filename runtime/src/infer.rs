@@ -104,6 +104,16 @@ enum Port {
         gain: f64,
         channels: Vec<Channel>,
     },
+    /// PopSAN's population encoder: per channel the value it reads, its receptive field and
+    /// its axons; `always` gets a spike every step.
+    Population {
+        offset: usize,
+        vth: f64,
+        /// Steps of each inference the port spikes in (`u32::MAX`: all).
+        steps: u32,
+        channels: Vec<(usize, f64, f64, Vec<(usize, u32)>)>,
+        always: Vec<(usize, u32)>,
+    },
 }
 
 /// One host spike channel: the observation value it reads, its sign, and its axons as
@@ -111,11 +121,19 @@ enum Port {
 type Channel = (usize, i8, Vec<(usize, u32)>);
 
 /// The host's spike encoder state: per channel of every spike port (in port order), the
-/// drive (spikes per step) of the current observation and the error-diffusion accumulator.
+/// drive (spikes per step) of the current observation and the error-diffusion accumulator
+/// (for population ports, the encoder neuron's drive and voltage).
 #[derive(Clone, Debug, Default)]
 pub(crate) struct HostEncoder {
     drive: Vec<f64>,
     acc: Vec<f64>,
+    /// Where each accumulator starts an inference.
+    start: Vec<f64>,
+    /// Host steps of the current inference so far.
+    step: u32,
+    /// Whether a port has axons that spike every step (then the host acts every step even
+    /// without encoder channels).
+    always: bool,
     /// The axons of this step's spikes (scratch).
     pending: Vec<(usize, u32)>,
 }
@@ -132,6 +150,8 @@ pub(crate) struct Io {
     encoder: HostEncoder,
     n_inputs: usize,
     outputs: Vec<(Probe, f64, Slot)>,
+    /// Per output probe, its number of targets and its host decoder, if any.
+    decoders: Vec<(usize, Option<s2act_ir::program::HostLinear>)>,
     writes: Vec<(Slot, BiasWrite)>,
     baseline: Vec<i64>,
     /// Per observation value, the host's clamp bounds (±∞ when the port has no clip).
@@ -172,6 +192,19 @@ impl Io {
                         })
                         .collect(),
                 },
+                InputEncoding::Population { vth, steps, channels, always } => Port::Population {
+                    offset,
+                    vth: *vth,
+                    steps: steps.unwrap_or(u32::MAX),
+                    channels: channels
+                        .iter()
+                        .map(|c| {
+                            let axons = c.axons.iter().map(|a| (slot(a.core, 0).0, a.axon)).collect();
+                            (c.index as usize, c.mu, c.sigma, axons)
+                        })
+                        .collect(),
+                    always: always.iter().map(|a| (slot(a.core, 0).0, a.axon)).collect(),
+                },
                 InputEncoding::HostAffine { scale, weight, bias, targets } => Port::Affine {
                     name: port.name.clone(),
                     offset,
@@ -200,17 +233,29 @@ impl Io {
             .map(|p| match p {
                 Port::Rate { targets, .. } => targets.len(),
                 Port::Affine { targets, .. } => targets.len(),
-                Port::Spikes { .. } => 0,
+                Port::Spikes { .. } | Port::Population { .. } => 0,
             })
             .sum();
-        let n_channels: usize =
-            ports.iter().map(|p| if let Port::Spikes { channels, .. } = p { channels.len() } else { 0 }).sum();
+        // Error diffusion starts halfway; PopSAN's encoder neurons start at rest.
+        let start: Vec<f64> = ports
+            .iter()
+            .flat_map(|p| match p {
+                Port::Spikes { channels, .. } => vec![ACC_START; channels.len()],
+                Port::Population { channels, .. } => vec![0.0; channels.len()],
+                Port::Rate { .. } | Port::Affine { .. } => Vec::new(),
+            })
+            .collect();
+        let has_always = ports.iter().any(|p| matches!(p, Port::Population { always, .. } if !always.is_empty()));
         Io {
             encoder: HostEncoder {
-                drive: vec![0.0; n_channels],
-                acc: vec![ACC_START; n_channels],
+                drive: vec![0.0; start.len()],
+                acc: start.clone(),
+                start,
+                step: 0,
+                always: has_always,
                 pending: Vec::new(),
             },
+            decoders: program.outputs.iter().map(|o| (o.targets.len(), o.host_affine.clone())).collect(),
             ports,
             n_inputs: offset,
             baseline: vec![0; outputs.len()],
@@ -245,6 +290,8 @@ impl Io {
         );
         let observation = &self.clamped;
         self.writes.clear();
+        // A population port's window counts from each inference's start, carried state or not.
+        self.encoder.step = 0;
         let mut channel = 0;
         for port in &self.ports {
             match port {
@@ -253,6 +300,13 @@ impl Io {
                     for &(index, sign, _) in channels {
                         let x = f64::from(observation[offset + index]) * f64::from(sign);
                         self.encoder.drive[channel] = (gain * x.max(0.0)).min(1.0);
+                        channel += 1;
+                    }
+                }
+                Port::Population { offset, channels, .. } => {
+                    for &(index, mu, sigma, _) in channels {
+                        let x = f64::from(observation[offset + index]);
+                        self.encoder.drive[channel] = s2act_ir::population::drive(x, mu, sigma);
                         channel += 1;
                     }
                 }
@@ -290,12 +344,13 @@ fn host_bias(port: &str, target: usize, value: f64) -> Result<BiasWrite, SimErro
 impl Io {
     /// Restarts the host spike encoder's accumulators.
     pub(crate) fn reset_host_encoder(&mut self) {
-        self.encoder.acc.fill(ACC_START);
+        self.encoder.acc.copy_from_slice(&self.encoder.start);
+        self.encoder.step = 0;
     }
 
     /// Whether any port sends host spikes (then every step needs the host).
     pub(crate) fn has_host_spikes(&self) -> bool {
-        !self.encoder.acc.is_empty()
+        !self.encoder.acc.is_empty() || self.encoder.always
     }
 
     /// The bias writes of the last [`Io::plan`].
@@ -311,17 +366,36 @@ impl Io {
         encoder.pending.clear();
         let mut channel = 0;
         for port in ports.iter() {
-            let Port::Spikes { channels, .. } = port else { continue };
-            for (_, _, axons) in channels {
-                let acc = &mut encoder.acc[channel];
-                *acc += encoder.drive[channel];
-                channel += 1;
-                if *acc >= 1.0 {
-                    *acc -= 1.0;
-                    encoder.pending.extend_from_slice(axons);
+            match port {
+                Port::Spikes { channels, .. } => {
+                    for (_, _, axons) in channels {
+                        let acc = &mut encoder.acc[channel];
+                        *acc += encoder.drive[channel];
+                        channel += 1;
+                        if *acc >= 1.0 {
+                            *acc -= 1.0;
+                            encoder.pending.extend_from_slice(axons);
+                        }
+                    }
                 }
+                Port::Population { vth, steps, channels, always, .. } => {
+                    if encoder.step >= *steps {
+                        channel += channels.len();
+                        continue;
+                    }
+                    for (_, _, _, axons) in channels {
+                        let spike = s2act_ir::population::step(&mut encoder.acc[channel], encoder.drive[channel], *vth);
+                        channel += 1;
+                        if spike {
+                            encoder.pending.extend_from_slice(axons);
+                        }
+                    }
+                    encoder.pending.extend_from_slice(always);
+                }
+                Port::Rate { .. } | Port::Affine { .. } => {}
             }
         }
+        encoder.step = encoder.step.saturating_add(1);
         &encoder.pending
     }
 
@@ -335,13 +409,29 @@ impl Io {
 
     /// The decoded outputs: each probe's change since the snapshot (voltage, or spikes) over
     /// its scale and the `window` steps.
+    /// Probes with a host decoder give its outputs instead.
     pub(crate) fn decode(&self, window: u32, read: impl Fn(Probe, usize, usize) -> i64) -> Vec<f64> {
         let window = f64::from(window);
-        self.outputs
+        let values: Vec<f64> = self
+            .outputs
             .iter()
             .zip(&self.baseline)
             .map(|(&(kind, scale, (core_idx, cx)), &base)| (read(kind, core_idx, cx) - base) as f64 / (scale * window))
-            .collect()
+            .collect();
+        if self.decoders.iter().all(|(_, d)| d.is_none()) {
+            return values;
+        }
+        let mut out = Vec::with_capacity(values.len());
+        let mut at = 0;
+        for (n, decoder) in &self.decoders {
+            let y = &values[at..at + n];
+            at += n;
+            match decoder {
+                Some(d) => out.extend(d.apply(y)),
+                None => out.extend_from_slice(y),
+            }
+        }
+        out
     }
 }
 
@@ -425,7 +515,7 @@ impl Simulator {
 
     /// Runs one inference driven by given host spike trains instead of an observation:
     /// `trains[t]` lists the channels (numbered across the program's spike ports, in port
-    /// order) that spike at step `t`, one entry per time step. Everything else is as in
+    /// order; a population port's encoder neurons, then its every-step bias channel) that spike at step `t`, one entry per time step. Everything else is as in
     /// [`Simulator::infer`]: state reset (unless carried), the window, decoding, the head;
     /// the injected spikes are counted and costed.
     pub fn infer_spike_trains<S: AsRef<[u32]>>(&mut self, trains: &[S]) -> Result<Inference, SimError> {
@@ -445,6 +535,12 @@ impl Simulator {
             .iter()
             .flat_map(|p| match p {
                 Port::Spikes { channels, .. } => channels.iter().map(|(_, _, a)| a.as_slice()).collect(),
+                // The encoder neurons, then (when there is one) the every-step bias channel.
+                Port::Population { channels, always, .. } => channels
+                    .iter()
+                    .map(|(_, _, _, a)| a.as_slice())
+                    .chain((!always.is_empty()).then_some(always.as_slice()))
+                    .collect(),
                 _ => Vec::new(),
             })
             .collect();

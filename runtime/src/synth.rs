@@ -16,9 +16,9 @@ use std::collections::BTreeMap;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use s2act_ir::program::{
-    Board, Compartment, CompartmentRef, Compression, Core, CxProfile, Decode, FORMAT_VERSION, Head, InputAxon,
-    InputEncoding, InputPort, Layer, LayerPart, OutputAxon, OutputProbe, Program, Provenance, RateTarget,
-    SynapseFormat, SynapseList, limits,
+    Board, Compartment, CompartmentRef, Compression, Core, CxProfile, Decode, Head, InputAxon, InputEncoding,
+    InputPort, Layer, LayerPart, OutputAxon, OutputProbe, Program, Provenance, RateTarget, SynapseFormat, SynapseList,
+    limits,
 };
 
 /// Neuron parameters shared by a layer (one profile per core, LOIHI.md §3.2).
@@ -226,7 +226,8 @@ pub fn build(spec: &NetworkSpec) -> Result<Program, SynthError> {
         })
         .collect();
     let program = Program {
-        format_version: FORMAT_VERSION,
+        // Version 3 holds everything a synthetic network uses (no population encoder or host decoder).
+        format_version: 3,
         provenance: Provenance {
             model_sha256: String::new(),
             model_name: spec.name.clone(),
@@ -435,6 +436,7 @@ fn output_probe(spec: &NetworkSpec, readout: Option<&Vec<(u32, usize, usize)>>) 
             name: "output".into(),
             targets: compartments(parts),
             decode: Decode::Voltage { scale: r.scale },
+            host_affine: None,
         }],
         _ => Vec::new(),
     }
@@ -610,7 +612,8 @@ pub fn single_compartment(neurons: Neurons, bias_mant: i32, bias_exp: u8, axons:
         output_axons: Vec::new(),
     };
     Program {
-        format_version: FORMAT_VERSION,
+        // Version 3 holds everything a synthetic network uses (no population encoder or host decoder).
+        format_version: 3,
         provenance: Provenance {
             model_sha256: String::new(),
             model_name: "single-compartment".into(),
