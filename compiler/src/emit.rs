@@ -8,9 +8,9 @@
 use std::collections::BTreeMap;
 
 use s2act_ir::program::{
-    AxonRef, Board, Compartment, CompartmentRef, Core, CxProfile, Decode, FORMAT_VERSION, Head, InputAxon,
-    InputEncoding, InputPort, Layer, LayerPart, ObsClip, OutputAxon, OutputProbe, Program, Provenance, RateTarget,
-    SpikeChannel, SynapseFormat, SynapseList,
+    AxonRef, Board, Compartment, CompartmentRef, Core, CxProfile, Decode, Head, InputAxon, InputEncoding, InputPort,
+    Layer, LayerPart, ObsClip, OutputAxon, OutputProbe, Program, Provenance, RateTarget, SpikeChannel, SynapseFormat,
+    SynapseList,
 };
 use s2act_ir::{Graph, LifInput, LifLayer, LifRole, NodeId, Op};
 
@@ -156,12 +156,16 @@ pub fn emit_program(
     let needs_version_3 = matches!(decode, Decode::Spikes { .. });
     let out_node = graph.outputs.first().ok_or_else(|| EmitError::NotPlaced("no output".into()))?;
     let Op::Output { name: out_name } = &graph[*out_node].op else { unreachable!("an output node") };
-    let outputs =
-        vec![OutputProbe { name: out_name.clone(), targets: placed.last().expect("non-empty").at.clone(), decode }];
+    let outputs = vec![OutputProbe {
+        name: out_name.clone(),
+        targets: placed.last().expect("non-empty").at.clone(),
+        decode,
+        host_affine: None,
+    }];
     let head = head(graph, last.size as u32, out_name, override_head)?;
     Ok(Program {
         format_version: if needs_version_3 {
-            FORMAT_VERSION
+            3
         } else if needs_version_2 {
             2
         } else {

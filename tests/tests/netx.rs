@@ -87,7 +87,7 @@ fn import(name: &str, bytes: Vec<u8>, steps: u32) -> Program {
     let o = NirImportOptions {
         dt: 1e-4,
         discretization: Default::default(),
-        timesteps: steps,
+        timesteps: Some(steps),
         warmup: Some(0),
         board: Board::preset("kapoho-bay").expect("preset"),
         packing: true,

@@ -20,7 +20,7 @@ fn options(name: &str, timesteps: u32) -> NirImportOptions {
     NirImportOptions {
         dt: 1e-4,
         discretization: Default::default(),
-        timesteps,
+        timesteps: Some(timesteps),
         warmup: Some(0),
         board: Board::preset("kapoho-bay").expect("preset"),
         packing: true,

@@ -69,9 +69,10 @@ pub struct Options {
     /// Target board: kapoho-bay (2 chips), loihi-1chip, nahuku-32.
     #[arg(long, default_value = "kapoho-bay", value_parser = board_name)]
     pub board: String,
-    /// Time steps per inference (the rate window).
-    #[arg(long, default_value_t = 64)]
-    pub timesteps: u32,
+    /// Time steps per inference (the rate window; default 64, and for a NIR graph that gives
+    /// its own window, as PopSAN actors do, that window plus one step per chip layer).
+    #[arg(long)]
+    pub timesteps: Option<u32>,
     /// Leading steps the readout ignores (default: the number of hops to the readout).
     #[arg(long)]
     pub warmup: Option<u32>,
@@ -208,7 +209,7 @@ pub fn run(o: &Options) -> Result<Status> {
     };
     let options = LowerOptions {
         quant: QuantOptions {
-            timesteps: o.timesteps,
+            timesteps: o.timesteps.unwrap_or(64),
             warmup: o.warmup,
             max_rate: o.max_rate,
             percentile: o.percentile,

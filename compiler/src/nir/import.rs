@@ -48,6 +48,8 @@ use crate::place::{Place, PlaceOptions};
 use crate::quantize::fixed::{BIAS_MAX, Q_LIMIT, UV_LIMIT, VTH_MANT_MAX, WGT_MANT_MAX};
 use crate::quantize::{biases, i32_tensor, synapses};
 
+mod host;
+
 /// The NIR node types the chip path compiles.
 pub const SUPPORTED: [&str; 10] =
     ["Input", "Output", "Affine", "Linear", "Scale", "Flatten", "LIF", "CubaLIF", "IF", "NIRGraph"];
@@ -93,8 +95,9 @@ pub struct NirImportOptions {
     pub dt: f64,
     /// How time constants become retentions per step.
     pub discretization: Discretization,
-    /// Steps per inference (the decoding window of [`s2act_runtime`-style] `infer`).
-    pub timesteps: u32,
+    /// Steps per inference (the decoding window of [`s2act_runtime`-style] `infer`); default:
+    /// the graph's own window (`s2act.timesteps`) plus one step per chip layer, else 64.
+    pub timesteps: Option<u32>,
     /// Leading steps the readout ignores (default: the number of chip layers, the hops from
     /// the input to the output).
     pub warmup: Option<u32>,
@@ -615,7 +618,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
     if !(o.dt.is_finite() && o.dt > 0.0) {
         return Err(NirError::Options(format!("--dt {}: the time step must be a positive number of seconds", o.dt)));
     }
-    if o.timesteps == 0 {
+    if o.timesteps == Some(0) {
         return Err(NirError::Options("--timesteps must be at least 1".into()));
     }
     let mut flat = Flat { nodes: BTreeMap::new(), edges: Vec::new() };
@@ -630,17 +633,36 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
     if n_in == 0 {
         return Err(NirError::Node { node: order[0].clone(), what: "declares no input values".into() });
     }
+    let parts = host::read(graph, n_in)?;
+    let is_neuron = |name: &String| matches!(flat.nodes[name].kind.as_str(), "LIF" | "CubaLIF" | "IF");
+    let n_neuron_layers = order.iter().filter(|n| is_neuron(n)).count();
+    let last_neuron = order.iter().rposition(is_neuron);
+    let has_readout = order
+        .iter()
+        .skip(last_neuron.map_or(0, |i| i + 1))
+        .any(|n| matches!(flat.nodes[n].kind.as_str(), "Affine" | "Linear" | "Scale"));
+    let chip_readout = has_readout && !parts.host_decoder;
+    let chip_layers = (n_neuron_layers + usize::from(chip_readout)) as u32;
+    let timesteps = match (o.timesteps, parts.window) {
+        (Some(t), _) => t,
+        (None, Some(w)) => w + chip_layers,
+        (None, None) => 64,
+    };
+    // With synaptic biases the host sends one more channel: the every-step bias source.
+    let n_channels = n_in + usize::from(parts.synaptic_bias);
+    let mut decoder = None;
+    let mut neuron_index = 0;
     let mut layers: Vec<(LifLayer, String)> = Vec::new();
     let mut reports = Vec::new();
     // The host's spike channels: one per input value, no compartments.
     layers.push((
         LifLayer {
             role: LifRole::Encoder,
-            size: n_in,
+            size: n_channels,
             input: LifInput::HostSpikes { on_off: false },
             rate: RateModel::Identity,
-            bias_mant: i32_tensor(vec![0; n_in]),
-            bias_exp: i32_tensor(vec![0; n_in]),
+            bias_mant: i32_tensor(vec![0; n_channels]),
+            bias_exp: i32_tensor(vec![0; n_channels]),
             decay_u: 4095,
             decay_v: 0,
             vth_mant: 1,
@@ -691,17 +713,34 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
             "Flatten" => {}
             "LIF" | "CubaLIF" | "IF" => {
                 let n = lin.rows;
-                let d = dynamics(node, name, n, o.dt, o.discretization)?;
-                let layer = spiking_layer(name, &node.kind, &lin, &d, &mut reports)?;
+                let mut d = dynamics(node, name, n, o.dt, o.discretization)?;
+                neuron_index += 1;
+                let layer = if parts.synaptic_bias {
+                    let relay = neuron_index < n_neuron_layers;
+                    let with_bias = host::with_bias_synapse(&lin, name, &mut d, relay)?;
+                    let layer = spiking_layer(name, &node.kind, &with_bias, &d, &mut reports)?;
+                    if relay {
+                        if let Some(r) = reports.last_mut() {
+                            r.warnings.push(format!(
+                                "neuron {n} is a relay that spikes every step: the bias source of the next layer"
+                            ));
+                        }
+                    }
+                    layer
+                } else {
+                    spiking_layer(name, &node.kind, &lin, &d, &mut reports)?
+                };
                 layers.push((layer, name.clone()));
                 lin = Linear::identity(n);
             }
             "Output" => {
-                if !lin.from.is_empty() {
-                    let (layer, name) = readout(&lin, o.timesteps, &mut reports)?;
+                if !lin.from.is_empty() && parts.host_decoder {
+                    decoder = Some((lin.dense(name)?, lin.b.clone()));
+                } else if !lin.from.is_empty() {
+                    let (layer, name) = readout(&lin, timesteps, &mut reports)?;
                     layers.push((layer, name));
                 }
-                let n_out = layers.last().map_or(0, |(l, _)| l.size);
+                let n_out = decoder.as_ref().map_or(layers.last().map_or(0, |(l, _)| l.size), |(_, b)| b.len());
                 if let Ok(k) = shape_size(node, name, "shape")
                     && k != n_out
                 {
@@ -717,11 +756,12 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
         ]));
     }
     let hops = (layers.len() - 1) as u32;
-    let warmup = o.warmup.unwrap_or(hops.min(o.timesteps - 1));
-    if warmup >= o.timesteps {
-        return Err(NirError::Options(format!("--warmup {warmup} leaves no steps of the {}-step window", o.timesteps)));
+    let warmup = o.warmup.unwrap_or(hops.min(timesteps - 1));
+    if warmup >= timesteps {
+        return Err(NirError::Options(format!("--warmup {warmup} leaves no steps of the {timesteps}-step window")));
     }
-    let n_out = layers.last().map_or(0, |(l, _)| l.size);
+    let n_probed = layers.last().map_or(0, |(l, _)| l.size);
+    let n_out = decoder.as_ref().map_or(n_probed, |(_, b)| b.len());
     let head = match (&o.head, graph.metadata.get("s2act.head")) {
         (Some(h), _) => h.clone(),
         (None, Some(Meta::Text(h))) => h.clone(),
@@ -729,11 +769,11 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
     };
     let mut g = Graph::new(o.source.name.clone());
     g.phase = Phase::Quantized;
-    g.metadata.insert("s2act.timesteps".into(), o.timesteps.to_string());
+    g.metadata.insert("s2act.timesteps".into(), timesteps.to_string());
     g.metadata.insert("s2act.warmup".into(), warmup.to_string());
     g.metadata.insert("s2act.head".into(), head.clone());
     let ty = |n: usize| TensorType::f32([s2act_ir::Dim::Sym("N".into()), s2act_ir::Dim::Fixed(n)]);
-    let mut cur = g.add_input(order[0].clone(), ty(n_in));
+    let mut cur = g.add_input(order[0].clone(), ty(n_channels));
     for (lif, name) in &layers {
         let size = lif.size;
         let mut node = IrNode::new(Op::Lif(Box::new(lif.clone())), ty(size));
@@ -750,7 +790,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
     record.insert("frontend".to_string(), "nir".to_string());
     record.insert("dt".into(), o.dt.to_string());
     record.insert("discretization".into(), o.discretization.name().into());
-    record.insert("timesteps".into(), o.timesteps.to_string());
+    record.insert("timesteps".into(), timesteps.to_string());
     record.insert("warmup".into(), warmup.to_string());
     record.insert("board".into(), o.board.name.clone());
     record.insert("packing".into(), o.packing.to_string());
@@ -760,7 +800,13 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
         compiler: format!("s2act-compile {}", env!("CARGO_PKG_VERSION")),
         options: record,
     };
-    let program = emit_validated(&g, &o.board, provenance, Some(&head))?;
+    let host_parts = parts.encoder.is_some() || decoder.is_some();
+    // The chip's part first, read by its probes; the host's parts are then written around it.
+    let chip_head = if decoder.is_some() { format!("continuous:{n_probed}") } else { head.clone() };
+    let mut program = emit_validated(&g, &o.board, provenance, Some(&chip_head))?;
+    if host_parts {
+        host::patch(&mut program, &parts, decoder, &head)?;
+    }
     Ok(NirImported { program, placed: g, passes, layers: reports })
 }
 
@@ -820,7 +866,10 @@ fn spiking_layer(
     if b_max > 0.0 {
         limit(BIAS_MAX / b_max, "bias");
     }
-    let vth_mant = (vth / 64.0).floor().min(f64::from(VTH_MANT_MAX));
+    // A limit computed through `e^(−dt/τ)` can land a hair below a whole mantissa (a gain of
+    // 1 − 1e−16 from ½ · 2 · ¼ · 4): a relative slack of 1e−12 keeps the whole one, and the
+    // largest weight still rounds to the largest mantissa.
+    let vth_mant = (vth / 64.0 * (1.0 + 1e-12)).floor().min(f64::from(VTH_MANT_MAX));
     if vth_mant < 1.0 {
         return Err(NirError::Node {
             node: name.into(),
