@@ -133,7 +133,70 @@ pub fn measure(program: &Program, graph: &Graph, observations: &[Vec<f32>]) -> R
     if float_out[0].len() != n_out {
         bail!("the program gives {n_out} outputs per observation, the model {}", float_out[0].len());
     }
+    let layers = program
+        .layers
+        .iter()
+        .zip(&spikes)
+        .map(|(layer, counts)| layer_fidelity(layer, counts, program.timesteps, graph, &values))
+        .collect();
+    Ok(report_from(rows.len(), program, chip_out, float_out, layers))
+}
+
+/// [`measure`] for a PopSAN actor (`s2act train --method popsan`), against its own spiking
+/// float model: the chip's decoded outputs against the float model's, and per layer the
+/// chip's spike rate against the float model's for the same neuron (the relay neurons that
+/// carry biases have no float counterpart and are left out of the fit).
+pub fn measure_popsan(
+    program: &Program,
+    net: &s2act_trainer::popsan::PopSanNet,
+    observations: &[Vec<f32>],
+) -> Result<FidelityReport> {
+    if observations.is_empty() {
+        bail!("the fidelity report needs at least one observation");
+    }
+    let clip = program.observation_clip();
+    let rows: Vec<Vec<f32>> =
+        observations.iter().map(|o| o.iter().zip(&clip).map(|(v, (lo, hi))| v.clamp(*lo, *hi)).collect()).collect();
+    let float: Vec<(Vec<f32>, Vec<Vec<u32>>)> = rows.iter().map(|r| net.run_spikes(&net.encode(r))).collect();
+    let float_out: Vec<Vec<f64>> = float.iter().map(|(o, _)| o.iter().map(|&v| f64::from(v)).collect()).collect();
+    let ChipRun { counts: spikes, outputs: chip_out } = simulate(program, observations)?;
+    let n_out = chip_out[0].len();
+    if float_out[0].len() != n_out {
+        bail!("the program gives {n_out} outputs per observation, the model {}", float_out[0].len());
+    }
+    let window = f64::from(net.cfg.timesteps);
+    let layers = program
+        .layers
+        .iter()
+        .zip(&spikes)
+        .enumerate()
+        .map(|(l, (layer, counts))| {
+            let mut report =
+                layer_fidelity(layer, counts, program.timesteps, &Graph::new("popsan"), &Default::default());
+            if let Some(width) = net.layers.get(l).map(|d| d.n_out()) {
+                let (mut chip_rate, mut float_rate) = (Vec::new(), Vec::new());
+                for (c, (_, f)) in counts.iter().zip(&float) {
+                    chip_rate.extend(c.iter().take(width).map(|&n| f64::from(n) / window));
+                    float_rate.extend(f[l].iter().map(|&n| f64::from(n) / window));
+                }
+                report.rate_fit = fit(&float_rate, &chip_rate);
+            }
+            report
+        })
+        .collect();
+    Ok(report_from(rows.len(), program, chip_out, float_out, layers))
+}
+
+/// The report's output statistics of `chip` against `float` outputs.
+fn report_from(
+    observations: usize,
+    program: &Program,
+    chip_out: Vec<Vec<f64>>,
+    float_out: Vec<Vec<f64>>,
+    layers: Vec<LayerFidelity>,
+) -> FidelityReport {
     let column = |rows: &[Vec<f64>], j: usize| -> Vec<f64> { rows.iter().map(|r| r[j]).collect() };
+    let n_out = chip_out.first().map_or(0, Vec::len);
     let outputs: Vec<OutputFidelity> = (0..n_out)
         .map(|j| {
             let (c, f) = (column(&chip_out, j), column(&float_out, j));
@@ -149,14 +212,8 @@ pub fn measure(program: &Program, graph: &Graph, observations: &[Vec<f32>]) -> R
     let gains: Vec<f64> = outputs.iter().filter_map(|o| o.gain).collect();
     let all_chip: Vec<f64> = chip_out.iter().flatten().copied().collect();
     let all_float: Vec<f64> = float_out.iter().flatten().copied().collect();
-    let layers = program
-        .layers
-        .iter()
-        .zip(&spikes)
-        .map(|(layer, counts)| layer_fidelity(layer, counts, program.timesteps, graph, &values))
-        .collect();
-    Ok(FidelityReport {
-        observations: rows.len(),
+    FidelityReport {
+        observations,
         timesteps: program.timesteps,
         outputs,
         mean_gain: gains.iter().sum::<f64>() / gains.len().max(1) as f64,
@@ -164,7 +221,7 @@ pub fn measure(program: &Program, graph: &Graph, observations: &[Vec<f32>]) -> R
         argmax_agreement: argmax_agreement(&program.head, &chip_out, &float_out),
         layers,
         values: chip_out.into_iter().zip(float_out).collect(),
-    })
+    }
 }
 
 /// `rows` as one batch in the shape of the model's input (`[N, 2, 3]` for an input the

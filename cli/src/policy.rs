@@ -17,11 +17,21 @@ use rand_chacha::ChaCha8Rng;
 use s2act_envs::eval::{Policy, PolicyError};
 use s2act_envs::{Env, Scenario};
 use s2act_trainer::head::{Head, PolicyHead, head_for_space};
+use s2act_trainer::popsan::{PopSanModel, PopSanNet};
 use serde::{Deserialize, Serialize};
 
-/// The float model, evaluated by `s2act_compiler::interp`.
+/// The float network behind a [`FloatModel`].
+enum FloatNet {
+    /// An ONNX actor's optimized graph, evaluated by `s2act_compiler::interp`.
+    Graph(s2act_ir::Graph),
+    /// A PopSAN actor read from its NIR file: its own spiking float model.
+    PopSan(PopSanNet),
+}
+
+/// The float model: an ONNX actor evaluated by `s2act_compiler::interp`, or a PopSAN actor
+/// (NIR) run by its spiking float model.
 pub struct FloatModel {
-    graph: s2act_ir::Graph,
+    net: FloatNet,
     path: PathBuf,
     head: Head,
     clip: Option<(Vec<f32>, Vec<f32>)>,
@@ -46,8 +56,55 @@ impl FloatModel {
     /// Loads and optimizes `path` for `env`; `sample_seed` switches to sampled actions.
     pub fn load(path: &Path, scenario: Scenario, env: &Env, sample_seed: Option<u64>) -> Result<FloatModel> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        if s2act_hdf5::nir::is_hdf5(&bytes) {
+            return FloatModel::popsan(bytes, path, scenario, env, sample_seed);
+        }
         let graph = s2act_compiler::import(&bytes).with_context(|| format!("importing {}", path.display()))?;
         FloatModel::from_graph(graph, path, scenario, env, sample_seed)
+    }
+
+    /// A PopSAN actor from its NIR file's `bytes`.
+    fn popsan(
+        bytes: Vec<u8>,
+        path: &Path,
+        scenario: Scenario,
+        env: &Env,
+        sample_seed: Option<u64>,
+    ) -> Result<FloatModel> {
+        let p = path.display();
+        let file = s2act_hdf5::nir::read(bytes).with_context(|| format!("reading NIR file {p}"))?;
+        let model = PopSanModel::from_nir(&file.graph).map_err(|e| anyhow::anyhow!("{p}: {e}"))?;
+        if let Some(trained) = &model.env
+            && trained != scenario.name()
+        {
+            bail!("{p}: the model was trained on {trained}, not {scenario}");
+        }
+        if model.net.obs_dim != env.obs_dim() {
+            bail!("{p}: the actor reads {} values, {scenario} observations have {}", model.net.obs_dim, env.obs_dim());
+        }
+        let head = head_for_space(&env.action_space());
+        let sampling = match sample_seed {
+            None => None,
+            Some(seed) => {
+                let log_std = match &head {
+                    Head::Continuous { .. } => model.log_std.clone().with_context(|| {
+                        format!("{p}: sampling needs the log standard deviation (metadata s2act.log_std)")
+                    })?,
+                    Head::Categorical { .. } | Head::MultiCategorical { .. } => Vec::new(),
+                };
+                Some((ChaCha8Rng::seed_from_u64(seed), log_std))
+            }
+        };
+        Ok(FloatModel {
+            net: FloatNet::PopSan(model.net),
+            path: path.to_path_buf(),
+            head,
+            clip: model.obs_clip,
+            sampling,
+            seconds: 0.0,
+            observations: 0,
+            calls: 0,
+        })
     }
 
     /// The model of an already imported (optimized) `graph`, read from `path`, which names
@@ -91,7 +148,7 @@ impl FloatModel {
             }
         };
         let mut model = FloatModel {
-            graph,
+            net: FloatNet::Graph(graph),
             path: path.to_path_buf(),
             head,
             clip,
@@ -118,8 +175,11 @@ impl FloatModel {
             None => obs.to_vec(),
         };
         let start = Instant::now();
-        let outs = s2act_compiler::interp::eval_rows(&self.graph, &rows)
-            .with_context(|| format!("{p}: evaluating the actor on {}-value observations", obs[0].len()))?;
+        let outs = match &self.net {
+            FloatNet::Graph(graph) => s2act_compiler::interp::eval_rows(graph, &rows)
+                .with_context(|| format!("{p}: evaluating the actor on {}-value observations", obs[0].len()))?,
+            FloatNet::PopSan(net) => vec![rows.iter().map(|r| net.forward(r)).collect()],
+        };
         self.seconds += start.elapsed().as_secs_f64();
         self.observations += obs.len() as u64;
         self.calls += 1;
@@ -154,7 +214,10 @@ impl Policy for FloatModel {
 
     fn describe(&self) -> String {
         let how = if self.sampling.is_some() { "sampled actions" } else { "greedy actions" };
-        format!("float model {} (reference interpreter), {how}", self.path.display())
+        match self.net {
+            FloatNet::Graph(_) => format!("float model {} (reference interpreter), {how}", self.path.display()),
+            FloatNet::PopSan(_) => format!("PopSAN spiking float model {}, {how}", self.path.display()),
+        }
     }
 }
 

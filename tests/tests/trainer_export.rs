@@ -59,7 +59,7 @@ fn layout(d: usize) -> ObsLayout {
 
 #[test]
 fn compiler_recognizes_every_soft_rellif_layer_and_matches_the_trainer() {
-    let shape = NetShape { obs_dim: 6, hidden: vec![64, 64], n_outputs: 5, gaussian: false };
+    let shape = NetShape { obs_dim: 6, hidden: vec![64, 64], n_outputs: 5, gaussian: false, popsan: None };
     for rellif in [SoftRellif::PAPER, SoftRellif { v_th: 1.5, gamma: 0.01, tau_m: 0.5, tau_ref: 0.0, amplitude: 1.0 }] {
         let act = Activation::SoftRellif(rellif);
         let p = params(&shape, 7);
@@ -95,7 +95,7 @@ fn compiler_recognizes_every_soft_rellif_layer_and_matches_the_trainer() {
 
 #[test]
 fn normalization_is_folded_into_the_first_layer() {
-    let shape = NetShape { obs_dim: 18, hidden: vec![64, 64], n_outputs: 2, gaussian: true };
+    let shape = NetShape { obs_dim: 18, hidden: vec![64, 64], n_outputs: 2, gaussian: true, popsan: None };
     let p = params(&shape, 9);
     let act = Activation::SoftRellif(SoftRellif::PAPER);
     let actor = NetSnapshot::from_params(&p, "actor", act);
@@ -130,7 +130,7 @@ fn normalization_is_folded_into_the_first_layer() {
 
 #[test]
 fn baselines_export_as_relu_and_tanh() {
-    let shape = NetShape { obs_dim: 12, hidden: vec![64, 64], n_outputs: 10, gaussian: false };
+    let shape = NetShape { obs_dim: 12, hidden: vec![64, 64], n_outputs: 10, gaussian: false, popsan: None };
     for (act, want) in [(Activation::Relu, "relu"), (Activation::Tanh, "tanh")] {
         let p = params(&shape, 3);
         let actor = NetSnapshot::from_params(&p, "actor", act);

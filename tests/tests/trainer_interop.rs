@@ -38,7 +38,7 @@ fn trained(
         serde_json::from_str(&std::fs::read_to_string(dir.join("calibration.json")).unwrap()).unwrap();
     let obs_dim = calib[0].len();
     let n_outputs = summary.params.iter().find(|p| p.name == "actor.head.bias").unwrap().values.len();
-    let shape = NetShape { obs_dim, hidden: vec![64, 64], n_outputs, gaussian: env == Scenario::Parking };
+    let shape = NetShape { obs_dim, hidden: vec![64, 64], n_outputs, gaussian: env == Scenario::Parking, popsan: None };
     (dir, shape, summary.params, calib)
 }
 

@@ -455,7 +455,11 @@ impl ConfigPatch {
             Method::S2act => {}
             Method::Ann => c.activation = ActivationKind::Relu,
             Method::Popsan => {
+                // Normalized observations clipped to ±3 before encoding (METHOD.md §6.1): the
+                // receptive fields cover ±3.
                 c.activation = ActivationKind::Relu;
+                c.norm_obs = true;
+                c.obs_clip = 3.0;
                 c.popsan = Some(self.popsan.clone().unwrap_or_default());
             }
             Method::Rsnn => c.rsnn = Some(self.rsnn.clone().unwrap_or_default()),
@@ -470,7 +474,11 @@ impl ConfigPatch {
                 return Err(ConfigError::Invalid {
                     key,
                     value: "a table".into(),
-                    reason: format!("applies to method = \"{}\" only; this run's method is {}", wanted.name(), method.name()),
+                    reason: format!(
+                        "applies to method = \"{}\" only; this run's method is {}",
+                        wanted.name(),
+                        method.name()
+                    ),
                 });
             }
         }
@@ -716,7 +724,9 @@ impl TrainConfig {
                     return bad("popsan", format!("{key} = {v}"), "must be in [0, 1)");
                 }
             }
-            for (key, v) in [("sigma", p.sigma), ("encoder_vth", p.encoder_vth), ("vth", p.vth), ("grad_window", p.grad_window)] {
+            for (key, v) in
+                [("sigma", p.sigma), ("encoder_vth", p.encoder_vth), ("vth", p.vth), ("grad_window", p.grad_window)]
+            {
                 if !(v.is_finite() && v > 0.0) {
                     return bad("popsan", format!("{key} = {v}"), "must be a positive finite number");
                 }

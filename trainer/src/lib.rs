@@ -17,5 +17,6 @@ pub mod files;
 pub mod head;
 pub mod model;
 pub mod normalize;
+pub mod popsan;
 pub mod ppo;
 pub mod run;

@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::activation::Activation;
 use crate::chip_aware::ChipQuant;
+use crate::config::PopSanConfig;
+use crate::popsan::PopSan;
 
 /// An MLP: hidden dense layers (each followed by the activation) and a linear head.
 #[derive(Module, Debug)]
@@ -70,12 +72,40 @@ impl Mlp {
     }
 }
 
+/// The policy network: an MLP (S2Act and the ANN baseline) or PopSAN's spiking actor.
+#[derive(Module, Debug)]
+pub enum Actor {
+    /// Dense layers with a rate activation.
+    Mlp(Mlp),
+    /// The population-coded spiking actor ([`crate::popsan`]).
+    PopSan(PopSan),
+}
+
+impl Actor {
+    /// `[batch, obs_dim] → [batch, n_outputs]`; `quant` and `phases` as
+    /// [`Mlp::forward_chip`] (an MLP only; PopSAN's settings come from `shape`).
+    pub fn forward(
+        &self,
+        x: Tensor<2>,
+        shape: &NetShape,
+        act: &Activation,
+        quant: Option<&ChipQuant>,
+        phases: Option<&[f32]>,
+    ) -> Tensor<2> {
+        match (self, &shape.popsan) {
+            (Actor::Mlp(m), _) => m.forward_chip(x, act, quant, phases),
+            (Actor::PopSan(p), Some(cfg)) => p.forward(x, cfg),
+            (Actor::PopSan(_), None) => unreachable!("a PopSAN actor is built from a shape with PopSAN settings"),
+        }
+    }
+}
+
 /// The actor (logits or Gaussian means), the critic (one value) and, for continuous actions,
 /// the state-independent log standard deviation.
 #[derive(Module, Debug)]
 pub struct ActorCritic {
     /// The policy network.
-    pub actor: Mlp,
+    pub actor: Actor,
     /// The value network.
     pub critic: Mlp,
     /// `log σ` per action dimension (continuous actions only), initialized to 0.
@@ -83,7 +113,7 @@ pub struct ActorCritic {
 }
 
 /// The shapes of an actor-critic.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NetShape {
     /// Observation length.
     pub obs_dim: usize,
@@ -93,6 +123,10 @@ pub struct NetShape {
     pub n_outputs: usize,
     /// Whether there is a `log_std` parameter (Gaussian head).
     pub gaussian: bool,
+    /// PopSAN's settings when the actor is PopSAN (`hidden` are then its LIF layers and the
+    /// critic is a ReLU MLP of the same widths).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub popsan: Option<PopSanConfig>,
 }
 
 /// One named parameter tensor in PyTorch layout (`[out, in]` for weights).
@@ -154,7 +188,7 @@ pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> 
 }
 
 /// Parameters require gradients only on an autodiff device (burn refuses it elsewhere).
-fn trainable<const D: usize>(t: Tensor<D>) -> Tensor<D> {
+pub(crate) fn trainable<const D: usize>(t: Tensor<D>) -> Tensor<D> {
     if t.is_autodiff() { t.require_grad() } else { t }
 }
 
@@ -164,7 +198,7 @@ fn param_1d(id: u64, values: Vec<f32>, device: &Device) -> Param<Tensor<1>> {
 }
 
 /// A burn `Linear` from a PyTorch-layout `[out, in]` weight (burn stores `[in, out]`).
-fn linear(ids: &mut u64, weight: &[f32], bias: &[f32], device: &Device) -> Linear {
+pub(crate) fn linear(ids: &mut u64, weight: &[f32], bias: &[f32], device: &Device) -> Linear {
     let out = bias.len();
     let inp = weight.len() / out;
     let mut w = vec![0.0f32; weight.len()];
@@ -181,11 +215,33 @@ fn linear(ids: &mut u64, weight: &[f32], bias: &[f32], device: &Device) -> Linea
     Linear { weight, bias: Some(param_1d(*ids, bias.to_vec(), device)) }
 }
 
+/// A burn `Linear`'s weight in PyTorch layout `[out, in]` and its bias.
+pub(crate) fn linear_values(layer: &Linear) -> [Vec<f32>; 2] {
+    let w = layer.weight.val();
+    let [inp, out] = w.dims();
+    let w = w.into_data().try_into_vec::<f32>().expect("f32 weights");
+    let mut t = vec![0.0f32; w.len()];
+    for i in 0..inp {
+        for o in 0..out {
+            t[o * inp + i] = w[i * out + o];
+        }
+    }
+    let b = layer.bias.as_ref().expect("layers have biases").val();
+    [t, b.into_data().try_into_vec::<f32>().expect("f32 biases")]
+}
+
 impl NetShape {
     /// The parameter names and shapes in construction (and id) order.
     pub fn param_layout(&self) -> Vec<(String, Vec<usize>)> {
         let mut v = Vec::new();
-        for (net, out) in [("actor", self.n_outputs), ("critic", 1)] {
+        let nets: &[(&str, usize)] = match &self.popsan {
+            Some(cfg) => {
+                v.extend(crate::popsan::param_layout(cfg, self.obs_dim, &self.hidden, self.n_outputs));
+                &[("critic", 1)]
+            }
+            None => &[("actor", self.n_outputs), ("critic", 1)],
+        };
+        for &(net, out) in nets {
             let mut inp = self.obs_dim;
             for (i, &h) in self.hidden.iter().enumerate() {
                 v.push((format!("{net}.{i}.weight"), vec![h, inp]));
@@ -203,25 +259,36 @@ impl NetShape {
 
     /// CleanRL's initialization from `rng`: orthogonal weights (gain √2 hidden, 0.01 actor
     /// head, 1 critic head), zero biases, zero `log_std`; in [`NetShape::param_layout`] order.
+    /// A PopSAN actor gets its authors' initialization ([`crate::popsan::init_params`]) and
+    /// `log_std` −0.5, as in their PPO.
     pub fn init_params(&self, rng: &mut ChaCha8Rng) -> Vec<NamedParam> {
-        self.param_layout()
-            .into_iter()
-            .map(|(name, shape)| {
-                let values = if name.ends_with(".weight") {
-                    let gain = if !name.contains(".head.") {
-                        std::f64::consts::SQRT_2
-                    } else if name.starts_with("actor") {
-                        0.01
-                    } else {
-                        1.0
-                    };
-                    orthogonal(shape[0], shape[1], gain, rng).into_iter().map(|x| x as f32).collect()
+        let layout = self.param_layout();
+        let mut init = Vec::new();
+        let mut rest = layout.as_slice();
+        if let Some(cfg) = &self.popsan {
+            let n = layout.iter().take_while(|(name, _)| name.starts_with("actor.")).count();
+            init = crate::popsan::init_params(cfg, &layout[..n], rng);
+            rest = &layout[n..];
+        }
+        let log_std = if self.popsan.is_some() { -0.5 } else { 0.0 };
+        init.extend(rest.iter().cloned().map(|(name, shape)| {
+            let values = if name.ends_with(".weight") {
+                let gain = if !name.contains(".head.") {
+                    std::f64::consts::SQRT_2
+                } else if name.starts_with("actor") {
+                    0.01
                 } else {
-                    vec![0.0; shape.iter().product()]
+                    1.0
                 };
-                NamedParam { name, shape, values }
-            })
-            .collect()
+                orthogonal(shape[0], shape[1], gain, rng).into_iter().map(|x| x as f32).collect()
+            } else if name == "log_std" {
+                vec![log_std; shape.iter().product()]
+            } else {
+                vec![0.0; shape.iter().product()]
+            };
+            NamedParam { name, shape, values }
+        }));
+        init
     }
 }
 
@@ -230,17 +297,20 @@ impl ActorCritic {
     pub fn from_params(shape: &NetShape, params: &[NamedParam], device: &Device) -> ActorCritic {
         let mut ids = 0u64;
         let mut it = params.iter();
-        let mut mlp = |it: &mut std::slice::Iter<NamedParam>| {
+        let mlp = |it: &mut std::slice::Iter<NamedParam>, ids: &mut u64| {
             let mut hidden = Vec::new();
             for _ in &shape.hidden {
                 let (w, b) = (it.next().expect("weight"), it.next().expect("bias"));
-                hidden.push(linear(&mut ids, &w.values, &b.values, device));
+                hidden.push(linear(ids, &w.values, &b.values, device));
             }
             let (w, b) = (it.next().expect("weight"), it.next().expect("bias"));
-            Mlp { hidden, head: linear(&mut ids, &w.values, &b.values, device) }
+            Mlp { hidden, head: linear(ids, &w.values, &b.values, device) }
         };
-        let actor = mlp(&mut it);
-        let critic = mlp(&mut it);
+        let actor = match &shape.popsan {
+            Some(_) => Actor::PopSan(crate::popsan::module(&mut it, shape.hidden.len(), &mut ids, device)),
+            None => Actor::Mlp(mlp(&mut it, &mut ids)),
+        };
+        let critic = mlp(&mut it, &mut ids);
         let log_std = shape.gaussian.then(|| param_1d(ids + 1, it.next().expect("log_std").values.clone(), device));
         ActorCritic { actor, critic, log_std }
     }
@@ -253,22 +323,16 @@ impl ActorCritic {
     /// The parameters in [`NetShape::param_layout`] order, PyTorch layout.
     pub fn to_params(&self, shape: &NetShape) -> Vec<NamedParam> {
         let mut values: Vec<Vec<f32>> = Vec::new();
-        for net in [&self.actor, &self.critic] {
+        let mlp_values = |net: &Mlp, values: &mut Vec<Vec<f32>>| {
             for layer in net.hidden.iter().chain(std::iter::once(&net.head)) {
-                let w = layer.weight.val();
-                let [inp, out] = w.dims();
-                let w = w.into_data().try_into_vec::<f32>().expect("f32 weights");
-                let mut t = vec![0.0f32; w.len()];
-                for i in 0..inp {
-                    for o in 0..out {
-                        t[o * inp + i] = w[i * out + o];
-                    }
-                }
-                values.push(t);
-                let b = layer.bias.as_ref().expect("layers have biases").val();
-                values.push(b.into_data().try_into_vec::<f32>().expect("f32 biases"));
+                values.extend(linear_values(layer));
             }
+        };
+        match &self.actor {
+            Actor::Mlp(m) => mlp_values(m, &mut values),
+            Actor::PopSan(p) => values.extend(crate::popsan::values(p)),
         }
+        mlp_values(&self.critic, &mut values);
         if let Some(ls) = &self.log_std {
             values.push(ls.val().into_data().try_into_vec::<f32>().expect("f32 log_std"));
         }
@@ -287,7 +351,7 @@ pub fn actor_forward(shape: &NetShape, params: &[NamedParam], act: Activation, r
     let device = Device::flex();
     let model = ActorCritic::from_params(shape, params, &device);
     let x = Tensor::<2>::from_data(TensorData::new(rows.concat(), [rows.len(), shape.obs_dim]), &device);
-    let out = model.actor.forward(x, &act).into_data().try_into_vec::<f32>().expect("f32 outputs");
+    let out = model.actor.forward(x, shape, &act, None, None).into_data().try_into_vec::<f32>().expect("f32 outputs");
     out.chunks(shape.n_outputs.max(1)).map(<[f32]>::to_vec).collect()
 }
 

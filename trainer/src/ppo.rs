@@ -261,7 +261,7 @@ impl Learner {
             for (minibatch, idx) in perm.chunks(mb_size).enumerate() {
                 let mb = self.minibatch(idx, r, adv, returns, c);
                 let phases = (!mb.phases.is_empty()).then_some(mb.phases.as_slice());
-                let out = self.model.actor.forward_chip(mb.obs.clone(), &act, quant, phases);
+                let out = self.model.actor.forward(mb.obs.clone(), &self.shape, &act, quant, phases);
                 let log_std = self.model.log_std.as_ref().map(|p| p.val());
                 let (newlogp, entropy) = self.head.log_prob_entropy(out, log_std, &mb.actions);
                 let m = idx.len();

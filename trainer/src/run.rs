@@ -27,6 +27,7 @@ use crate::files::write_atomic;
 use crate::head::{Head, PolicyHead, head_for_space};
 use crate::model::{NamedParam, NetShape, NetSnapshot};
 use crate::normalize::{ObsNormalizer, RewardNormalizer};
+use crate::popsan::{NirInfo, PopSanNet, export_nir};
 use crate::ppo::{Learner, NumericError, Rollout, UpdateStats, gae};
 use s2act_envs::vec::{VecEnv, VecError};
 use s2act_envs::{EnvError, Outcome};
@@ -198,6 +199,7 @@ pub fn shapes(config: &TrainConfig, envs: &VecEnv) -> (NetShape, Head) {
         hidden: config.hidden.clone(),
         n_outputs: head.n_outputs(),
         gaussian: matches!(head, Head::Continuous { .. }),
+        popsan: config.popsan.clone().filter(|_| config.method == Method::Popsan),
     };
     (shape, head)
 }
@@ -341,19 +343,24 @@ pub struct RunFiles {
     pub metrics: PathBuf,
     /// `calibration.json`.
     pub calibration: PathBuf,
-    /// `actor.onnx`.
+    /// The actor: `actor.onnx`, or the method's file ([`Method::actor_file`]).
     pub actor: PathBuf,
 }
 
 impl RunFiles {
-    /// The files under `dir`.
+    /// The files under `dir` of an S2Act (or ANN) run.
     pub fn new(dir: &Path) -> RunFiles {
+        RunFiles::for_method(dir, Method::S2act)
+    }
+
+    /// The files under `dir` of a run of `method`.
+    pub fn for_method(dir: &Path, method: Method) -> RunFiles {
         RunFiles {
             checkpoint: dir.join("checkpoint.json"),
             config: dir.join("config.json"),
             metrics: dir.join("metrics.csv"),
             calibration: dir.join("calibration.json"),
-            actor: dir.join("actor.onnx"),
+            actor: dir.join(method.actor_file()),
         }
     }
 }
@@ -375,7 +382,7 @@ pub fn train(
             reason: "is not built into this s2act yet".into(),
         }));
     }
-    let files = RunFiles::new(out_dir);
+    let files = RunFiles::for_method(out_dir, config.method);
     let exists = files.checkpoint.exists();
     let (mut st, mut learner) = match (options.resume, exists) {
         (true, true) => load_checkpoint(config, &files.checkpoint)?,
@@ -414,8 +421,7 @@ pub fn train(
             config.learning_rate
         };
         let quant = config.chip_aware.as_ref().zip(st.chip_scales.clone()).map(|(c, s)| ChipQuant::new(c, s));
-        let mut actor = NetSnapshot::from_params(&params, "actor", act);
-        actor.quant = quant.clone();
+        let actor = ActorNet::new(&learner.shape, &params, act, quant.clone());
         let critic = NetSnapshot::from_params(&params, "critic", act);
         let log_std: Vec<f32> =
             params.iter().find(|p| p.name == "log_std").map(|p| p.values.clone()).unwrap_or_default();
@@ -483,10 +489,50 @@ pub fn train(
     })
 }
 
+/// The actor a rollout runs: the plain-Rust copy of an MLP (with the chip's rounding when
+/// chip-aware) or of PopSAN.
+enum ActorNet {
+    Mlp(NetSnapshot),
+    PopSan(PopSanNet),
+}
+
+impl ActorNet {
+    fn new(
+        shape: &NetShape,
+        params: &[NamedParam],
+        act: crate::activation::Activation,
+        quant: Option<ChipQuant>,
+    ) -> Self {
+        match &shape.popsan {
+            Some(cfg) => ActorNet::PopSan(PopSanNet::from_params(params, cfg, shape.obs_dim)),
+            None => {
+                let mut net = NetSnapshot::from_params(params, "actor", act);
+                net.quant = quant;
+                ActorNet::Mlp(net)
+            }
+        }
+    }
+
+    /// Phases one dithered forward takes (none for PopSAN).
+    fn hidden_units(&self) -> usize {
+        match self {
+            ActorNet::Mlp(n) => n.hidden_units(),
+            ActorNet::PopSan(_) => 0,
+        }
+    }
+
+    fn forward_at(&self, x: &[f32], phases: Option<&[f32]>, out: &mut Vec<f32>, scratch: &mut Vec<f32>) {
+        match self {
+            ActorNet::Mlp(n) => n.forward_at(x, phases, out, scratch),
+            ActorNet::PopSan(n) => *out = n.forward(x),
+        }
+    }
+}
+
 /// The networks a rollout runs: the head, actor and critic snapshots, and `log σ`.
 struct Nets<'a> {
     head: &'a Head,
-    actor: &'a NetSnapshot,
+    actor: &'a ActorNet,
     critic: &'a NetSnapshot,
     log_std: &'a [f32],
 }
@@ -625,8 +671,13 @@ fn push_calibration(ring: &mut VecDeque<Vec<f32>>, row: &[f32], cap: usize) {
 }
 
 /// Per hidden layer of the actor, the fraction of units above threshold and the largest
-/// activation, on up to 256 of the rollout's observations.
-fn activity(actor: &NetSnapshot, obs: &[f32], d: usize) -> (Vec<f64>, Vec<f64>) {
+/// activation, on up to 256 of the rollout's observations (PopSAN: per spiking layer, the
+/// fraction of neurons that spiked and the largest spike rate).
+fn activity(actor: &ActorNet, obs: &[f32], d: usize) -> (Vec<f64>, Vec<f64>) {
+    let actor = match actor {
+        ActorNet::Mlp(n) => n,
+        ActorNet::PopSan(n) => return spiking_activity(n, obs, d),
+    };
     let hidden = actor.layers.len() - 1;
     let (mut active, mut max) = (vec![0u64; hidden], vec![f64::NEG_INFINITY; hidden]);
     let mut total = vec![0u64; hidden];
@@ -637,6 +688,22 @@ fn activity(actor: &NetSnapshot, obs: &[f32], d: usize) -> (Vec<f64>, Vec<f64>) 
             total[l] += z.len() as u64;
             max[l] = a.iter().fold(max[l], |m, &v| m.max(f64::from(v)));
         });
+    }
+    (active.iter().zip(&total).map(|(&a, &t)| a as f64 / t.max(1) as f64).collect(), max)
+}
+
+fn spiking_activity(net: &PopSanNet, obs: &[f32], d: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = net.layers.len();
+    let (mut active, mut total, mut max) = (vec![0u64; n], vec![0u64; n], vec![0.0f64; n]);
+    let stride = (obs.len() / d / 256).max(1);
+    let t = f64::from(net.cfg.timesteps);
+    for x in obs.chunks_exact(d).step_by(stride) {
+        let (_, counts) = net.run_spikes(&net.encode(x));
+        for (l, c) in counts.iter().enumerate() {
+            active[l] += c.iter().filter(|&&k| k > 0).count() as u64;
+            total[l] += c.len() as u64;
+            max[l] = c.iter().fold(max[l], |m, &k| m.max(f64::from(k) / t));
+        }
     }
     (active.iter().zip(&total).map(|(&a, &t)| a as f64 / t.max(1) as f64).collect(), max)
 }
@@ -759,19 +826,44 @@ fn save(
     params: &[NamedParam],
     files: &RunFiles,
 ) -> Result<(), TrainError> {
-    let act = config.activation();
-    let actor = NetSnapshot::from_params(params, "actor", act);
-    let layout = st.envs.obs_layout().expect("at least one environment");
-    let info = ExportInfo {
-        env: config.env.name(),
-        env_config_json: serde_json::to_string(&config.env_config()).expect("configurations serialize"),
-        obs_layout: &layout,
-        head: &learner.head,
-        train_config_json: serde_json::to_string(config).expect("configurations serialize"),
-        log_std: params.iter().find(|p| p.name == "log_std").map(|p| p.values.as_slice()),
+    let log_std = params.iter().find(|p| p.name == "log_std").map(|p| p.values.as_slice());
+    let train_config_json = serde_json::to_string(config).expect("configurations serialize");
+    let actor_bytes = match &learner.shape.popsan {
+        Some(cfg) => {
+            let net =
+                PopSanNet::from_params(params, cfg, learner.shape.obs_dim).fold_normalization(st.obs_norm.as_ref());
+            let obs_clip = st.obs_norm.as_ref().map(|norm| {
+                let std = norm.std();
+                let bound = |sign: f64| -> Vec<f64> {
+                    norm.rms.mean.iter().zip(&std).map(|(m, s)| m + sign * config.obs_clip * s).collect()
+                };
+                (bound(-1.0), bound(1.0))
+            });
+            let info = NirInfo {
+                env: config.env.name(),
+                head: learner.head.to_string(),
+                train_config_json,
+                log_std,
+                obs_clip,
+            };
+            s2act_hdf5::nir::write(&export_nir(&net, &info))
+                .map_err(|e| TrainError::Io { path: files.actor.clone(), reason: format!("writing NIR: {e}") })?
+        }
+        None => {
+            let actor = NetSnapshot::from_params(params, "actor", config.activation());
+            let layout = st.envs.obs_layout().expect("at least one environment");
+            let info = ExportInfo {
+                env: config.env.name(),
+                env_config_json: serde_json::to_string(&config.env_config()).expect("configurations serialize"),
+                obs_layout: &layout,
+                head: &learner.head,
+                train_config_json,
+                log_std,
+            };
+            export_actor(&actor, st.obs_norm.as_ref(), &info)
+        }
     };
-    let onnx = export_actor(&actor, st.obs_norm.as_ref(), &info);
-    write_atomic(&files.actor, &onnx).map_err(io_err(&files.actor))?;
+    write_atomic(&files.actor, &actor_bytes).map_err(io_err(&files.actor))?;
     write_atomic(&files.metrics, metrics_csv(&st.metrics).as_bytes()).map_err(io_err(&files.metrics))?;
     let calib = serde_json::to_string(&st.calibration).expect("observations serialize");
     write_atomic(&files.calibration, format!("{calib}\n").as_bytes()).map_err(io_err(&files.calibration))?;

@@ -199,7 +199,7 @@ fn the_rollout_and_the_update_round_the_same_way() {
     use rand::SeedableRng;
     use s2act_trainer::chip_aware::{ChipAware, ChipQuant, ChipScales};
     use s2act_trainer::model::{ActorCritic, NetShape, NetSnapshot};
-    let shape = NetShape { obs_dim: 6, hidden: vec![64, 64], n_outputs: 5, gaussian: false };
+    let shape = NetShape { obs_dim: 6, hidden: vec![64, 64], n_outputs: 5, gaussian: false, popsan: None };
     let params = shape.init_params(&mut rand_chacha::ChaCha8Rng::seed_from_u64(9));
     let act = tiny(Scenario::Ctf1v1, 1).activation();
     let quant = ChipQuant::new(&ChipAware::default(), ChipScales { inputs: vec![], hidden: vec![0.9, 0.5] });
@@ -210,12 +210,13 @@ fn the_rollout_and_the_update_round_the_same_way() {
     let device = Device::flex().autodiff();
     let model = ActorCritic::from_params(&shape, &params, &device);
     let x = Tensor::<2>::from_data(TensorData::new(rows.concat(), [rows.len(), 6]), &device);
-    let out = model.actor.forward_chip(x.clone(), &act, Some(&quant), None).into_data().try_into_vec::<f32>().unwrap();
+    let out =
+        model.actor.forward(x.clone(), &shape, &act, Some(&quant), None).into_data().try_into_vec::<f32>().unwrap();
     // Dithered: one phase per hidden unit and row, the same in both.
     let phases: Vec<f32> = (0..rows.len() * 128).map(|k| ((k * 37) % 101) as f32 / 101.0).collect();
     let dithered = model
         .actor
-        .forward_chip(x.clone(), &act, Some(&quant), Some(&phases))
+        .forward(x.clone(), &shape, &act, Some(&quant), Some(&phases))
         .into_data()
         .try_into_vec::<f32>()
         .unwrap();
@@ -230,7 +231,7 @@ fn the_rollout_and_the_update_round_the_same_way() {
         }
     }
     assert!(dither_changed, "the phases changed no output");
-    let float = model.actor.forward(x, &act).into_data().try_into_vec::<f32>().unwrap();
+    let float = model.actor.forward(x, &shape, &act, None, None).into_data().try_into_vec::<f32>().unwrap();
     let mut largest_change = 0.0f32;
     for (i, r) in rows.iter().enumerate() {
         let want = snapshot.forward(r);

@@ -8,7 +8,7 @@ use clap::Args;
 
 use crate::Status;
 use crate::cmd::program::load_program;
-use crate::fidelity::{FidelityReport, measure};
+use crate::fidelity::{FidelityReport, measure, measure_popsan};
 use crate::io::{load_observations, to_json_pretty};
 use crate::plot::{Scatter, scatter_identity};
 
@@ -18,9 +18,9 @@ pub struct Options {
     /// The placement program (written by `s2act-compile`).
     #[arg(value_name = "PROGRAM.json")]
     pub program: PathBuf,
-    /// The float model the program was compiled from (ONNX), evaluated by the reference
-    /// interpreter.
-    #[arg(long, value_name = "MODEL.onnx")]
+    /// The float model the program was compiled from: ONNX, evaluated by the reference
+    /// interpreter, or a PopSAN actor's NIR file, run by its spiking float model.
+    #[arg(long, value_name = "MODEL.onnx|MODEL.nir")]
     pub model: PathBuf,
     /// Observations: one JSON array of numbers, or an array of them (e.g. a run's
     /// calibration.json; use observations the calibration did not see for an honest figure).
@@ -39,9 +39,18 @@ pub struct Options {
 pub fn run(o: &Options) -> Result<Status> {
     let program = load_program(&o.program)?;
     let bytes = std::fs::read(&o.model).with_context(|| format!("reading {}", o.model.display()))?;
-    let graph = s2act_compiler::import(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
     let rows = load_observations(&o.observations, Some(program.n_inputs()))?.rows;
-    let report = measure(&program, &graph, &rows).with_context(|| format!("measuring {}", o.program.display()))?;
+    let report = if s2act_hdf5::nir::is_hdf5(&bytes) {
+        // A PopSAN actor: against its own spiking float model.
+        let file = s2act_hdf5::nir::read(bytes).with_context(|| format!("reading NIR file {}", o.model.display()))?;
+        let model = s2act_trainer::popsan::PopSanModel::from_nir(&file.graph)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", o.model.display()))?;
+        measure_popsan(&program, &model.net, &rows)
+    } else {
+        let graph = s2act_compiler::import(&bytes).with_context(|| format!("importing {}", o.model.display()))?;
+        measure(&program, &graph, &rows)
+    }
+    .with_context(|| format!("measuring {}", o.program.display()))?;
     if let Some(path) = &o.plot {
         let what = o.program.file_name().map_or_else(|| "program".into(), |n| n.to_string_lossy().into_owned());
         scatter_plot(path, &what, &report)?;

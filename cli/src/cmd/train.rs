@@ -395,7 +395,13 @@ pub fn write_curve(path: &Path, config: &TrainConfig, metrics: &[IterationMetric
         root.fill(&WHITE).map_err(plot_err)?;
         let title = match config.method {
             Method::S2act | Method::Ann => {
-                format!("{} {} seed {} ({} activation)", config.method.name(), config.env, config.seed, config.activation.name())
+                format!(
+                    "{} {} seed {} ({} activation)",
+                    config.method.name(),
+                    config.env,
+                    config.seed,
+                    config.activation.name()
+                )
             }
             m => format!("{} {} seed {}", m.name(), config.env, config.seed),
         };
