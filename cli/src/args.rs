@@ -31,3 +31,11 @@ pub fn parse_period(s: &str) -> Result<f64, String> {
         _ => Err(format!("`{s}` is not a positive number of seconds")),
     }
 }
+
+/// Parses `--method`.
+pub fn parse_method(s: &str) -> Result<s2act_trainer::config::Method, String> {
+    s2act_trainer::config::Method::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = s2act_trainer::config::Method::ALL.iter().map(|m| m.name()).collect();
+        format!("unknown method `{s}`; expected one of {}", names.join(", "))
+    })
+}

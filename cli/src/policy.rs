@@ -20,6 +20,25 @@ use s2act_trainer::head::{Head, PolicyHead, head_for_space};
 use s2act_trainer::popsan::{PopSanModel, PopSanNet};
 use serde::{Deserialize, Serialize};
 
+/// The actor at `path` for `eval --model` and the sweep's float tasks, whatever the method
+/// that trained it: an ONNX actor (S2Act, the ANN), a PopSAN actor's NIR file, or the
+/// `actor.json` of RSNN or Hybrid SNN, each run by its own float (software) model; the format
+/// is told by the file's content. `sample_seed` switches to sampled actions.
+pub fn load_model(path: &Path, scenario: Scenario, env: &Env, sample_seed: Option<u64>) -> Result<Box<dyn Policy>> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if bytes.first() == Some(&b'{') {
+        let head: serde_json::Value =
+            serde_json::from_slice(&bytes).with_context(|| format!("{}: not a JSON actor file", path.display()))?;
+        let format = head.get("format").and_then(|f| f.as_str()).unwrap_or("");
+        bail!(
+            "{}: actor format `{format}` is not one this build evaluates (expected an ONNX model, a PopSAN NIR file, \
+             or an actor.json of RSNN or Hybrid SNN)",
+            path.display()
+        );
+    }
+    Ok(Box::new(FloatModel::load(path, scenario, env, sample_seed)?))
+}
+
 /// The float network behind a [`FloatModel`].
 enum FloatNet {
     /// An ONNX actor's optimized graph, evaluated by `s2act_compiler::interp`.

@@ -89,9 +89,9 @@ fn a_popsan_actor_on_the_chip_grid_is_computed_exactly() {
     };
     assert_eq!((channels.len(), always.is_empty(), *steps), (30, false, Some(5)));
     assert!(program.outputs[0].host_affine.is_some());
-    // Relay neurons carry the biases of the layers after the first.
+    // Four relay neurons per layer carry the biases of the layers after the first.
     let sizes: Vec<u32> = program.layers.iter().map(|l| l.size).collect();
-    assert_eq!(sizes, [13, 10, 8]);
+    assert_eq!(sizes, [12 + 4, 9 + 4, 8]);
     let mut sim = Simulator::new(&program).expect("loads");
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let (mut spiking, mut outputs_checked) = (0, 0);

@@ -2,7 +2,7 @@
 //! JSON keys of `s2act env stats`) and the mean inference time.
 //!
 //! Decisions come from a [`Policy`]: the float ONNX model evaluated by the compiler's reference
-//! interpreter ([`FloatModel`]), greedily (argmax per head, or the Gaussian mean) or by
+//! interpreter, or a baseline's own float model ([`load_model`](crate::policy::load_model)), greedily (argmax per head, or the Gaussian mean) or by
 //! sampling; or a placement program run on the bit-accurate chip simulator ([`ChipProgram`]),
 //! every decision one inference window, with its energy, chip time and simulator wall time.
 
@@ -19,13 +19,15 @@ use serde::{Deserialize, Serialize};
 use crate::Status;
 use crate::args::{parse_period, parse_profile, parse_scenario};
 use crate::io::to_json_pretty;
-use crate::policy::{ChipProgram, ChipStats, FloatModel};
+use crate::policy::{ChipProgram, ChipStats, load_model};
 
 /// Options of `s2act eval`.
 #[derive(Args)]
 pub struct Options {
-    /// The actor: an ONNX file written by `s2act train` (input `[batch, obs_dim]`, output the
-    /// logits or the action means), evaluated in float.
+    /// The actor written by `s2act train`, evaluated by its float model: `actor.onnx` (S2Act,
+    /// the ANN; input `[batch, obs_dim]`, output the logits or the action means), PopSAN's
+    /// `actor.nir` (its spiking float model), or RSNN's and Hybrid SNN's `actor.json` (their
+    /// software simulations).
     #[arg(long, required_unless_present = "program", conflicts_with = "program")]
     pub model: Option<PathBuf>,
     /// A placement program written by `s2act-compile`: every decision runs on the chip
@@ -125,9 +127,9 @@ pub fn run(o: &Options) -> Result<Status> {
         (Some(model), None) => {
             // Sampled actions draw from their own stream, separate from the environments'.
             let sample_seed = o.sample.then(|| env_seed(o.seed, usize::MAX));
-            let mut policy = FloatModel::load(model, o.env, &probe, sample_seed)?;
+            let mut policy = load_model(model, o.env, &probe, sample_seed)?;
             EvalReport {
-                stats: evaluate_with_bar(&config, &mut policy, o.episodes, o.parallel, o.seed, &bar)?,
+                stats: evaluate_with_bar(&config, policy.as_mut(), o.episodes, o.parallel, o.seed, &bar)?,
                 chip: None,
             }
         }

@@ -16,7 +16,7 @@ use s2act_trainer::run::{IterationMetrics, Progress, RunOptions, TrainSummary, t
 use serde::Serialize;
 
 use crate::Status;
-use crate::args::parse_scenario;
+use crate::args::{parse_method, parse_scenario};
 use crate::interrupt;
 use crate::io::to_json_pretty;
 use crate::plot::{draw_legend, ensure_font, finish_png, palette, plot_err, png_temp_path};
@@ -183,14 +183,6 @@ pub struct Hyper {
     /// fine-tuning, e.g. `--chip-aware --fine-tune-from runs/p1 --steps 300000`.
     #[arg(long, value_name = "RUN_DIR")]
     pub fine_tune_from: Option<PathBuf>,
-}
-
-/// Parses `--method`.
-fn parse_method(s: &str) -> Result<Method, String> {
-    Method::from_name(s).ok_or_else(|| {
-        let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
-        format!("unknown method `{s}`; expected one of {}", names.join(", "))
-    })
 }
 
 /// `--activation` values.

@@ -648,8 +648,8 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
         (None, Some(w)) => w + chip_layers,
         (None, None) => 64,
     };
-    // With synaptic biases the host sends one more channel: the every-step bias source.
-    let n_channels = n_in + usize::from(parts.synaptic_bias);
+    // With synaptic biases the host sends more channels: the every-step bias sources.
+    let n_channels = n_in + if parts.synaptic_bias { host::RELAYS } else { 0 };
     let mut decoder = None;
     let mut neuron_index = 0;
     let mut layers: Vec<(LifLayer, String)> = Vec::new();
@@ -717,14 +717,13 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
                 neuron_index += 1;
                 let layer = if parts.synaptic_bias {
                     let relay = neuron_index < n_neuron_layers;
-                    let with_bias = host::with_bias_synapse(&lin, name, &mut d, relay)?;
+                    let with_bias = host::with_bias_synapse(&lin, name, &mut d, host::RELAYS, relay)?;
                     let layer = spiking_layer(name, &node.kind, &with_bias, &d, &mut reports)?;
-                    if relay {
-                        if let Some(r) = reports.last_mut() {
-                            r.warnings.push(format!(
-                                "neuron {n} is a relay that spikes every step: the bias source of the next layer"
-                            ));
-                        }
+                    if relay && let Some(r) = reports.last_mut() {
+                        r.warnings.push(format!(
+                            "neurons {n} to {} are relays that spike every step: the next layer's bias sources",
+                            n + host::RELAYS - 1
+                        ));
                     }
                     layer
                 } else {

@@ -39,11 +39,11 @@ use anyhow::Result;
 use clap::Args;
 use s2act_compiler::quantize::InputEncoding;
 use s2act_envs::Scenario;
-use s2act_trainer::config::ConfigPatch;
+use s2act_trainer::config::{ConfigPatch, Method};
 use serde::Serialize;
 
 use crate::Status;
-use crate::args::{board_name, parse_profile, parse_scenario};
+use crate::args::{board_name, parse_method, parse_profile, parse_scenario};
 use crate::cmd::sweep::spec::{Fields, Origin, Plan};
 use crate::cmd::sweep::{self, Backend};
 
@@ -61,6 +61,10 @@ pub struct Options {
     /// Scenarios, comma-separated (default: ctf-1v1,ctf-2v2,parking; ctf-1v1 with --quick).
     #[arg(long, value_delimiter = ',', value_parser = parse_scenario)]
     pub scenarios: Vec<Scenario>,
+    /// Methods, comma-separated: s2act and the baselines ann, popsan, rsnn, hybrid-snn
+    /// (default: all of them; s2act only with --quick).
+    #[arg(long, value_delimiter = ',', value_parser = parse_method)]
+    pub methods: Vec<Method>,
     /// Training seeds, comma-separated (default: 1,2,3; 1 with --quick).
     #[arg(long, value_delimiter = ',')]
     pub seeds: Vec<u64>,
@@ -107,6 +111,8 @@ pub struct Options {
 pub struct Settings {
     /// Scenarios, in order.
     pub scenarios: Vec<&'static str>,
+    /// Methods, in table order.
+    pub methods: Vec<&'static str>,
     /// Training seeds.
     pub seeds: Vec<u64>,
     /// Training steps override (`None`: each scenario's reported configuration).
@@ -157,8 +163,16 @@ fn plan(o: &Options) -> Result<Plan> {
     } else {
         vec![1, 2, 3]
     };
+    let methods = if !o.methods.is_empty() {
+        o.methods.clone()
+    } else if o.quick {
+        vec![Method::S2act]
+    } else {
+        Method::ALL.to_vec()
+    };
     let fields = Fields {
         scenarios,
+        methods,
         seeds,
         encodings: InputEncoding::ALL.to_vec(),
         timesteps: o.timesteps,

@@ -4,16 +4,25 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use super::report::{MeanStd, Report, ScenarioReport, SweepPoint};
+use super::report::{MeanStd, Report, Row, ScenarioReport, SweepPoint};
 use crate::plot::{BarGroup, LineChart, Series, StackedBar, line_chart};
 use s2act_compiler::quantize::InputEncoding;
 use s2act_trainer::run::IterationMetrics;
 
+/// Our rows in table order: S2Act's, then each baseline's, with short labels for plots.
+pub fn all_rows(r: &ScenarioReport) -> Vec<(String, &Row)> {
+    let mut rows: Vec<(String, &Row)> = r.rows.in_order().into_iter().map(|(l, row)| (l.to_string(), row)).collect();
+    for b in &r.baselines {
+        for (i, row) in b.rows.iter().enumerate() {
+            rows.push((if i == 0 { b.method.to_string() } else { format!("{} chip", b.method) }, row));
+        }
+    }
+    rows
+}
+
 /// One scenario's stacked outcome bars: our rows, then the paper's.
 pub fn outcome_group(r: &ScenarioReport) -> BarGroup {
-    let mut bars: Vec<StackedBar> = r
-        .rows
-        .in_order()
+    let mut bars: Vec<StackedBar> = all_rows(r)
         .into_iter()
         .map(|(label, row)| StackedBar {
             label: label.to_string(),
@@ -24,9 +33,10 @@ pub fn outcome_group(r: &ScenarioReport) -> BarGroup {
                 .collect(),
         })
         .collect();
-    for (p, label) in r.paper.iter().zip(["paper GPU", "paper Loihi"]) {
+    for p in &r.paper {
         let parts = r.outcome_names.iter().map(|n| p.outcomes.iter().find(|(m, _)| m == n).map(|(_, v)| *v)).collect();
-        bars.push(StackedBar { label: label.to_string(), parts });
+        let label = format!("paper {} {}", p.method.trim_end_matches(" (paper)"), p.hardware);
+        bars.push(StackedBar { label, parts });
     }
     BarGroup {
         title: r.scenario.to_string(),
@@ -38,31 +48,38 @@ pub fn outcome_group(r: &ScenarioReport) -> BarGroup {
 /// Training curves (mean ± one std over seeds, as the paper's Figure 5) and the sweep plots.
 pub fn scenario_plots(out: &Path, r: &ScenarioReport) -> Result<Vec<String>> {
     let mut written = Vec::new();
-    let n_iter = r.seeds.iter().map(|s| s.metrics.len()).min().unwrap_or(0);
-    let band = |f: &dyn Fn(&IterationMetrics) -> Option<f64>| -> Series {
+    // One curve per method (mean ± one std over its seeds), S2Act first.
+    let mut runs: Vec<(&str, Vec<&[IterationMetrics]>)> =
+        vec![("s2act", r.seeds.iter().map(|s| s.metrics.as_slice()).collect())];
+    for b in &r.baselines {
+        runs.push((b.method, b.seeds.iter().map(|s| s.metrics.as_slice()).collect()));
+    }
+    let band = |name: &str, seeds: &[&[IterationMetrics]], f: &dyn Fn(&IterationMetrics) -> Option<f64>| -> Series {
+        let n_iter = seeds.iter().map(|m| m.len()).min().unwrap_or(0);
         let mut points = Vec::new();
         let mut band = Vec::new();
         for i in 0..n_iter {
-            let vals: Vec<f64> = r.seeds.iter().filter_map(|s| f(&s.metrics[i])).collect();
-            if vals.len() == r.seeds.len() {
-                let x = r.seeds[0].metrics[i].env_steps as f64;
+            let vals: Vec<f64> = seeds.iter().filter_map(|m| f(&m[i])).collect();
+            if vals.len() == seeds.len() {
+                let x = seeds[0][i].env_steps as f64;
                 let m = MeanStd::of(vals);
                 points.push((x, m.mean));
                 band.push((x, m.mean - m.std, m.mean + m.std));
             }
         }
-        let name = format!("mean over {} seed(s), ± 1 std", r.seeds.len());
+        let name = format!("{name}, mean over {} seed(s), ± 1 std", seeds.len());
         Series { name, points, band: Some(band) }
     };
-    let curves: [(&str, &str, Series); 2] = [
-        ("return", "mean episodic return", band(&|m| m.mean_return)),
-        ("success", "success % (last 100 training episodes)", band(&|m| m.recent_success.map(|v| 100.0 * v))),
+    let curves: [(&str, &str, &dyn Fn(&IterationMetrics) -> Option<f64>); 2] = [
+        ("return", "mean episodic return", &|m| m.mean_return),
+        ("success", "success % (last 100 training episodes)", &|m| m.recent_success.map(|v| 100.0 * v)),
     ];
-    for (key, y_label, series) in curves {
+    for (key, y_label, f) in curves {
+        let series: Vec<Series> = runs.iter().map(|(name, seeds)| band(name, seeds, f)).collect();
         let file = format!("training-{key}-{}.png", r.scenario);
         let title = format!("{}: training, {y_label}", r.scenario);
         let chart = LineChart { title: &title, x_label: "environment steps", y_label, log_x: false };
-        line_chart(&out.join(&file), &chart, &[series])?;
+        line_chart(&out.join(&file), &chart, &series)?;
         written.push(file);
     }
     if let Some(first) = r.seeds.first() {
@@ -139,7 +156,7 @@ fn scenario_table(r: &ScenarioReport) -> String {
         heads.join(" | ")
     ));
     s.push_str(&format!("|---|---|---|---|---|---|{}\n", "---|".repeat(heads.len())));
-    for (_, row) in r.rows.in_order() {
+    for (_, row) in all_rows(r) {
         let outs: Vec<String> = row.outcomes.iter().map(|(_, m)| fmt_ms(m, 1)).collect();
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} |\n",
@@ -276,6 +293,32 @@ pub fn markdown(rep: &Report) -> String {
                 join(&|c| format!("{:.2e}", c.quant_error), " / "),
                 join(&chip_error, " | "),
             ));
+        }
+        for b in &r.baselines {
+            s.push_str(&format!(
+                "\n{} per seed:\n\n| seed | train [s] | train success (last 100) | float {} | chip {} | chip takes the float model's action |\n|---|---|---|---|---|---|\n",
+                b.method, r.success, r.success
+            ));
+            for x in &b.seeds {
+                let chip = x.chip.as_ref();
+                s.push_str(&format!(
+                    "| {} | {:.0} | {} | {:.1} % | {} | {} |\n",
+                    x.seed,
+                    x.train_wall_s,
+                    x.final_train_success.map_or("–".into(), |v| format!("{:.0} %", 100.0 * v)),
+                    100.0 * x.float.stats.outcomes[r.success],
+                    chip.map_or("–".into(), |c| format!("{:.1} %", 100.0 * c.eval.stats.outcomes[r.success])),
+                    chip.map_or("–".into(), |c| {
+                        format!(
+                            "{} of {} calibration observations (output gain {:.3}, rel. RMSE {:.3})",
+                            c.agreement.map_or("–".into(), |a| format!("{:.1} %", 100.0 * a)),
+                            c.observations,
+                            c.gain,
+                            c.relative_rmse
+                        )
+                    }),
+                ));
+            }
         }
         if !r.sweep.is_empty() {
             s.push_str(&format!(

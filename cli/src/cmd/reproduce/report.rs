@@ -9,7 +9,9 @@ use serde::Serialize;
 use super::Settings;
 use crate::calibrate::CalibrationReport;
 use crate::cmd::eval::EvalReport;
+use crate::cmd::sweep::task::SpikingChipOutcome;
 use crate::policy::ChipStats;
+use s2act_trainer::config::Method;
 
 /// One training seed of one scenario, trained and evaluated.
 #[derive(Serialize)]
@@ -67,6 +69,91 @@ pub struct ChipResult {
     /// summary).
     #[serde(skip)]
     pub fidelity_plot: Option<PathBuf>,
+}
+
+/// One training seed of a baseline (METHOD.md §6), trained and evaluated.
+#[derive(Serialize)]
+pub struct BaselineSeed {
+    /// The training seed.
+    pub seed: u64,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Environment steps trained.
+    pub env_steps: u64,
+    /// Training wall time, seconds.
+    pub train_wall_s: f64,
+    /// Iterations this invocation trained.
+    pub iterations_trained_now: u64,
+    /// Success rate of the last 100 training episodes.
+    pub final_train_success: Option<f64>,
+    /// Its own float model (PopSAN's spiking float model; RSNN's and Hybrid SNN's software
+    /// simulations).
+    pub float: EvalReport,
+    /// On the chip (PopSAN only), with its agreement with the float model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chip: Option<SpikingChipOutcome>,
+    /// The training curve (plotted, not serialized).
+    #[serde(skip)]
+    pub metrics: Vec<IterationMetrics>,
+}
+
+/// One baseline's part of a scenario's table.
+#[derive(Serialize)]
+pub struct BaselineReport {
+    /// The method (`ann`, `popsan`, `rsnn`, `hybrid-snn`).
+    pub method: &'static str,
+    /// Per seed.
+    pub seeds: Vec<BaselineSeed>,
+    /// Its rows: the float (or software) model, then the chip where the chip runs it.
+    pub rows: Vec<Row>,
+}
+
+/// A baseline's rows from its seeds.
+pub fn baseline_report(
+    method: Method,
+    seeds: Vec<BaselineSeed>,
+    names: &[&'static str],
+    profile: &str,
+) -> BaselineReport {
+    let pct = |f: &dyn Fn(&BaselineSeed) -> &EvalReport| -> Vec<(&'static str, MeanStd)> {
+        names.iter().map(|&n| (n, MeanStd::of(seeds.iter().map(|r| 100.0 * f(r).stats.outcomes[n])))).collect()
+    };
+    let (label, hardware) = match method {
+        Method::Ann => ("ANN (ReLU MLP, PPO)", "CPU (reference interpreter)"),
+        Method::Popsan => ("PopSAN, spiking float model", "CPU (float spiking model)"),
+        Method::Rsnn => {
+            ("RSNN (LSNN, e-prop)", "CPU (software spiking simulation; Loihi 1 has no threshold adaptation)")
+        }
+        Method::HybridSnn => ("Hybrid SNN (R-STDP)", "CPU (software spiking simulation; winner-take-all layers)"),
+        Method::S2act => ("S2Act", "CPU"),
+    };
+    let mut rows = vec![Row {
+        method: label.into(),
+        hardware: hardware.into(),
+        epi_j: None,
+        mint_ms: MeanStd::of(seeds.iter().map(|r| r.float.stats.mean_inference_ms)),
+        sim_wall_ms: None,
+        mtrt_h: Some(MeanStd::of(seeds.iter().map(|r| r.train_wall_s / 3600.0))),
+        outcomes: pct(&|r| &r.float),
+    }];
+    if !seeds.is_empty() && seeds.iter().all(|r| r.chip.is_some()) {
+        fn chip(r: &BaselineSeed) -> &SpikingChipOutcome {
+            r.chip.as_ref().expect("checked above")
+        }
+        let c = |g: &dyn Fn(&ChipStats) -> f64| {
+            MeanStd::of(seeds.iter().map(|r| g(chip(r).eval.chip.as_ref().expect("chip evaluations carry chip stats"))))
+        };
+        rows.push(Row {
+            method: "PopSAN chip (simulated Loihi)".into(),
+            hardware: format!("simulated Loihi 1, {profile} energy"),
+            epi_j: Some(c(&|c| c.energy_j.total)),
+            mint_ms: c(&|c| 1e3 * c.chip_time_s),
+            sim_wall_ms: Some(c(&|c| 1e3 * c.wall_time_s)),
+            mtrt_h: None,
+            outcomes: pct(&|r| &chip(r).eval),
+        });
+    }
+    BaselineReport { method: method.name(), seeds, rows }
 }
 
 /// A mean and standard deviation over seeds (population std; 0 for one seed).
@@ -191,8 +278,10 @@ pub struct ScenarioReport {
     pub seeds: Vec<SeedResult>,
     /// Our rows.
     pub rows: Rows,
-    /// The paper's S2Act rows.
+    /// The paper's rows (S2Act's, then the baselines').
     pub paper: Vec<PaperRow>,
+    /// The baselines the sweep trained, in table order.
+    pub baselines: Vec<BaselineReport>,
     /// Success of the headline chip row (host spike input, the default) minus the float row,
     /// percentage points (mean over seeds).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -332,6 +421,7 @@ pub fn targets(reports: &[ScenarioReport], t: u32, sweep_episodes: u64) -> Vec<T
                 met: !fell,
             });
         }
+        baseline_targets(r, &mut v);
         let wall = |row: &Row| row.sim_wall_ms.map_or(f64::NAN, |m| m.mean);
         let rows = &r.rows;
         let chips = [
@@ -361,4 +451,66 @@ pub fn targets(reports: &[ScenarioReport], t: u32, sweep_episodes: u64) -> Vec<T
         }
     }
     v
+}
+
+/// Issue 15's targets for one scenario's baselines: each reaches the paper's success for it;
+/// S2Act trains fastest and is the cheapest on the chip of the chip-capable methods; PopSAN on
+/// the chip takes its float model's actions.
+fn baseline_targets(r: &ScenarioReport, v: &mut Vec<Target>) {
+    let paper = |label: &str| r.paper.iter().find(|p| p.method.starts_with(label));
+    for b in &r.baselines {
+        let label = match b.method {
+            "popsan" => "PopSAN",
+            "rsnn" => "RSNN",
+            "hybrid-snn" => "Hybrid SNN",
+            _ => continue,
+        };
+        let Some(p) = paper(label) else { continue };
+        let want = p.outcomes.iter().find(|(n, _)| *n == r.success).map_or(0.0, |(_, x)| *x);
+        let ours: Vec<String> =
+            b.rows.iter().map(|row| format!("{:.1} % ({})", row.mean_pct(r.success), row.method)).collect();
+        let best = b.rows.iter().map(|row| row.mean_pct(r.success)).fold(f64::NEG_INFINITY, f64::max);
+        v.push(Target {
+            target: format!("{}: {label} reaches the paper's {} ({want:.1} %)", r.scenario, r.success),
+            measured: ours.join(", "),
+            met: best >= want,
+        });
+        if let Some(agree) =
+            b.seeds.iter().map(|s| s.chip.as_ref().and_then(|c| c.agreement)).collect::<Option<Vec<f64>>>()
+        {
+            let worst = agree.iter().copied().fold(f64::INFINITY, f64::min);
+            let all: Vec<String> = agree.iter().map(|a| format!("{:.1} %", 100.0 * a)).collect();
+            v.push(Target {
+                target: format!(
+                    "{}: PopSAN on the chip takes its spiking float model's action on ≥ 99 % of calibration observations",
+                    r.scenario
+                ),
+                measured: format!("{} (per seed)", all.join(", ")),
+                met: worst >= 0.99,
+            });
+        }
+    }
+    let s2act_train = r.rows.float.mtrt_h.map(|m| m.mean);
+    let s2act_epi = r.rows.chip_spike.as_ref().and_then(|row| row.epi_j).map(|m| m.mean);
+    if let Some(popsan) = r.baselines.iter().find(|b| b.method == "popsan") {
+        let p_train = popsan.rows[0].mtrt_h.map(|m| m.mean);
+        if let (Some(a), Some(b)) = (s2act_train, p_train) {
+            v.push(Target {
+                target: format!(
+                    "{}: S2Act trains faster than PopSAN, the other chip-capable method (MTrT)",
+                    r.scenario
+                ),
+                measured: format!("S2Act {:.1} s, PopSAN {:.1} s", 3600.0 * a, 3600.0 * b),
+                met: a <= b,
+            });
+        }
+        let p_epi = popsan.rows.get(1).and_then(|row| row.epi_j).map(|m| m.mean);
+        if let (Some(a), Some(b)) = (s2act_epi, p_epi) {
+            v.push(Target {
+                target: format!("{}: S2Act is cheaper per inference on the chip than PopSAN (EpI)", r.scenario),
+                measured: format!("S2Act {a:.2e} J, PopSAN {b:.2e} J"),
+                met: a <= b,
+            });
+        }
+    }
 }

@@ -20,10 +20,33 @@ use super::wire;
 use crate::cmd::eval::EvalReport;
 use crate::cmd::reproduce::paper::paper_rows;
 use crate::cmd::reproduce::render::scenario_plots;
-use crate::cmd::reproduce::report::{ChipResult, Row, ScenarioReport, SeedResult, SweepPoint, summary_rows};
+use crate::cmd::reproduce::report::{
+    BaselineSeed, ChipResult, Row, ScenarioReport, SeedResult, SweepPoint, baseline_report, summary_rows,
+};
+use s2act_trainer::config::Method;
 
 fn run_name(scenario: Scenario, seed: u64) -> String {
     format!("{scenario}-seed{seed}")
+}
+
+/// A baseline's run: `METHOD-SCENARIO-seedN` (S2Act's keep their names).
+fn method_run(method: Method, scenario: Scenario, seed: u64) -> String {
+    match method {
+        Method::S2act => run_name(scenario, seed),
+        m => format!("{}-{}", m.name(), run_name(scenario, seed)),
+    }
+}
+
+fn method_train_id(method: Method, scenario: Scenario, seed: u64) -> String {
+    format!("train-{}", method_run(method, scenario, seed))
+}
+
+fn method_float_id(method: Method, scenario: Scenario, seed: u64, episodes: u64) -> String {
+    format!("float-{}-e{episodes}", method_run(method, scenario, seed))
+}
+
+fn spiking_chip_id(method: Method, scenario: Scenario, seed: u64, episodes: u64) -> String {
+    format!("chip-{}-e{episodes}", method_run(method, scenario, seed))
 }
 
 fn train_id(scenario: Scenario, seed: u64) -> String {
@@ -86,9 +109,48 @@ pub fn tasks(plan: &Plan) -> Result<Vec<Task>> {
                 after: vec![],
                 work: Work::Train { run: run_name(scenario, seed), config },
             });
-            let work =
-                Work::Float { run: run_name(scenario, seed), scenario, episodes: s.episodes, eval_seed: s.eval_seed };
+            let work = Work::Float {
+                method: Method::S2act,
+                run: run_name(scenario, seed),
+                scenario,
+                episodes: s.episodes,
+                eval_seed: s.eval_seed,
+            };
             evals.push(Task { id: float_id(scenario, seed, s.episodes), after: vec![train_id(scenario, seed)], work });
+        }
+    }
+    // The baselines: a training run each, its own float model's evaluation, and for PopSAN
+    // (the one the chip can run) the chip's.
+    for &method in plan.methods.iter().filter(|&&m| m != Method::S2act) {
+        for &scenario in &plan.scenarios {
+            for &seed in &s.seeds {
+                let run = method_run(method, scenario, seed);
+                let train = method_train_id(method, scenario, seed);
+                let config = plan.method_config(method, scenario, seed)?;
+                trains.push(Task { id: train.clone(), after: vec![], work: Work::Train { run: run.clone(), config } });
+                let work =
+                    Work::Float { method, run: run.clone(), scenario, episodes: s.episodes, eval_seed: s.eval_seed };
+                evals.push(Task {
+                    id: method_float_id(method, scenario, seed, s.episodes),
+                    after: vec![train.clone()],
+                    work,
+                });
+                if method == Method::Popsan {
+                    let work = Work::SpikingChip {
+                        run,
+                        scenario,
+                        episodes: s.episodes,
+                        eval_seed: s.eval_seed,
+                        profile: s.profile.to_string(),
+                        board: s.board.clone(),
+                    };
+                    evals.push(Task {
+                        id: spiking_chip_id(method, scenario, seed, s.episodes),
+                        after: vec![train],
+                        work,
+                    });
+                }
+            }
         }
     }
     trains.extend(evals);
@@ -125,7 +187,11 @@ impl<'a> Results<'a> {
     }
 
     fn train(&self, scenario: Scenario, seed: u64) -> Result<TrainOutcome> {
-        let id = train_id(scenario, seed);
+        self.method_train(Method::S2act, scenario, seed)
+    }
+
+    fn method_train(&self, method: Method, scenario: Scenario, seed: u64) -> Result<TrainOutcome> {
+        let id = method_train_id(method, scenario, seed);
         let mut outcome: TrainOutcome =
             serde_json::from_value(self.get(&id)?).with_context(|| format!("task {id}: reading its result"))?;
         if !self.ran_now.contains(&id) {
@@ -136,8 +202,36 @@ impl<'a> Results<'a> {
     }
 
     fn float(&self, scenario: Scenario, seed: u64, episodes: u64) -> Result<EvalReport> {
-        let id = float_id(scenario, seed, episodes);
+        self.method_float(Method::S2act, scenario, seed, episodes)
+    }
+
+    fn method_float(&self, method: Method, scenario: Scenario, seed: u64, episodes: u64) -> Result<EvalReport> {
+        let id = method_float_id(method, scenario, seed, episodes);
         wire::eval_report(self.get(&id)?).with_context(|| format!("task {id}: reading its result"))
+    }
+
+    /// One baseline run of the plan, trained and evaluated.
+    fn baseline(&self, plan: &Plan, method: Method, scenario: Scenario, seed: u64) -> Result<BaselineSeed> {
+        let t = self.method_train(method, scenario, seed)?;
+        let s = &plan.settings;
+        let chip = if method == Method::Popsan {
+            let id = spiking_chip_id(method, scenario, seed, s.episodes);
+            let v = self.get(&id)?;
+            Some(serde_json::from_value(v).with_context(|| format!("task {id}: reading its result"))?)
+        } else {
+            None
+        };
+        Ok(BaselineSeed {
+            seed,
+            run_dir: run_dir(self.root, &method_run(method, scenario, seed)),
+            env_steps: t.env_steps,
+            train_wall_s: t.train_wall_s,
+            iterations_trained_now: t.iterations_trained_now,
+            final_train_success: t.final_train_success,
+            float: self.method_float(method, scenario, seed, s.episodes)?,
+            chip,
+            metrics: t.metrics,
+        })
     }
 
     fn chip(
@@ -212,6 +306,11 @@ pub fn scenario_report(plan: &Plan, r: &Results<'_>, scenario: Scenario, out: &P
             }
         }
     }
+    let mut baselines = Vec::new();
+    for &method in plan.methods.iter().filter(|&&m| m != Method::S2act) {
+        let seeds = s.seeds.iter().map(|&seed| r.baseline(plan, method, scenario, seed)).collect::<Result<Vec<_>>>()?;
+        baselines.push(baseline_report(method, seeds, &outcome_names, s.profile));
+    }
     let mut report = ScenarioReport {
         scenario: scenario.name(),
         success,
@@ -223,6 +322,7 @@ pub fn scenario_report(plan: &Plan, r: &Results<'_>, scenario: Scenario, out: &P
         chip_rate_minus_float_pp: gap(&rows.chip_rate),
         rows,
         paper: paper_rows(scenario),
+        baselines,
         sweep,
         plots: Vec::new(),
     };

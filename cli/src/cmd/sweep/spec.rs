@@ -10,13 +10,10 @@ use s2act_compiler::quantize::InputEncoding;
 use s2act_envs::Scenario;
 use s2act_ir::program::BOARD_NAMES;
 use s2act_runtime::Profile;
-use s2act_trainer::config::{ConfigPatch, TrainConfig};
+use s2act_trainer::config::{ConfigPatch, Method, TrainConfig};
 use serde::Deserialize;
 
 use crate::cmd::reproduce::Settings;
-
-/// The methods a sweep can train (the baselines of the paper's other rows are not here yet).
-pub const METHODS: [&str; 1] = ["s2act"];
 
 /// The chip rows' encodings in table order: the default (host spike input) first.
 pub const TABLE_ORDER: [InputEncoding; 3] = [InputEncoding::Spike, InputEncoding::Bias, InputEncoding::Rate];
@@ -96,6 +93,8 @@ pub struct Plan {
     pub settings: Settings,
     /// The scenarios, in order.
     pub scenarios: Vec<Scenario>,
+    /// The methods, in table order (S2Act first).
+    pub methods: Vec<Method>,
     /// The encodings of the chip rows, in table order.
     pub encodings: Vec<InputEncoding>,
     /// Training overrides over each scenario's reported configuration (never `env` or `seed`:
@@ -110,17 +109,16 @@ impl Plan {
             std::fs::read_to_string(path).with_context(|| format!("reading the sweep spec {}", path.display()))?;
         let spec: SpecFile = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let origin = Origin::Spec(path);
-        if let Some(m) = spec.methods.iter().find(|m| !METHODS.contains(&m.as_str())) {
-            bail!(
-                "{}: unknown method `{m}` (the methods are: {}; the baselines of the paper's other rows are \
-                 not implemented yet)",
-                origin.key("methods"),
-                METHODS.join(", ")
-            );
-        }
-        if spec.methods.is_empty() {
-            bail!("{} is empty: name at least one method (s2act)", origin.key("methods"));
-        }
+        let methods = spec
+            .methods
+            .iter()
+            .map(|m| {
+                Method::from_name(m).with_context(|| {
+                    let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+                    format!("{}: unknown method `{m}` (the methods are: {})", origin.key("methods"), names.join(", "))
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let scenarios = spec
             .scenarios
             .iter()
@@ -136,6 +134,7 @@ impl Plan {
         })?;
         let fields = Fields {
             scenarios,
+            methods,
             seeds: spec.seeds,
             encodings,
             timesteps: spec.timesteps,
@@ -157,6 +156,8 @@ impl Plan {
 pub struct Fields {
     /// Scenarios.
     pub scenarios: Vec<Scenario>,
+    /// Methods (S2Act, whose rows are the table's reference, and any baselines).
+    pub methods: Vec<Method>,
     /// Training seeds.
     pub seeds: Vec<u64>,
     /// Chip-row encodings, in any order.
@@ -199,6 +200,13 @@ impl Fields {
             bail!("{} is empty: name at least one scenario (ctf-1v1, ctf-2v2, parking)", key("scenarios"));
         }
         unique(&self.scenarios, &key("scenarios"), "a scenario")?;
+        if !self.methods.contains(&Method::S2act) {
+            bail!(
+                "{} must include s2act: its rows are the table's reference (give [\"s2act\", …] with the baselines)",
+                key("methods")
+            );
+        }
+        unique(&self.methods, &key("methods"), "a method")?;
         if self.seeds.is_empty() {
             bail!("{} is empty: name at least one training seed", key("seeds"));
         }
@@ -230,15 +238,20 @@ impl Fields {
         // Resolving every scenario's configuration now reports a bad override before any
         // task runs.
         for &scenario in &self.scenarios {
-            let patch = ConfigPatch { seed: Some(self.seeds[0]), ..self.train.clone() };
-            TrainConfig::reported(scenario)
-                .merge(patch)
-                .resolve()
-                .with_context(|| format!("{} for {scenario}", key("train")))?;
+            for &method in &self.methods {
+                let patch = ConfigPatch { seed: Some(self.seeds[0]), method: Some(method), ..self.train.clone() };
+                TrainConfig::reported(scenario)
+                    .merge(patch)
+                    .resolve()
+                    .with_context(|| format!("{} for {scenario}, method {}", key("train"), method.name()))?;
+            }
         }
+        // Table order: S2Act first, then the baselines as METHOD.md lists them.
+        let methods: Vec<Method> = Method::ALL.into_iter().filter(|m| self.methods.contains(m)).collect();
         let encodings: Vec<InputEncoding> = TABLE_ORDER.into_iter().filter(|e| self.encodings.contains(e)).collect();
         let settings = Settings {
             scenarios: self.scenarios.iter().map(|s| s.name()).collect(),
+            methods: methods.iter().map(|m| m.name()).collect(),
             seeds: self.seeds,
             steps: self.train.total_timesteps,
             episodes: self.episodes,
@@ -253,14 +266,21 @@ impl Fields {
             train: ConfigPatch { total_timesteps: None, ..self.train.clone() },
             spec: self.spec,
         };
-        Ok(Plan { settings, scenarios: self.scenarios, encodings, train: self.train })
+        Ok(Plan { settings, scenarios: self.scenarios, methods, encodings, train: self.train })
     }
 }
 
 impl Plan {
-    /// The training configuration of one run of the grid.
+    /// The training configuration of one S2Act run of the grid.
     pub fn train_config(&self, scenario: Scenario, seed: u64) -> Result<TrainConfig> {
-        let patch = ConfigPatch { seed: Some(seed), ..self.train.clone() };
+        self.method_config(Method::S2act, scenario, seed)
+    }
+
+    /// The training configuration of one run of `method`: the scenario's reported
+    /// configuration (the same PPO settings for every method, METHOD.md §6) with the
+    /// overrides.
+    pub fn method_config(&self, method: Method, scenario: Scenario, seed: u64) -> Result<TrainConfig> {
+        let patch = ConfigPatch { seed: Some(seed), method: Some(method), ..self.train.clone() };
         Ok(TrainConfig::reported(scenario).merge(patch).resolve()?)
     }
 
@@ -310,6 +330,8 @@ mod tests {
         let base = "scenarios = [\"ctf-1v1\"]\nseeds = [1]\n";
         let e = error(&format!("{base}methods = [\"s2act\", \"ann-ppo\"]\n"));
         assert!(e.contains("grid.toml: `methods`: unknown method `ann-ppo`"), "{e}");
+        let e = error(&format!("{base}methods = [\"popsan\"]\n"));
+        assert!(e.contains("must include s2act"), "{e}");
         let e = error(&format!("{base}encodings = [\"morse\"]\n"));
         assert!(e.contains("`encodings`: unknown input encoding `morse`"), "{e}");
         let e = error("scenarios = [\"ctf-1v1\"]\nseeds = [1, 1]\n");

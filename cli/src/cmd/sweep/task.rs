@@ -19,12 +19,15 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::ProgressBar;
+use s2act_compiler::nir::{Discretization, NirImportOptions, import_nir};
 use s2act_compiler::quantize::{InputEncoding, QuantOptions};
 use s2act_compiler::{LowerOptions, Source};
 use s2act_envs::Scenario;
+use s2act_envs::eval::Policy;
 use s2act_ir::Graph;
 use s2act_ir::program::Board;
-use s2act_trainer::config::TrainConfig;
+use s2act_trainer::config::{Method, TrainConfig};
+use s2act_trainer::popsan::PopSanModel;
 use s2act_trainer::run::{IterationMetrics, Progress, RunFiles, RunOptions, train};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -32,9 +35,10 @@ use serde_json::{Value, json};
 use crate::Status;
 use crate::calibrate::{Calibrated, calibrate};
 use crate::cmd::eval::{EvalReport, episode_bar, evaluate_with_bar};
+use crate::fidelity::measure_popsan;
 use crate::interrupt;
 use crate::io::{load_observations, to_json_pretty, write_atomic};
-use crate::policy::{ChipProgram, FloatModel};
+use crate::policy::{ChipProgram, FloatModel, load_model};
 
 /// Environments evaluated side by side (as `s2act eval`'s default).
 const PARALLEL: u64 = 16;
@@ -61,8 +65,12 @@ pub enum Work {
         /// The whole training configuration.
         config: TrainConfig,
     },
-    /// Evaluate the run's float policy.
+    /// Evaluate the run's float policy (for a baseline, its own float model: PopSAN's spiking
+    /// float model, RSNN's and Hybrid SNN's software simulations).
     Float {
+        /// The method whose actor the run holds (absent: S2Act).
+        #[serde(default, skip_serializing_if = "is_s2act")]
+        method: Method,
         /// The run directory's name under `runs/`.
         run: String,
         /// The scenario.
@@ -96,6 +104,42 @@ pub enum Work {
         /// Whether to draw the chip-on-float scatter (`fidelity.png` in the task directory).
         plot: bool,
     },
+    /// Compile a spiking actor written as NIR (PopSAN) through the NIR import, measure the
+    /// chip against its spiking float model on the run's calibration observations, write the
+    /// program to `runs/RUN/program.json` and evaluate it.
+    SpikingChip {
+        /// The run directory's name under `runs/`.
+        run: String,
+        /// The scenario.
+        scenario: Scenario,
+        /// Evaluation episodes.
+        episodes: u64,
+        /// Seed of the evaluation environments.
+        eval_seed: u64,
+        /// Energy profile.
+        profile: String,
+        /// Board preset.
+        board: String,
+    },
+}
+
+fn is_s2act(m: &Method) -> bool {
+    *m == Method::S2act
+}
+
+/// What a spiking chip task measured.
+#[derive(Serialize, Deserialize)]
+pub struct SpikingChipOutcome {
+    /// The closed-loop evaluation on the simulator.
+    pub eval: EvalReport,
+    /// Calibration observations compared with the float model.
+    pub observations: usize,
+    /// Fraction of them where the chip's action equals the float model's (categorical heads).
+    pub agreement: Option<f64>,
+    /// The chip's mean output gain on the float model's outputs (1 is exact).
+    pub gain: f64,
+    /// RMSE of the chip's outputs over the RMS of the float model's.
+    pub relative_rmse: f64,
 }
 
 /// What a training task found: the run's summary and its curve.
@@ -163,10 +207,11 @@ pub fn run(o: &Options) -> Result<Status> {
     eprintln!("{}: {}", task.id, serde_json::to_string(&task.work)?);
     let result = match &task.work {
         Work::Train { run, config } => serde_json::to_value(train_run(&root, run, config)?)?,
-        Work::Float { run, scenario, episodes, eval_seed } => {
-            serde_json::to_value(evaluate_float(&root, run, *scenario, *episodes, *eval_seed)?)?
+        Work::Float { method, run, scenario, episodes, eval_seed } => {
+            serde_json::to_value(evaluate_float(&root, *method, run, *scenario, *episodes, *eval_seed)?)?
         }
         Work::Chip { .. } => evaluate_chip(&root, &task)?,
+        Work::SpikingChip { .. } => serde_json::to_value(evaluate_spiking_chip(&root, &task)?)?,
     };
     let file = task.result_file(&root);
     write_atomic(&file, to_json_pretty(&json!({ "task": task, "result": result }))?.as_bytes())?;
@@ -232,16 +277,73 @@ fn train_run(root: &Path, run: &str, config: &TrainConfig) -> Result<TrainOutcom
     })
 }
 
-fn evaluate_float(root: &Path, run: &str, scenario: Scenario, episodes: u64, eval_seed: u64) -> Result<EvalReport> {
-    let files = RunFiles::new(&run_dir(root, run));
+fn evaluate_float(
+    root: &Path,
+    method: Method,
+    run: &str,
+    scenario: Scenario,
+    episodes: u64,
+    eval_seed: u64,
+) -> Result<EvalReport> {
+    let files = RunFiles::for_method(&run_dir(root, run), method);
     let env_config = scenario.config();
     let probe = env_config.build(eval_seed)?;
-    let actor = Actor::load(&files, probe.obs_dim())?;
-    let mut float = FloatModel::from_graph(actor.graph, &files.actor, scenario, &probe, None)?;
+    let mut policy: Box<dyn Policy> = if method == Method::S2act {
+        let actor = Actor::load(&files, probe.obs_dim())?;
+        Box::new(FloatModel::from_graph(actor.graph, &files.actor, scenario, &probe, None)?)
+    } else {
+        load_model(&files.actor, scenario, &probe, None)?
+    };
     let bar = episode_bar(episodes);
-    let stats = evaluate_with_bar(&env_config, &mut float, episodes, PARALLEL, eval_seed, &bar)?;
+    let stats = evaluate_with_bar(&env_config, policy.as_mut(), episodes, PARALLEL, eval_seed, &bar)?;
     bar.finish_and_clear();
     Ok(EvalReport { stats, chip: None })
+}
+
+/// A spiking chip task's work: PopSAN's actor.nir through the NIR import (encoder and decoder
+/// on the host, biases through relay neurons), checked against its spiking float model on the
+/// run's calibration observations, then evaluated in closed loop.
+fn evaluate_spiking_chip(root: &Path, task: &Task) -> Result<SpikingChipOutcome> {
+    let Work::SpikingChip { run, scenario, episodes, eval_seed, profile, board } = &task.work else {
+        unreachable!("called for spiking chip tasks only")
+    };
+    let profile = s2act_runtime::Profile::parse(profile).with_context(|| format!("unknown profile `{profile}`"))?;
+    let board = Board::preset(board).with_context(|| format!("unknown board `{board}`"))?;
+    let dir = run_dir(root, run);
+    let files = RunFiles::for_method(&dir, Method::Popsan);
+    let path = &files.actor;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let source = Source::of(path.display().to_string(), &bytes);
+    let graph = s2act_hdf5::nir::read(bytes).with_context(|| format!("reading NIR file {}", path.display()))?.graph;
+    let model = PopSanModel::from_nir(&graph).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let options = NirImportOptions {
+        dt: s2act_trainer::popsan::NIR_DT,
+        discretization: Discretization::Exact,
+        timesteps: None,
+        warmup: None,
+        board,
+        packing: true,
+        head: None,
+        source,
+    };
+    let program = import_nir(&graph, &options).with_context(|| format!("compiling {}", path.display()))?.program;
+    let program_path = dir.join("program.json");
+    write_atomic(&program_path, format!("{}\n", program.to_json()).as_bytes())?;
+    let env_config = scenario.config();
+    let probe = env_config.build(*eval_seed)?;
+    let calibration = load_observations(&files.calibration, Some(probe.obs_dim()))?.rows;
+    let fidelity = measure_popsan(&program, &model.net, &calibration)?;
+    let mut chip = ChipProgram::new(&program, &program_path, &probe, profile, None)?;
+    let bar = episode_bar(*episodes);
+    let stats = evaluate_with_bar(&env_config, &mut chip, *episodes, PARALLEL, *eval_seed, &bar)?;
+    bar.finish_and_clear();
+    Ok(SpikingChipOutcome {
+        eval: EvalReport { stats, chip: Some(chip.chip_stats()) },
+        observations: fidelity.observations,
+        agreement: fidelity.argmax_agreement,
+        gain: fidelity.mean_gain,
+        relative_rmse: fidelity.relative_rmse,
+    })
 }
 
 /// A chip task's work; its result is `{"eval", "quant_error", "calibration"}`.
@@ -334,7 +436,13 @@ mod tests {
         let task = Task {
             id: "float-x".into(),
             after: vec![],
-            work: Work::Float { run: "x".into(), scenario: Scenario::Parking, episodes: 3, eval_seed: 100 },
+            work: Work::Float {
+                method: Method::S2act,
+                run: "x".into(),
+                scenario: Scenario::Parking,
+                episodes: 3,
+                eval_seed: 100,
+            },
         };
         assert_eq!(task.result(&root), None, "no file");
         let write = |t: &Task, text: &str| {
@@ -344,7 +452,13 @@ mod tests {
         write(&task, &json!({ "task": task, "result": { "n": 1 } }).to_string());
         assert_eq!(task.result(&root), Some(json!({ "n": 1 })));
         let other = Task {
-            work: Work::Float { run: "x".into(), scenario: Scenario::Parking, episodes: 4, eval_seed: 100 },
+            work: Work::Float {
+                method: Method::S2act,
+                run: "x".into(),
+                scenario: Scenario::Parking,
+                episodes: 4,
+                eval_seed: 100,
+            },
             ..task.clone()
         };
         assert_eq!(other.result(&root), None, "planned with other settings");

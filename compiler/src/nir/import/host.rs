@@ -11,10 +11,11 @@
 //!   current through a synapse from a source that spikes every step, as NIR defines it for a
 //!   `CubaLIF` (the bias is part of the input `W s + b`) and as PopSAN's bias neurons do,
 //!   instead of the compartment's bias register, which adds to `v` at once from the first step.
-//!   The source is the host for the first layer and one relay neuron appended to each earlier
-//!   layer (it spikes every step), so every layer's bias starts in the step its first input
-//!   spikes arrive: the chip computes the float network's steps exactly, one step later per
-//!   layer.
+//!   The sources are host channels for the first layer and relay neurons appended to each
+//!   earlier layer (they spike every step), so every layer's bias starts in the step its first
+//!   input spikes arrive: the chip computes the float network's steps exactly, one step later
+//!   per layer. There are [`RELAYS`] of each, so that the relays' own synapses stay below the
+//!   layer's real weights and leave the 8-bit weight range to them.
 //! * `s2act.decoder = host`: the trailing `Affine` runs on the host over the last layer's
 //!   spike rates (`OutputProbe::host_affine`) instead of as a chip readout, so the decoder's
 //!   weights are not rounded to 8 bits.
@@ -141,27 +142,41 @@ pub(super) fn read(graph: &NirGraph, n_in: usize) -> Result<HostParts, NirError>
     Ok(parts)
 }
 
-/// `lin` with the bias moved onto a synapse from the every-step source (one more input, the
-/// last), and with `relay` one more neuron that the source drives to spike every step (the
-/// next layer's source; its weight is 9/8 of its threshold, so it spikes from the first step
-/// whatever the decays and the 8-bit rounding, while leaving the layer's weight range to the
-/// real weights). `d` gets the relay's dynamics: the first neuron's, without leak.
-pub(super) fn with_bias_synapse(lin: &Linear, node: &str, d: &mut Dynamics, relay: bool) -> Result<Linear, NirError> {
+/// Relays per layer (and every-step host channels): each relay's drive is split over this
+/// many sources, so that its synapses (9/8 of the threshold in all, enough to spike from the
+/// first step whatever the decays and the 8-bit rounding) are 9/32 of the threshold each and
+/// do not set the layer's weight range, which its real weights should (the range is 8 bits).
+pub(super) const RELAYS: usize = 4;
+
+/// `lin` with the bias moved onto a synapse from the first of `sources` every-step sources
+/// (new inputs after the others) and, with `relays`, [`RELAYS`] more neurons that the sources
+/// drive to spike every step (the next layer's sources). `d` gets the relays' dynamics: the
+/// first neuron's, without leak.
+pub(super) fn with_bias_synapse(
+    lin: &Linear,
+    node: &str,
+    d: &mut Dynamics,
+    sources: usize,
+    relays: bool,
+) -> Result<Linear, NirError> {
     let m = lin.dense(node)?;
     let (rows, cols) = (lin.rows, lin.cols);
-    let (rows2, cols2) = (rows + usize::from(relay), cols + 1);
+    let n_relays = if relays { RELAYS } else { 0 };
+    let (rows2, cols2) = (rows + n_relays, cols + sources);
     let mut m2 = vec![0.0; rows2 * cols2];
     for r in 0..rows {
         m2[r * cols2..r * cols2 + cols].copy_from_slice(&m[r * cols..(r + 1) * cols]);
         m2[r * cols2 + cols] = lin.b[r];
     }
-    if relay {
-        let (th, gain) = (d.threshold[0], d.gain[0]);
+    let (th, gain) = (d.threshold[0], d.gain[0]);
+    for r in rows..rows2 {
         d.threshold.push(th);
         d.gain.push(gain);
         d.bias_gain.push(d.bias_gain[0]);
         d.leak.push(0.0);
-        m2[rows * cols2 + cols] = 1.125 * th / gain;
+        for c in cols..cols2 {
+            m2[r * cols2 + c] = 1.125 * th / gain / sources as f64;
+        }
     }
     Ok(Linear { rows: rows2, cols: cols2, m: Some(m2), diag: Vec::new(), b: vec![0.0; rows2], from: lin.from.clone() })
 }
@@ -185,7 +200,8 @@ pub(super) fn patch(
             return Err(emitted("has no host spike input".into()));
         };
         let n_enc = spec.mu.len();
-        if targets.len() != n_enc + usize::from(parts.synaptic_bias) {
+        let sources = if parts.synaptic_bias { RELAYS } else { 0 };
+        if targets.len() != n_enc + sources {
             return Err(emitted(format!("has {} spike channels for {n_enc} encoder neurons", targets.len())));
         }
         let channels = targets[..n_enc]
@@ -198,7 +214,7 @@ pub(super) fn patch(
                 axons: t.axons.clone(),
             })
             .collect();
-        let always = if parts.synaptic_bias { targets[n_enc].axons.clone() } else { Vec::new() };
+        let always = targets[n_enc..].iter().flat_map(|t| t.axons.iter().copied()).collect();
         port.encoding = InputEncoding::Population { vth: spec.vth, steps: parts.window, channels, always };
         port.size = spec.obs_dim as u32;
         port.clip = parts.obs_clip.clone().map(|(low, high)| ObsClip { low, high });
