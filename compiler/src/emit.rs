@@ -14,7 +14,7 @@ use s2act_ir::program::{
 };
 use s2act_ir::{Graph, LifInput, LifLayer, LifRole, NodeId, Op};
 
-use crate::partition::{dense_format, is_on_host, layer_nodes};
+use crate::partition::{dense_format, is_on_host, is_sign_split, layer_nodes, split_formats};
 
 /// Why a program could not be emitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -115,22 +115,38 @@ pub fn emit_program(
     let mut channels: Vec<Vec<AxonRef>> = vec![Vec::new(); lifs.first().map_or(0, |l| l.size)];
     for i in 1..lifs.len() {
         let LifInput::Synapses(syn) = &lifs[i].input else { continue };
-        let fmt = dense_format(syn.wgt_exp);
         let mant = syn.weight_mant.as_i32().ok_or_else(|| EmitError::NotPlaced("weights are not i32".into()))?;
         let fan_in = lifs[i].fan_in();
+        // One mixed-sign axon per source, or for a sign-split layer an excitatory one and (when
+        // the source has inhibitory weights) an inhibitory one.
+        let split = is_sign_split(lifs[i]);
+        let formats: Vec<(SynapseFormat, fn(i32) -> i32)> = if split {
+            let [e, inh] = split_formats(syn.wgt_exp);
+            vec![(e, |m| m.max(0)), (inh, |m| m.min(0))]
+        } else {
+            vec![(dense_format(syn.wgt_exp), |m| m)]
+        };
         for &(core, first, start, len) in &placed[i].parts {
             let c = cores.get_mut(&core).expect("core exists");
-            let f = format_index(c, fmt);
+            let f: Vec<u8> = formats.iter().map(|(fmt, _)| format_index(c, *fmt)).collect();
             for src in 0..fan_in {
-                let wgt_mant = (start..start + len).map(|j| mant[j as usize * fan_in + src] as i16).collect();
-                let axon = c.input_axons.len() as u32;
-                c.input_axons.push(InputAxon { format: f, synapses: SynapseList::Dense { base: first, wgt_mant } });
-                if i == 1 && is_on_host(lifs[0]) {
-                    channels[src].push(AxonRef { core, axon });
-                    continue;
+                for (k, (_, part)) in formats.iter().enumerate() {
+                    let wgt_mant: Vec<i16> =
+                        (start..start + len).map(|j| part(mant[j as usize * fan_in + src]) as i16).collect();
+                    if k > 0 && wgt_mant.iter().all(|&m| m == 0) {
+                        continue;
+                    }
+                    let axon = c.input_axons.len() as u32;
+                    c.input_axons
+                        .push(InputAxon { format: f[k], synapses: SynapseList::Dense { base: first, wgt_mant } });
+                    if i == 1 && is_on_host(lifs[0]) {
+                        channels[src].push(AxonRef { core, axon });
+                        continue;
+                    }
+                    let from = placed[i - 1].at[src];
+                    outgoing
+                        .push((from.core, OutputAxon { source: from.compartment, dest_core: core, dest_axon: axon }));
                 }
-                let from = placed[i - 1].at[src];
-                outgoing.push((from.core, OutputAxon { source: from.compartment, dest_core: core, dest_axon: axon }));
             }
         }
     }
@@ -164,7 +180,9 @@ pub fn emit_program(
     }];
     let head = head(graph, last.size as u32, out_name, override_head)?;
     Ok(Program {
-        format_version: if needs_version_3 {
+        format_version: if lifs.iter().any(|l| is_sign_split(l)) {
+            4
+        } else if needs_version_3 {
             3
         } else if needs_version_2 {
             2

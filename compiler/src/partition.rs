@@ -12,9 +12,28 @@ use serde::Serialize;
 
 use crate::passes::{Changed, Pass, PassContext, PassError};
 
-/// The synapse format every s2act layer uses: 8-bit mixed-sign weights, dense lists.
+/// The synapse format of s2act's layers: 8-bit mixed-sign weights, dense lists.
 pub fn dense_format(wgt_exp: i8) -> SynapseFormat {
-    SynapseFormat { wgt_exp, weight_bits: 8, mixed_sign: true, compression: Compression::Dense, idx_bits: 0 }
+    SynapseFormat {
+        wgt_exp,
+        weight_bits: 8,
+        mixed_sign: true,
+        inhibitory: false,
+        compression: Compression::Dense,
+        idx_bits: 0,
+    }
+}
+
+/// The two formats of a sign-split layer: 8-bit excitatory and inhibitory weights, dense
+/// lists (each presynaptic neuron reaches the layer through one axon of each).
+pub fn split_formats(wgt_exp: i8) -> [SynapseFormat; 2] {
+    let unsigned = SynapseFormat { mixed_sign: false, ..dense_format(wgt_exp) };
+    [unsigned, SynapseFormat { inhibitory: true, ..unsigned }]
+}
+
+/// Whether a layer's synapses are sign-split (`Synapses::sign_split`).
+pub fn is_sign_split(layer: &LifLayer) -> bool {
+    matches!(&layer.input, LifInput::Synapses(s) if s.sign_split)
 }
 
 /// Why a network does not fit.
@@ -49,10 +68,11 @@ pub struct PartCost {
     pub synapse_bits: u64,
 }
 
-/// Input axons a part of `layer` needs: one per presynaptic value for on-chip synapses.
+/// Input axons a part of `layer` needs: one per presynaptic value for on-chip synapses (two
+/// for a sign-split layer, at most).
 pub fn fan_in_axons(layer: &LifLayer) -> u64 {
     match &layer.input {
-        LifInput::Synapses(_) => layer.fan_in() as u64,
+        LifInput::Synapses(_) => layer.fan_in() as u64 * if is_sign_split(layer) { 2 } else { 1 },
         LifInput::Observation { .. } | LifInput::HostSpikes { .. } | LifInput::HostAffine(_) => 0,
     }
 }

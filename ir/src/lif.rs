@@ -99,8 +99,12 @@ pub struct Synapses {
     pub weight_mant: Tensor,
     /// The group's weight exponent, −7..=7.
     pub wgt_exp: i8,
-    /// Real weight bits of the synapse format (8 for S2Act), mixed sign.
+    /// Real weight bits of the synapse format (8 for S2Act), mixed sign unless `sign_split`.
     pub weight_bits: u8,
+    /// Each source reaches the layer through an excitatory and an inhibitory format (8-bit
+    /// unsigned each, PopSAN's authors' split) instead of one mixed-sign format: mantissas are
+    /// every integer in ±255. Printed only when set.
+    pub sign_split: bool,
 }
 
 /// Bias input: the host computes `W x + b` and writes it into the compartments' bias.
@@ -280,14 +284,17 @@ fn input_attr(input: &LifInput) -> AttrValue {
         LifInput::HostSpikes { on_off } => {
             AttrValue::Struct("host_spikes".into(), vec![("on_off".into(), AttrValue::Bool(*on_off))])
         }
-        LifInput::Synapses(s) => AttrValue::Struct(
-            "synapses".into(),
-            vec![
+        LifInput::Synapses(s) => {
+            let mut fields = vec![
                 ("weight_mant".into(), AttrValue::Tensor(s.weight_mant.clone())),
                 ("wgt_exp".into(), AttrValue::Int(i64::from(s.wgt_exp))),
                 ("weight_bits".into(), AttrValue::Int(i64::from(s.weight_bits))),
-            ],
-        ),
+            ];
+            if s.sign_split {
+                fields.push(("sign_split".into(), AttrValue::Bool(true)));
+            }
+            AttrValue::Struct("synapses".into(), fields)
+        }
         LifInput::HostAffine(h) => AttrValue::Struct(
             "host_affine".into(),
             vec![
@@ -307,6 +314,7 @@ fn input_from_record(name: &str, fields: Vec<Attr>) -> Result<LifInput, String> 
             weight_mant: r.tensor("weight_mant")?,
             wgt_exp: r.int("wgt_exp", -128, 127)? as i8,
             weight_bits: r.int("weight_bits", 0, 255)? as u8,
+            sign_split: r.bool_or("sign_split", false)?,
         }),
         "host_affine" => LifInput::HostAffine(HostAffine { weight: r.tensor("weight")?, bias: r.tensor("bias")? }),
         other => {

@@ -245,6 +245,11 @@ pub struct SynapseFormat {
     pub weight_bits: u8,
     /// Mixed sign (costs one bit of precision).
     pub mixed_sign: bool,
+    /// Of a format that is not mixed-sign: its weights are inhibitory (`−255..=0`) instead of
+    /// excitatory (`0..=255`) (format version 4): the excitatory/inhibitory split of 8-bit
+    /// synapses that PopSAN's authors deployed on Loihi, one bit finer than mixed sign.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub inhibitory: bool,
     /// Dense or sparse lists.
     pub compression: Compression,
     /// Real index bits of sparse lists (6..=12); ignored for dense.
@@ -941,7 +946,17 @@ impl Validator<'_> {
                 continue;
             };
             let (step, mant) = (fmt.mantissa_step(), a.synapses.mantissas());
-            let (lo, hi) = if fmt.mixed_sign { (-256, 255) } else { (0, 255) };
+            if fmt.inhibitory && (fmt.mixed_sign || self.p.format_version < 4) {
+                self.bad(format!(
+                    "{at}: synapse format {} is inhibitory, which needs an unsigned format and program format version 4",
+                    a.format
+                ));
+            }
+            let (lo, hi) = match (fmt.mixed_sign, fmt.inhibitory) {
+                (true, _) => (-256, 255),
+                (false, false) => (0, 255),
+                (false, true) => (-255, 0),
+            };
             if let Some(m) = mant.iter().find(|&&m| i32::from(m) < lo || i32::from(m) > hi || i32::from(m) % step != 0)
             {
                 self.bad(format!("{at}: input axon {i} has mantissa {m}, not a multiple of {step} within {lo}..={hi}"));
@@ -1237,6 +1252,7 @@ mod tests {
             wgt_exp: 0,
             weight_bits: 8,
             mixed_sign: true,
+            inhibitory: false,
             compression: Compression::Dense,
             idx_bits: 0,
         };

@@ -293,7 +293,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
         )),
     }
     match &l.input {
-        LifInput::Synapses(s) => check_synapses(&mut p, s.wgt_exp, s.weight_bits, &s.weight_mant),
+        LifInput::Synapses(s) => check_synapses(&mut p, s.wgt_exp, s.weight_bits, s.sign_split, &s.weight_mant),
         LifInput::HostAffine(h) => {
             if h.weight.dtype() != DType::F32 || h.weight.shape().len() != 2 || h.weight.shape()[0] != l.size {
                 p.push(format!("host-affine weight must be f32[{}, n_obs], found {}", l.size, h.weight.tensor_type()));
@@ -310,7 +310,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
     p
 }
 
-fn check_synapses(p: &mut Vec<String>, wgt_exp: i8, weight_bits: u8, mant: &Tensor) {
+fn check_synapses(p: &mut Vec<String>, wgt_exp: i8, weight_bits: u8, sign_split: bool, mant: &Tensor) {
     if !(-7..=7).contains(&wgt_exp) {
         p.push(format!("wgt_exp = {wgt_exp} is outside -7..=7 (LOIHI.md §5)"));
     }
@@ -318,8 +318,9 @@ fn check_synapses(p: &mut Vec<String>, wgt_exp: i8, weight_bits: u8, mant: &Tens
         p.push(format!("weight_bits = {weight_bits} is not a real weight width (1-6 or 8, LOIHI.md §3.3)"));
         return;
     }
-    // Mixed sign costs one LSB (LOIHI.md §5); s2act also keeps `mant · 2^wgt_exp` integral.
-    let shift = (8 - i32::from(weight_bits) + 1).max(-i32::from(wgt_exp)).max(0);
+    // Mixed sign costs one LSB (LOIHI.md §5), the sign split does not; s2act also keeps
+    // `mant · 2^wgt_exp` integral.
+    let shift = (8 - i32::from(weight_bits) + i32::from(!sign_split)).max(-i32::from(wgt_exp)).max(0);
     let step = 1i32 << shift;
     let Some(values) = mant.as_i32() else {
         p.push(format!("weight mantissas must be i32, found {}", mant.dtype()));

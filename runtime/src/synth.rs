@@ -164,7 +164,14 @@ struct Stage<'a> {
 }
 
 fn format(wgt_exp: i8) -> SynapseFormat {
-    SynapseFormat { wgt_exp, weight_bits: 8, mixed_sign: true, compression: Compression::Dense, idx_bits: 0 }
+    SynapseFormat {
+        wgt_exp,
+        weight_bits: 8,
+        mixed_sign: true,
+        inhibitory: false,
+        compression: Compression::Dense,
+        idx_bits: 0,
+    }
 }
 
 /// The readout's accumulator neurons: no leak, never fire, signed voltage (LOIHI.md §7.4).

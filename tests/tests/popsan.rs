@@ -13,13 +13,14 @@ use s2act_trainer::config::PopSanConfig;
 use s2act_trainer::model::DenseLayer;
 use s2act_trainer::popsan::{NirInfo, PopSanModel, PopSanNet, export_nir};
 
-/// Weights on the grid the import picks when the largest weight is 126/128 (threshold ½): the
-/// largest weight is held to mantissa 253, so the threshold is 128 · 64 integers and every
-/// multiple of 1/128 is a whole even mantissa (as the relay's 9/8 of the threshold is).
+/// Weights on the grid the import picks when the largest weight is 252/128 (threshold ½): the
+/// largest weight is held to mantissa 254 of the sign-split 8-bit formats, so the threshold is
+/// 64 · 64 integers and every multiple of 1/128 is a whole mantissa (as the relays' 9/32 of
+/// the threshold are).
 fn grid_layer(rng: &mut ChaCha8Rng, n_out: usize, n_in: usize, force_max: bool) -> DenseLayer {
     let mut weight: Vec<f32> = (0..n_out * n_in).map(|_| rng.random_range(-96i32..=96) as f32 / 128.0).collect();
     if force_max {
-        weight[0] = 126.0 / 128.0;
+        weight[0] = 252.0 / 128.0;
     }
     let bias = (0..n_out).map(|_| rng.random_range(-24i32..=24) as f32 / 128.0).collect();
     DenseLayer { weight, bias }

@@ -413,6 +413,7 @@ pub fn export_nir(net: &PopSanNet, info: &NirInfo) -> NirGraph {
     md.insert("s2act.dt".into(), Meta::Array(Array { shape: vec![], data: Data::F64(vec![NIR_DT]) }));
     md.insert("s2act.decoder".into(), text("host"));
     md.insert("s2act.bias_timing".into(), text("synaptic"));
+    md.insert("s2act.synapses".into(), text("sign-split"));
     md.insert(
         "s2act.encoder".into(),
         text(&format!(

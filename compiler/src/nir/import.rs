@@ -46,7 +46,7 @@ use crate::passes::{PassManager, PassReport};
 use crate::pipeline::{Source, emit_validated};
 use crate::place::{Place, PlaceOptions};
 use crate::quantize::fixed::{BIAS_MAX, Q_LIMIT, UV_LIMIT, VTH_MANT_MAX, WGT_MANT_MAX};
-use crate::quantize::{biases, i32_tensor, synapses};
+use crate::quantize::{biases, i32_tensor, split_synapses, synapses};
 
 mod host;
 
@@ -718,7 +718,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
                 let layer = if parts.synaptic_bias {
                     let relay = neuron_index < n_neuron_layers;
                     let with_bias = host::with_bias_synapse(&lin, name, &mut d, host::RELAYS, relay)?;
-                    let layer = spiking_layer(name, &node.kind, &with_bias, &d, &mut reports)?;
+                    let layer = spiking_layer(name, &node.kind, &with_bias, &d, parts.sign_split, &mut reports)?;
                     if relay && let Some(r) = reports.last_mut() {
                         r.warnings.push(format!(
                             "neurons {n} to {} are relays that spike every step: the next layer's bias sources",
@@ -727,7 +727,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
                     }
                     layer
                 } else {
-                    spiking_layer(name, &node.kind, &lin, &d, &mut reports)?
+                    spiking_layer(name, &node.kind, &lin, &d, parts.sign_split, &mut reports)?
                 };
                 layers.push((layer, name.clone()));
                 lin = Linear::identity(n);
@@ -822,11 +822,14 @@ fn shape_size(node: &Node, name: &str, key: &str) -> Result<usize, NirError> {
 }
 
 /// A spiking layer: integer registers for the neuron `d` reading `lin` of spikes.
+/// With `split` the weights are quantized for the excitatory/inhibitory split (8-bit unsigned
+/// mantissas of either sign, twice as fine as mixed sign).
 fn spiking_layer(
     name: &str,
     kind: &str,
     lin: &Linear,
     d: &Dynamics,
+    split: bool,
     reports: &mut Vec<NirLayerReport>,
 ) -> Result<LifLayer, NirError> {
     let (n, fan_in) = (lin.rows, lin.cols);
@@ -851,7 +854,8 @@ fn spiking_layer(
         // The largest weight at weight exponent 0 (mantissa 254): the 8-bit mantissas are as
         // fine as ever, and the program stays within what lava-dl netx stores (W_eff / 64 in
         // ±254), so every imported network can be exported to Lava exactly.
-        limit((f64::from(WGT_MANT_MAX) - 1.0) * 64.0 / w_max, "weight range");
+        let mant_max = if split { crate::quantize::fixed::SPLIT_MANT_MAX } else { WGT_MANT_MAX };
+        limit((f64::from(mant_max) - 1.0) * 64.0 / w_max, "weight range");
     }
     if row_sum > 0.0 {
         // Every input spiking in one step: the 21-bit accumulator, then `u`'s steady state
@@ -883,7 +887,8 @@ fn spiking_layer(
     // rounding errors come out relative to each neuron's threshold. Biases in multiples of 64
     // (lava-dl netx stores bias / 64): 32 integer units off at most, 128 beyond 4095 · 64
     // where the exponent-7 split rounds to 128.
-    let (syn, w_stats) = synapses(&omega, unit, n, fan_in);
+    let (syn, w_stats) =
+        if split { split_synapses(&omega, unit, n, fan_in) } else { synapses(&omega, unit, n, fan_in) };
     let (w_err, zeroed) = (w_stats.max_error, w_stats.zeroed);
     let (bias_mant, bias_exp, b_err, _) = biases(&beta, unit, true);
     let wgt_exp = syn.wgt_exp;

@@ -92,6 +92,26 @@ pub fn weight_mantissas(w_eff: &[f64]) -> (Vec<i32>, i8) {
     (mant, exp)
 }
 
+/// Largest weight mantissa magnitude of an 8-bit excitatory or inhibitory synapse (LOIHI.md §5).
+pub const SPLIT_MANT_MAX: i32 = 255;
+
+/// Mantissas and exponent for 8-bit excitatory/inhibitory synapses (the sign split): every
+/// integer in `−255..=255` at the smallest exponent from 0 up that holds the largest weight
+/// (below 0 the chip's shift drops bits), rounded to nearest, ties away from zero.
+pub fn split_weight_mantissas(w_eff: &[f64]) -> (Vec<i32>, i8) {
+    let max = w_eff.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    let mut exp = 0i8;
+    while exp < 7 && max > f64::from(SPLIT_MANT_MAX) * 2f64.powi(6 + i32::from(exp)) {
+        exp += 1;
+    }
+    let unit = 2f64.powi(6 + i32::from(exp));
+    let mant = w_eff
+        .iter()
+        .map(|&w| round_away(w / unit).clamp(-f64::from(SPLIT_MANT_MAX), f64::from(SPLIT_MANT_MAX)) as i32)
+        .collect();
+    (mant, exp)
+}
+
 /// The effective weight `mant · 2^(6 + exp)`.
 pub fn weight_value(mant: i32, exp: i8) -> f64 {
     f64::from(mant) * 2f64.powi(6 + i32::from(exp))

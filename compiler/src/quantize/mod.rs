@@ -1014,7 +1014,24 @@ pub(crate) struct WeightStats {
 /// and what rounding did to them.
 pub(crate) fn synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (Synapses, WeightStats) {
     let eff: Vec<f64> = w.iter().map(|x| x * w_scale).collect();
-    let (mant, exp) = weight_mantissas(&eff);
+    quantized_synapses(w, w_scale, out, fan_in, weight_mantissas(&eff), false)
+}
+
+/// [`synapses`] with the excitatory/inhibitory split's mantissas
+/// ([`fixed::split_weight_mantissas`]): every integer in ±255, twice as fine as mixed sign.
+pub(crate) fn split_synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (Synapses, WeightStats) {
+    let eff: Vec<f64> = w.iter().map(|x| x * w_scale).collect();
+    quantized_synapses(w, w_scale, out, fan_in, fixed::split_weight_mantissas(&eff), true)
+}
+
+fn quantized_synapses(
+    w: &[f64],
+    w_scale: f64,
+    out: usize,
+    fan_in: usize,
+    (mant, exp): (Vec<i32>, i8),
+    sign_split: bool,
+) -> (Synapses, WeightStats) {
     let mut stats = WeightStats { exp: Some(exp), outlier_ratio: outlier_ratio(w), ..WeightStats::default() };
     for (&x, &m) in w.iter().zip(&mant) {
         let back = weight_value(m, exp) / w_scale;
@@ -1026,7 +1043,8 @@ pub(crate) fn synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (S
             stats.sign_changed += 1;
         }
     }
-    let syn = Synapses { weight_mant: Tensor::from_i32(vec![out, fan_in], mant), wgt_exp: exp, weight_bits: 8 };
+    let syn =
+        Synapses { weight_mant: Tensor::from_i32(vec![out, fan_in], mant), wgt_exp: exp, weight_bits: 8, sign_split };
     (syn, stats)
 }
 

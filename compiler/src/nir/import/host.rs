@@ -19,6 +19,9 @@
 //! * `s2act.decoder = host`: the trailing `Affine` runs on the host over the last layer's
 //!   spike rates (`OutputProbe::host_affine`) instead of as a chip readout, so the decoder's
 //!   weights are not rounded to 8 bits.
+//! * `s2act.synapses = sign-split`: each layer's synapses are split into an excitatory and an
+//!   inhibitory 8-bit format (as PopSAN's authors deployed them, `numWeightBits = 8`), whose
+//!   mantissas are every integer in ±255 instead of mixed sign's even ones: twice as fine.
 //! * `s2act.timesteps`: the network's own window; without `--timesteps` the program runs it
 //!   plus one step per chip layer (the pipeline's fill), and decodes the last window.
 
@@ -47,6 +50,8 @@ pub(super) struct HostParts {
     pub encoder: Option<PopulationSpec>,
     pub synaptic_bias: bool,
     pub host_decoder: bool,
+    /// `s2act.synapses = sign-split`: excitatory and inhibitory 8-bit synapses.
+    pub sign_split: bool,
     /// The network's own window (`s2act.timesteps`).
     pub window: Option<u32>,
     pub obs_clip: Option<(Vec<f32>, Vec<f32>)>,
@@ -129,6 +134,11 @@ pub(super) fn read(graph: &NirGraph, n_in: usize) -> Result<HostParts, NirError>
         None | Some("chip") => false,
         Some("host") => true,
         Some(other) => return Err(bad("s2act.decoder", format!("`{other}`: expected `chip` or `host`"))),
+    };
+    parts.sign_split = match text(graph, "s2act.synapses")? {
+        None | Some("mixed") => false,
+        Some("sign-split") => true,
+        Some(other) => return Err(bad("s2act.synapses", format!("`{other}`: expected `mixed` or `sign-split`"))),
     };
     parts.window = match graph.metadata.get("s2act.timesteps") {
         None => None,
@@ -240,6 +250,9 @@ pub(super) fn patch(
     }
     if parts.host_decoder {
         o.insert("decoder".into(), "host".into());
+    }
+    if parts.sign_split {
+        o.insert("synapses".into(), "sign-split (excitatory and inhibitory 8-bit)".into());
     }
     program.validate().map_err(|e| emitted(format!("does not validate: {e}")))
 }
