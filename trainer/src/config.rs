@@ -145,9 +145,10 @@ impl Default for PopSanConfig {
     }
 }
 
-/// RSNN's settings (METHOD.md §6.2, the Atari flags of Bellec et al.'s `main.py`).
+/// RSNN's settings (METHOD.md §6.2, the Atari flags of Bellec et al.'s `main.py`); a TOML
+/// `[rsnn]` table may give any of them, the rest keep these defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct RsnnConfig {
     /// Recurrent units (64 for the equal-size comparison).
     pub n_rec: usize,
@@ -173,6 +174,43 @@ pub struct RsnnConfig {
     pub rate_target: f64,
     /// Weight of the rate regularizer `Σ (rate − target)²` (50).
     pub rate_cost: f64,
+    /// Normalize observations with running statistics before `W_in` (METHOD.md §6.2's
+    /// "normalised observation"), also where `TrainConfig::norm_obs` is off (true).
+    pub norm_obs: bool,
+}
+
+impl RsnnConfig {
+    /// Checks every value's range; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.n_rec == 0 || self.steps_per_action == 0 {
+            return Err(format!(
+                "n_rec ({}) and steps_per_action ({}) must be at least 1",
+                self.n_rec, self.steps_per_action
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.alif_fraction) {
+            return Err(format!("alif_fraction = {}: must be in [0, 1]", self.alif_fraction));
+        }
+        let positive =
+            [("tau_m", self.tau_m), ("tau_a", self.tau_a), ("tau_readout", self.tau_readout), ("v_th", self.v_th)];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} = {v}: must be a positive finite number"));
+            }
+        }
+        let non_negative = [
+            ("beta", self.beta),
+            ("dampening", self.dampening),
+            ("rate_target", self.rate_target),
+            ("rate_cost", self.rate_cost),
+        ];
+        for (key, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{key} = {v}: must be a finite number >= 0"));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for RsnnConfig {
@@ -190,6 +228,7 @@ impl Default for RsnnConfig {
             dampening: 0.3,
             rate_target: 0.02,
             rate_cost: 50.0,
+            norm_obs: true,
         }
     }
 }
@@ -470,7 +509,11 @@ impl ConfigPatch {
                 return Err(ConfigError::Invalid {
                     key,
                     value: "a table".into(),
-                    reason: format!("applies to method = \"{}\" only; this run's method is {}", wanted.name(), method.name()),
+                    reason: format!(
+                        "applies to method = \"{}\" only; this run's method is {}",
+                        wanted.name(),
+                        method.name()
+                    ),
                 });
             }
         }
@@ -707,6 +750,11 @@ impl TrainConfig {
         if !has {
             return bad("method", self.method.name(), &format!("needs its `{needs}` settings"));
         }
+        if let Some(r) = &self.rsnn
+            && let Err(reason) = r.validate()
+        {
+            return bad("rsnn", format!("{r:?}"), &reason);
+        }
         if let Some(p) = &self.popsan {
             if p.encoder_pop == 0 || p.decoder_pop == 0 || p.timesteps == 0 {
                 return bad("popsan", format!("{p:?}"), "encoder_pop, decoder_pop and timesteps must be at least 1");
@@ -716,7 +764,9 @@ impl TrainConfig {
                     return bad("popsan", format!("{key} = {v}"), "must be in [0, 1)");
                 }
             }
-            for (key, v) in [("sigma", p.sigma), ("encoder_vth", p.encoder_vth), ("vth", p.vth), ("grad_window", p.grad_window)] {
+            for (key, v) in
+                [("sigma", p.sigma), ("encoder_vth", p.encoder_vth), ("vth", p.vth), ("grad_window", p.grad_window)]
+            {
                 if !(v.is_finite() && v > 0.0) {
                     return bad("popsan", format!("{key} = {v}"), "must be a positive finite number");
                 }

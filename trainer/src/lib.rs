@@ -1,7 +1,8 @@
 //! The learning side of s2act: the soft-ReLLIF [`activation`], the actor-critic [`model`] and
 //! its action [`head`]s, [`ppo`] with CleanRL's semantics, training [`run`]s with exact resume
 //! in the environments of `s2act-envs`, optionally with the chip's spike-count rounding in the
-//! loop ([`chip_aware`]), and the ONNX [`export`] of the actor (written through `s2act-onnx`).
+//! loop ([`chip_aware`]), and the ONNX [`export`] of the actor (written through `s2act-onnx`);
+//! the RSNN baseline ([`rsnn`]: LIF/ALIF units, e-prop's gradient, PPO) writes `actor.json`.
 //!
 //! The entry point is [`run::train`]: a [`config::TrainConfig`] and an output directory in,
 //! `actor.onnx`, `metrics.csv`, `config.json`, `calibration.json` and `checkpoint.json` out.
@@ -18,4 +19,5 @@ pub mod head;
 pub mod model;
 pub mod normalize;
 pub mod ppo;
+pub mod rsnn;
 pub mod run;

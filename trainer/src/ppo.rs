@@ -132,7 +132,7 @@ pub struct Learner {
 }
 
 /// `Var` with the unbiased (N − 1) denominator, as torch's `std()`.
-fn mean_std(x: &[f32]) -> (f64, f64) {
+pub(crate) fn mean_std(x: &[f32]) -> (f64, f64) {
     let n = x.len() as f64;
     let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
     let var = x.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / (n - 1.0);
@@ -140,7 +140,7 @@ fn mean_std(x: &[f32]) -> (f64, f64) {
 }
 
 /// numpy's `var` (population).
-fn var(x: impl Iterator<Item = f64> + Clone) -> f64 {
+pub(crate) fn var(x: impl Iterator<Item = f64> + Clone) -> f64 {
     let n = x.clone().count() as f64;
     let mean = x.clone().sum::<f64>() / n;
     x.map(|v| (v - mean).powi(2)).sum::<f64>() / n

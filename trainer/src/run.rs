@@ -173,15 +173,15 @@ struct Checkpoint {
     optimizer: String,
 }
 
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     move |e| TrainError::Io { path: path.to_path_buf(), reason: e.to_string() }
 }
 
-fn hex(bytes: &[u8]) -> String {
+pub(crate) fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-fn unhex(s: &str) -> Option<Vec<u8>> {
+pub(crate) fn unhex(s: &str) -> Option<Vec<u8>> {
     (0..s.len()).step_by(2).map(|i| s.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect()
 }
 
@@ -368,7 +368,10 @@ pub fn train(
 ) -> Result<TrainSummary, TrainError> {
     config.validate()?;
     // The recurrent and the R-STDP baselines have their own loops (METHOD.md §6.2, §6.3).
-    if let Method::Rsnn | Method::HybridSnn = config.method {
+    if config.method == Method::Rsnn {
+        return crate::rsnn::train(config, out_dir, options, progress);
+    }
+    if config.method == Method::HybridSnn {
         return Err(TrainError::Config(ConfigError::Invalid {
             key: "method",
             value: config.method.name().into(),
@@ -614,7 +617,7 @@ fn collect_rollout(
     Ok(ends)
 }
 
-fn push_calibration(ring: &mut VecDeque<Vec<f32>>, row: &[f32], cap: usize) {
+pub(crate) fn push_calibration(ring: &mut VecDeque<Vec<f32>>, row: &[f32], cap: usize) {
     if cap == 0 {
         return;
     }
