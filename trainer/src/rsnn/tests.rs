@@ -124,12 +124,12 @@ fn closed_form(t: &Tiny, c: &[f64], adaptation_term: bool) -> (Vec<f64>, Vec<f64
         for j in 0..n {
             for i in 0..n_pre {
                 let (mut eps_v, mut eps_a) = (0.0, 0.0);
-                for t in 0..steps {
+                for (t, psi_t) in psi.iter().enumerate() {
                     eps_v = alpha * eps_v + pre(t, i);
-                    let e = psi[t][j] * (eps_v - beta[j] * eps_a);
+                    let e = psi_t[j] * (eps_v - beta[j] * eps_a);
                     g[j * n_pre + i] += learning(j, t) * e;
-                    let damp = if adaptation_term { psi[t][j] * beta[j] } else { 0.0 };
-                    eps_a = psi[t][j] * eps_v + (rho - damp) * eps_a;
+                    let damp = if adaptation_term { psi_t[j] * beta[j] } else { 0.0 };
+                    eps_a = psi_t[j] * eps_v + (rho - damp) * eps_a;
                 }
             }
         }
