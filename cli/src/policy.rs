@@ -30,6 +30,23 @@ pub fn load_model(path: &Path, scenario: Scenario, env: &Env, sample_seed: Optio
         let head: serde_json::Value =
             serde_json::from_slice(&bytes).with_context(|| format!("{}: not a JSON actor file", path.display()))?;
         let format = head.get("format").and_then(|f| f.as_str()).unwrap_or("");
+        if let Some(trained) = head.get("env").and_then(|e| e.as_str())
+            && trained != scenario.name()
+        {
+            bail!("{}: the model was trained on {trained}, not {scenario}", path.display());
+        }
+        if format == s2act_trainer::rsnn::policy::ACTOR_FORMAT {
+            let policy = s2act_trainer::rsnn::RsnnPolicy::load(path, sample_seed).map_err(anyhow::Error::msg)?;
+            if policy.net().obs_dim != env.obs_dim() {
+                bail!(
+                    "{}: the actor reads {} values, {scenario} observations have {}",
+                    path.display(),
+                    policy.net().obs_dim,
+                    env.obs_dim()
+                );
+            }
+            return Ok(Box::new(policy));
+        }
         bail!(
             "{}: actor format `{format}` is not one this build evaluates (expected an ONNX model, a PopSAN NIR file, \
              or an actor.json of RSNN or Hybrid SNN)",
