@@ -1,14 +1,19 @@
 //! The learning side of s2act: the soft-ReLLIF [`activation`], the actor-critic [`model`] and
 //! its action [`head`]s, [`ppo`] with CleanRL's semantics, training [`run`]s with exact resume
 //! in the environments of `s2act-envs`, optionally with the chip's spike-count rounding in the
-//! loop ([`chip_aware`]), and the ONNX [`export`] of the actor (written through `s2act-onnx`);
-//! the RSNN baseline ([`rsnn`]: LIF/ALIF units, e-prop's gradient, PPO) writes `actor.json`.
+//! loop ([`chip_aware`]), and the ONNX [`export`] of the actor (written through `s2act-onnx`).
+//! The paper's baselines (METHOD.md §6) train through the same entry point, chosen by
+//! [`config::Method`]: a plain ANN (ReLU, the same loop), [`popsan`] (the population-coded
+//! spiking actor, the same PPO loop through BPTT, written as NIR through `s2act-hdf5`),
+//! [`rsnn`] (LIF/ALIF units, e-prop's gradient, PPO) and the hybrid R-STDP network, the last
+//! two with their own loops and an `actor.json`.
 //!
 //! The entry point is [`run::train`]: a [`config::TrainConfig`] and an output directory in,
-//! `actor.onnx`, `metrics.csv`, `config.json`, `calibration.json` and `checkpoint.json` out.
+//! the actor (`actor.onnx`, PopSAN's `actor.nir`, or `actor.json`), `metrics.csv`,
+//! `config.json`, `calibration.json` and `checkpoint.json` out.
 //!
-//! **Architecture invariant:** the trainer's only output is an ONNX file, and it depends on
-//! no compiler or runtime crate.
+//! **Architecture invariant:** the trainer's outputs are the actor file and the run's files,
+//! and it depends on no compiler or runtime crate.
 
 pub mod activation;
 pub mod chip_aware;
