@@ -194,28 +194,42 @@ impl Default for RsnnConfig {
     }
 }
 
-/// Hybrid SNN's settings (METHOD.md §6.3, `SNN_v2.py` of Chevtchenko & Ludermir's sample code).
+/// Hybrid SNN's settings (METHOD.md §6.3, the `hyperparams` of `main.py` and `SNN_v2.py` in
+/// Chevtchenko & Ludermir's sample code). A `[hybrid]` table may give any subset; the rest
+/// keep these defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct HybridConfig {
-    /// Binary features per observation value (the thresholded code that replaces the binary
-    /// CNN).
+    /// Binary features per observation value: a one-hot code of the value over its range,
+    /// the code of the sample's `position_as_input` grid world (`units_per_dim` 10). It
+    /// replaces the binary CNN.
     pub bits_per_value: usize,
-    /// Hidden (fixed, sparse) spiking units (1000).
+    /// Hidden (fixed, sparse) spiking units (`N_hidden`, 1000).
     pub n_hidden: usize,
-    /// Place (winner-take-all, learned) units (100).
+    /// Place (winner-take-all, learned) units (`N_place`, 100).
     pub n_place: usize,
-    /// Noise deviation of the place layer (0.4).
+    /// Fraction of the hidden units that each input bit excites with weight +1
+    /// (`in_h_w_on_prob`, 0.05).
+    pub on_fraction: f64,
+    /// Fraction of the hidden units that each input bit inhibits with weight −1
+    /// (`in_h_w_off_prob`, 0.1).
+    pub off_fraction: f64,
+    /// Half-width of the excitatory window around an input's place in the hidden layer, as a
+    /// fraction of the layer (`on_amplitude`, 1.0: the whole layer).
+    pub on_window: f64,
+    /// Half-width of the inhibitory window, as a fraction of the layer (`off_amplitude`, 0.25).
+    pub off_window: f64,
+    /// Noise deviation of the place layer (`place_v_noise`, 0.4).
     pub place_noise: f64,
     /// Action-layer noise at the start and at the end of its annealing (0.4 → 0.1).
     pub action_noise: (f64, f64),
-    /// Steps over which the action noise anneals (10⁴).
+    /// Network steps over which the action noise anneals (10⁴).
     pub action_noise_steps: u64,
     /// Eligibility time constants of the action layer, start and end (1 → 10).
     pub tau_e_action: (f64, f64),
     /// Eligibility time constants of the place layer, start and end (1 → 40).
     pub tau_e_place: (f64, f64),
-    /// Steps over which the eligibility time constants grow (10⁵).
+    /// Network steps over which the eligibility time constants grow (10⁵).
     pub tau_e_steps: u64,
     /// Weight decay time constants of the place and the action weights (2000, 1000 steps).
     pub weight_decay: (f64, f64),
@@ -227,6 +241,10 @@ impl Default for HybridConfig {
             bits_per_value: 10,
             n_hidden: 1000,
             n_place: 100,
+            on_fraction: 0.05,
+            off_fraction: 0.1,
+            on_window: 1.0,
+            off_window: 0.25,
             place_noise: 0.4,
             action_noise: (0.4, 0.1),
             action_noise_steps: 10_000,
@@ -235,6 +253,61 @@ impl Default for HybridConfig {
             tau_e_steps: 100_000,
             weight_decay: (2000.0, 1000.0),
         }
+    }
+}
+
+impl HybridConfig {
+    /// Checks every value's range; the error names the key as `hybrid.<field>`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        fn bad(key: &'static str, value: impl ToString, reason: &str) -> Result<(), ConfigError> {
+            Err(ConfigError::Invalid { key, value: value.to_string(), reason: reason.to_string() })
+        }
+        for (key, v) in [
+            ("hybrid.bits_per_value", self.bits_per_value),
+            ("hybrid.n_hidden", self.n_hidden),
+            ("hybrid.n_place", self.n_place),
+        ] {
+            if v == 0 {
+                return bad(key, v, "must be at least 1");
+            }
+        }
+        for (key, v) in [
+            ("hybrid.on_fraction", self.on_fraction),
+            ("hybrid.off_fraction", self.off_fraction),
+            ("hybrid.on_window", self.on_window),
+            ("hybrid.off_window", self.off_window),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(key, v, "must be in [0, 1]");
+            }
+        }
+        let (a0, a1) = self.action_noise;
+        for (key, v) in
+            [("hybrid.place_noise", self.place_noise), ("hybrid.action_noise", a0), ("hybrid.action_noise", a1)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, v, "must be a finite number >= 0");
+            }
+        }
+        // 1 − 1/τ must be a retention in [0, 1).
+        let taus = [self.tau_e_action, self.tau_e_place, self.weight_decay];
+        for (key, (t0, t1)) in
+            ["hybrid.tau_e_action", "hybrid.tau_e_place", "hybrid.weight_decay"].into_iter().zip(taus)
+        {
+            for t in [t0, t1] {
+                if !(t.is_finite() && t >= 1.0) {
+                    return bad(key, t, "time constants must be finite and at least 1 step");
+                }
+            }
+        }
+        for (key, v) in
+            [("hybrid.action_noise_steps", self.action_noise_steps), ("hybrid.tau_e_steps", self.tau_e_steps)]
+        {
+            if v == 0 {
+                return bad(key, v, "must be at least 1");
+            }
+        }
+        Ok(())
     }
 }
 
@@ -470,7 +543,11 @@ impl ConfigPatch {
                 return Err(ConfigError::Invalid {
                     key,
                     value: "a table".into(),
-                    reason: format!("applies to method = \"{}\" only; this run's method is {}", wanted.name(), method.name()),
+                    reason: format!(
+                        "applies to method = \"{}\" only; this run's method is {}",
+                        wanted.name(),
+                        method.name()
+                    ),
                 });
             }
         }
@@ -716,7 +793,9 @@ impl TrainConfig {
                     return bad("popsan", format!("{key} = {v}"), "must be in [0, 1)");
                 }
             }
-            for (key, v) in [("sigma", p.sigma), ("encoder_vth", p.encoder_vth), ("vth", p.vth), ("grad_window", p.grad_window)] {
+            for (key, v) in
+                [("sigma", p.sigma), ("encoder_vth", p.encoder_vth), ("vth", p.vth), ("grad_window", p.grad_window)]
+            {
                 if !(v.is_finite() && v > 0.0) {
                     return bad("popsan", format!("{key} = {v}"), "must be a positive finite number");
                 }

@@ -368,7 +368,10 @@ pub fn train(
 ) -> Result<TrainSummary, TrainError> {
     config.validate()?;
     // The recurrent and the R-STDP baselines have their own loops (METHOD.md §6.2, §6.3).
-    if let Method::Rsnn | Method::HybridSnn = config.method {
+    if config.method == Method::HybridSnn {
+        return crate::hybrid::train(config, out_dir, options, progress);
+    }
+    if let Method::Rsnn = config.method {
         return Err(TrainError::Config(ConfigError::Invalid {
             key: "method",
             value: config.method.name().into(),
