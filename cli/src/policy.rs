@@ -47,6 +47,21 @@ pub fn load_model(path: &Path, scenario: Scenario, env: &Env, sample_seed: Optio
             }
             return Ok(Box::new(policy));
         }
+        if format == s2act_trainer::hybrid::actor::ACTOR_FORMAT {
+            if sample_seed.is_some() {
+                bail!("{}: a Hybrid SNN acts by winner-take-all; it has no distribution to sample", path.display());
+            }
+            let policy = s2act_trainer::hybrid::actor::HybridPolicy::load(path).map_err(anyhow::Error::msg)?;
+            if policy.file().features.ranges.len() != env.obs_dim() {
+                bail!(
+                    "{}: the actor reads {} values, {scenario} observations have {}",
+                    path.display(),
+                    policy.file().features.ranges.len(),
+                    env.obs_dim()
+                );
+            }
+            return Ok(Box::new(policy));
+        }
         bail!(
             "{}: actor format `{format}` is not one this build evaluates (expected an ONNX model, a PopSAN NIR file, \
              or an actor.json of RSNN or Hybrid SNN)",

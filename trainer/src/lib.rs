@@ -5,8 +5,8 @@
 //! The paper's baselines (METHOD.md §6) train through the same entry point, chosen by
 //! [`config::Method`]: a plain ANN (ReLU, the same loop), [`popsan`] (the population-coded
 //! spiking actor, the same PPO loop through BPTT, written as NIR through `s2act-hdf5`),
-//! [`rsnn`] (LIF/ALIF units, e-prop's gradient, PPO) and the hybrid R-STDP network, the last
-//! two with their own loops and an `actor.json`.
+//! [`rsnn`] (LIF/ALIF units, e-prop's gradient, PPO) and [`hybrid`] (binary features,
+//! reward-modulated STDP), the last two with their own loops and an `actor.json`.
 //!
 //! The entry point is [`run::train`]: a [`config::TrainConfig`] and an output directory in,
 //! the actor (`actor.onnx`, PopSAN's `actor.nir`, or `actor.json`), `metrics.csv`,
@@ -21,6 +21,7 @@ pub mod config;
 pub mod export;
 pub mod files;
 pub mod head;
+pub mod hybrid;
 pub mod model;
 pub mod normalize;
 pub mod popsan;

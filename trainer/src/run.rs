@@ -375,15 +375,10 @@ pub fn train(
 ) -> Result<TrainSummary, TrainError> {
     config.validate()?;
     // The recurrent and the R-STDP baselines have their own loops (METHOD.md §6.2, §6.3).
-    if config.method == Method::Rsnn {
-        return crate::rsnn::train(config, out_dir, options, progress);
-    }
-    if config.method == Method::HybridSnn {
-        return Err(TrainError::Config(ConfigError::Invalid {
-            key: "method",
-            value: config.method.name().into(),
-            reason: "is not built into this s2act yet".into(),
-        }));
+    match config.method {
+        Method::Rsnn => return crate::rsnn::train(config, out_dir, options, progress),
+        Method::HybridSnn => return crate::hybrid::train(config, out_dir, options, progress),
+        Method::S2act | Method::Ann | Method::Popsan => {}
     }
     let files = RunFiles::for_method(out_dir, config.method);
     let exists = files.checkpoint.exists();
