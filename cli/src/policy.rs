@@ -6,7 +6,12 @@
 //! greedily (argmax per head, or the Gaussian mean) or by sampling; [`ChipProgram`] is a
 //! placement program on the bit-accurate chip simulator, every decision one inference
 //! window, with its energy, chip time and simulator wall time, acting on the action the
-//! runtime decodes.
+//! runtime decodes. [`load_model`] gives every method's actor file its own float model (ONNX,
+//! PopSAN's NIR, the RSNN and Hybrid SNN `actor.json`).
+//!
+//! Over 600 lines because each kind of actor is checked against the environment here in the
+//! same way (scenario, observation length, head, sampling), and one file keeps those checks
+//! alike.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -29,7 +29,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn train(dir: &Path, method: &str, env: &str) -> PathBuf {
-    let out = dir.join(method);
+    let out = dir.join(format!("{method}-{env}"));
     let o = out.to_str().unwrap();
     let summary: Value = serde_json::from_str(&s2act(&[
         "train", "--method", method, "--env", env, "--steps", "2048", "--out", o, "--json",
@@ -53,7 +53,9 @@ fn eval(model: &Path, env: &str) -> Value {
 #[test]
 fn every_method_trains_writes_its_actor_and_evaluates() {
     let dir = scratch("methods");
-    for (method, file) in [("ann", "actor.onnx"), ("popsan", "actor.nir"), ("rsnn", "actor.json")] {
+    for (method, file) in
+        [("ann", "actor.onnx"), ("popsan", "actor.nir"), ("rsnn", "actor.json"), ("hybrid-snn", "actor.json")]
+    {
         let out = train(&dir, method, "ctf-1v1");
         let report = eval(&out.join(file), "ctf-1v1");
         assert_eq!(report["episodes"], 8, "{method}");

@@ -5,6 +5,10 @@
 //!
 //! The whole [`TrainConfig`] is written to `config.json` with every run and stored in every
 //! checkpoint, so a run can be reproduced from that file alone.
+//!
+//! Over 600 lines because every method's settings (S2Act's and each baseline's, METHOD.md §6),
+//! their defaults, the patch that overrides them and their validation must agree key by key,
+//! and one file keeps that visible.
 
 use serde::{Deserialize, Serialize};
 
