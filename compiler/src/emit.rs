@@ -120,7 +120,7 @@ pub fn emit_program(
         // One mixed-sign axon per source, or for a sign-split layer an excitatory one and (when
         // the source has inhibitory weights) an inhibitory one.
         let split = is_sign_split(lifs[i]);
-        let formats: Vec<(SynapseFormat, fn(i32) -> i32)> = if split {
+        let formats: Vec<(SynapseFormat, SignPart)> = if split {
             let [e, inh] = split_formats(syn.wgt_exp);
             vec![(e, |m| m.max(0)), (inh, |m| m.min(0))]
         } else {
@@ -221,6 +221,9 @@ fn add_compartments(cores: &mut BTreeMap<u32, Core>, l: &LifLayer, p: &Placed) {
         }
     }
 }
+
+/// The part of a mantissa a format holds (all of it, or its positive or negative part).
+type SignPart = fn(i32) -> i32;
 
 fn index_of<T: PartialEq>(table: &mut Vec<T>, v: T) -> u8 {
     match table.iter().position(|x| *x == v) {

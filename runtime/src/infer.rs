@@ -111,10 +111,14 @@ enum Port {
         vth: f64,
         /// Steps of each inference the port spikes in (`u32::MAX`: all).
         steps: u32,
-        channels: Vec<(usize, f64, f64, Vec<(usize, u32)>)>,
+        channels: Vec<PopulationChannel>,
         always: Vec<(usize, u32)>,
     },
 }
+
+/// One encoder neuron of a population port: the observation value it reads, its receptive
+/// field's center and width, and its axons as (core index, input axon).
+type PopulationChannel = (usize, f64, f64, Vec<(usize, u32)>);
 
 /// One host spike channel: the observation value it reads, its sign, and its axons as
 /// (core index, input axon).

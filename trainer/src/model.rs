@@ -73,6 +73,9 @@ impl Mlp {
 }
 
 /// The policy network: an MLP (S2Act and the ANN baseline) or PopSAN's spiking actor.
+// One actor per learner: its size does not matter, and a boxed variant would need its own
+// burn Module plumbing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum Actor {
     /// Dense layers with a rate activation.

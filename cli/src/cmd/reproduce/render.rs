@@ -45,6 +45,9 @@ pub fn outcome_group(r: &ScenarioReport) -> BarGroup {
     }
 }
 
+/// One quantity of a training curve, per iteration.
+type Metric<'a> = &'a dyn Fn(&IterationMetrics) -> Option<f64>;
+
 /// Training curves (mean ± one std over seeds, as the paper's Figure 5) and the sweep plots.
 pub fn scenario_plots(out: &Path, r: &ScenarioReport) -> Result<Vec<String>> {
     let mut written = Vec::new();
@@ -70,7 +73,7 @@ pub fn scenario_plots(out: &Path, r: &ScenarioReport) -> Result<Vec<String>> {
         let name = format!("{name}, mean over {} seed(s), ± 1 std", seeds.len());
         Series { name, points, band: Some(band) }
     };
-    let curves: [(&str, &str, &dyn Fn(&IterationMetrics) -> Option<f64>); 2] = [
+    let curves: [(&str, &str, Metric); 2] = [
         ("return", "mean episodic return", &|m| m.mean_return),
         ("success", "success % (last 100 training episodes)", &|m| m.recent_success.map(|v| 100.0 * v)),
     ];

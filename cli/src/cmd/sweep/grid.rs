@@ -107,7 +107,7 @@ pub fn tasks(plan: &Plan) -> Result<Vec<Task>> {
             trains.push(Task {
                 id: train_id(scenario, seed),
                 after: vec![],
-                work: Work::Train { run: run_name(scenario, seed), config },
+                work: Work::Train { run: run_name(scenario, seed), config: Box::new(config) },
             });
             let work = Work::Float {
                 method: Method::S2act,
@@ -127,7 +127,11 @@ pub fn tasks(plan: &Plan) -> Result<Vec<Task>> {
                 let run = method_run(method, scenario, seed);
                 let train = method_train_id(method, scenario, seed);
                 let config = plan.method_config(method, scenario, seed)?;
-                trains.push(Task { id: train.clone(), after: vec![], work: Work::Train { run: run.clone(), config } });
+                trains.push(Task {
+                    id: train.clone(),
+                    after: vec![],
+                    work: Work::Train { run: run.clone(), config: Box::new(config) },
+                });
                 let work =
                     Work::Float { method, run: run.clone(), scenario, episodes: s.episodes, eval_seed: s.eval_seed };
                 evals.push(Task {

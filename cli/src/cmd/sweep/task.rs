@@ -62,8 +62,8 @@ pub enum Work {
     Train {
         /// The run directory's name under `runs/`.
         run: String,
-        /// The whole training configuration.
-        config: TrainConfig,
+        /// The whole training configuration (boxed: the largest variant by far).
+        config: Box<TrainConfig>,
     },
     /// Evaluate the run's float policy (for a baseline, its own float model: PopSAN's spiking
     /// float model, RSNN's and Hybrid SNN's software simulations).
