@@ -121,8 +121,8 @@ pub fn emit_program(
         // the source has inhibitory weights) an inhibitory one.
         let split = is_sign_split(lifs[i]);
         let formats: Vec<(SynapseFormat, SignPart)> = if split {
-            let [e, inh] = split_formats(syn.wgt_exp);
-            vec![(e, |m| m.max(0)), (inh, |m| m.min(0))]
+            let [exc, inhibitory] = split_formats(syn.wgt_exp);
+            vec![(exc, |m| m.max(0)), (inhibitory, |m| m.min(0))]
         } else {
             vec![(dense_format(syn.wgt_exp), |m| m)]
         };

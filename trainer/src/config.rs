@@ -179,7 +179,7 @@ pub struct RsnnConfig {
     /// Weight of the rate regularizer `Σ (rate − target)²` (50).
     pub rate_cost: f64,
     /// Normalize observations with running statistics before `W_in` (METHOD.md §6.2's
-    /// "normalised observation"), also where `TrainConfig::norm_obs` is off (true).
+    /// "normalized observation"), also where `TrainConfig::norm_obs` is off (true).
     pub norm_obs: bool,
 }
 

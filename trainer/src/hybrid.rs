@@ -12,7 +12,7 @@
 //!    vector ([`code`]): each value is cut into `bits_per_value` (10) equal bins over its
 //!    range from ENVS.md and sets the bit of its bin. This is the code the sample itself uses
 //!    for a non-image observation (`position_as_input`, `get_discrete_state`), and the paper's
-//!    image features only served to make positions recognisable. ctf-1v1 has 6 values (60
+//!    image features only served to make positions recognizable. ctf-1v1 has 6 values (60
 //!    bits), ctf-2v2 12 (120), parking 18 (180).
 //! 2. **Hidden** (1000 integrate-and-fire units, fixed weights ±1): input bit `i` excites 5 %
 //!    of the hidden units drawn from a window of half-width 1.0 · N around `(i / N_in) · N`

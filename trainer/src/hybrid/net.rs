@@ -312,10 +312,10 @@ fn draw_window(
     rng: &mut ChaCha8Rng,
 ) -> Vec<u32> {
     let h = n_hidden as i64;
-    let centre = i as f64 / n_input as f64 * n_hidden as f64;
+    let center = i as f64 / n_input as f64 * n_hidden as f64;
     // Python's int() truncates toward zero, as `as i64` does.
     let (mut start, mut stop) =
-        ((centre - window * n_hidden as f64) as i64, (centre + window * n_hidden as f64) as i64);
+        ((center - window * n_hidden as f64) as i64, (center + window * n_hidden as f64) as i64);
     if stop >= h {
         let d = stop - h + 1;
         (start, stop) = (start - d, stop - d);
@@ -438,8 +438,8 @@ mod tests {
             let off = &net.input_off[i];
             assert_eq!(off.len(), 100);
             // The inhibitory window: ±250 units around 16.7 · i, shifted inside [0, 999).
-            let centre = (i as f64 / 60.0 * 1000.0) as i64;
-            let lo = (centre - 250).clamp(0, 499) as u32;
+            let center = (i as f64 / 60.0 * 1000.0) as i64;
+            let lo = (center - 250).clamp(0, 499) as u32;
             assert!(off.iter().all(|&h| h >= lo && h < lo + 500 && h < 999), "input {i}: {off:?}");
             // 50 excitatory draws over the whole layer, minus those the inhibitory draw took.
             assert!(net.input_on[i].len() <= 50 && net.input_on[i].len() >= 30);
