@@ -86,6 +86,32 @@ impl ObsNormalizer {
     }
 }
 
+/// One environment's step through the observation normalizer (if any), as the rollouts see
+/// it: the episode's final observation, when it ended, into `final_out` first (it updates the
+/// statistics, as CleanRL's wrapper does), then the next observation `raw` into `out`.
+pub fn observe(
+    norm: Option<&mut ObsNormalizer>,
+    raw: &[f32],
+    final_obs: Option<&[f32]>,
+    out: &mut [f32],
+    final_out: &mut [f32],
+) {
+    match norm {
+        Some(norm) => {
+            if let Some(fo) = final_obs {
+                norm.update_and_normalize(fo, final_out);
+            }
+            norm.update_and_normalize(raw, out);
+        }
+        None => {
+            if let Some(fo) = final_obs {
+                final_out.copy_from_slice(fo);
+            }
+            out.copy_from_slice(raw);
+        }
+    }
+}
+
 /// `NormalizeReward(γ)` followed by clipping: scales rewards by the running standard deviation
 /// of the discounted return (no mean subtraction).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -26,7 +26,7 @@ use crate::export::{ExportInfo, export_actor};
 use crate::files::write_atomic;
 use crate::head::{Head, PolicyHead, head_for_space};
 use crate::model::{NamedParam, NetShape, NetSnapshot};
-use crate::normalize::{ObsNormalizer, RewardNormalizer};
+use crate::normalize::{ObsNormalizer, RewardNormalizer, observe};
 use crate::popsan::{NirInfo, PopSanNet, export_nir};
 use crate::ppo::{Learner, NumericError, Rollout, UpdateStats, gae};
 use s2act_envs::vec::{VecEnv, VecError};
@@ -626,20 +626,7 @@ fn collect_rollout(
             }
             let raw = &st.next_raw[i * d..(i + 1) * d];
             let final_obs = step.final_obs_of(i);
-            match &mut st.obs_norm {
-                Some(norm) => {
-                    if let Some(fo) = final_obs {
-                        norm.update_and_normalize(fo, &mut final_norm);
-                    }
-                    norm.update_and_normalize(raw, &mut st.next_obs[i * d..(i + 1) * d]);
-                }
-                None => {
-                    if let Some(fo) = final_obs {
-                        final_norm.copy_from_slice(fo);
-                    }
-                    st.next_obs[i * d..(i + 1) * d].copy_from_slice(raw);
-                }
-            }
+            observe(st.obs_norm.as_mut(), raw, final_obs, &mut st.next_obs[i * d..(i + 1) * d], &mut final_norm);
             if config.truncation == Truncation::Bootstrap && trunc && !term {
                 critic.forward_into(&final_norm, &mut out, &mut scratch);
                 reward = (f64::from(reward) + config.gamma * f64::from(out[0])) as f32;
