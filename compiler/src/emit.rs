@@ -14,7 +14,7 @@ use s2act_ir::program::{
 };
 use s2act_ir::{Graph, LifInput, LifLayer, LifRole, NodeId, Op};
 
-use crate::partition::{dense_format, is_on_host, is_sign_split, layer_nodes, split_formats};
+use crate::partition::{is_on_host, is_sign_split, layer_nodes, synapse_groups};
 
 /// Why a program could not be emitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -118,21 +118,16 @@ pub fn emit_program(
         let mant = syn.weight_mant.as_i32().ok_or_else(|| EmitError::NotPlaced("weights are not i32".into()))?;
         let fan_in = lifs[i].fan_in();
         // One mixed-sign axon per source, or for a sign-split layer an excitatory one and (when
-        // the source has inhibitory weights) an inhibitory one.
-        let split = is_sign_split(lifs[i]);
-        let formats: Vec<(SynapseFormat, SignPart)> = if split {
-            let [exc, inhibitory] = split_formats(syn.wgt_exp);
-            vec![(exc, |m| m.max(0)), (inhibitory, |m| m.min(0))]
-        } else {
-            vec![(dense_format(syn.wgt_exp), |m| m)]
-        };
+        // the source has such weights) an inhibitory one and the fine bits' pair.
+        let formats = synapse_groups(syn);
         for &(core, first, start, len) in &placed[i].parts {
             let c = cores.get_mut(&core).expect("core exists");
             let f: Vec<u8> = formats.iter().map(|(fmt, _)| format_index(c, *fmt)).collect();
             for src in 0..fan_in {
-                for (k, (_, part)) in formats.iter().enumerate() {
-                    let wgt_mant: Vec<i16> =
-                        (start..start + len).map(|j| part(mant[j as usize * fan_in + src]) as i16).collect();
+                for (k, (_, share)) in formats.iter().enumerate() {
+                    let wgt_mant: Vec<i16> = (start..start + len)
+                        .map(|j| share.of(mant[j as usize * fan_in + src], syn.fine_bits) as i16)
+                        .collect();
                     if k > 0 && wgt_mant.iter().all(|&m| m == 0) {
                         continue;
                     }
@@ -221,9 +216,6 @@ fn add_compartments(cores: &mut BTreeMap<u32, Core>, l: &LifLayer, p: &Placed) {
         }
     }
 }
-
-/// The part of a mantissa a format holds (all of it, or its positive or negative part).
-type SignPart = fn(i32) -> i32;
 
 fn index_of<T: PartialEq>(table: &mut Vec<T>, v: T) -> u8 {
     match table.iter().position(|x| *x == v) {

@@ -7,7 +7,7 @@
 //! repeated until it is stable. Placement may later share cores between small parts.
 
 use s2act_ir::program::{Compression, SynapseFormat, limits};
-use s2act_ir::{Graph, LifInput, LifLayer, NodeId, Op, Part, Phase};
+use s2act_ir::{Graph, LifInput, LifLayer, NodeId, Op, Part, Phase, Synapses};
 use serde::Serialize;
 
 use crate::passes::{Changed, Pass, PassContext, PassError};
@@ -34,6 +34,53 @@ pub fn split_formats(wgt_exp: i8) -> [SynapseFormat; 2] {
 /// Whether a layer's synapses are sign-split (`Synapses::sign_split`).
 pub fn is_sign_split(layer: &LifLayer) -> bool {
     matches!(&layer.input, LifInput::Synapses(s) if s.sign_split)
+}
+
+/// Which share of each mantissa a synapse group carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Share {
+    /// The whole mantissa (one mixed-sign group).
+    All,
+    /// The positive part of the coarse share (the whole mantissa without fine bits).
+    Excitatory,
+    /// The negative part of the coarse share.
+    Inhibitory,
+    /// The positive part of the fine share (the low `fine_bits` bits).
+    FineExcitatory,
+    /// The negative part of the fine share.
+    FineInhibitory,
+}
+
+impl Share {
+    /// The mantissa this group delivers for the layer's mantissa `mant`; the groups' weights
+    /// add up to `mant · 2^(6 + wgt_exp)`.
+    pub fn of(self, mant: i32, fine_bits: u8) -> i32 {
+        let (coarse, fine) = crate::quantize::fixed::split_fine(mant, fine_bits);
+        match self {
+            Share::All => mant,
+            Share::Excitatory => coarse.max(0),
+            Share::Inhibitory => coarse.min(0),
+            Share::FineExcitatory => fine.max(0),
+            Share::FineInhibitory => fine.min(0),
+        }
+    }
+}
+
+/// A layer's synapse groups: each source reaches the layer through one axon per group (the
+/// emitter leaves out a source's axon when its group carries only zeros, except the first).
+/// One mixed-sign group; for a sign-split layer an excitatory and an inhibitory one, and with
+/// `fine_bits` the coarse pair at `wgt_exp + fine_bits` and a fine pair at `wgt_exp`.
+pub fn synapse_groups(s: &Synapses) -> Vec<(SynapseFormat, Share)> {
+    if !s.sign_split {
+        return vec![(dense_format(s.wgt_exp), Share::All)];
+    }
+    let [exc, inh] = split_formats(s.wgt_exp + s.fine_bits as i8);
+    let mut groups = vec![(exc, Share::Excitatory), (inh, Share::Inhibitory)];
+    if s.fine_bits > 0 {
+        let [exc, inh] = split_formats(s.wgt_exp);
+        groups.extend([(exc, Share::FineExcitatory), (inh, Share::FineInhibitory)]);
+    }
+    groups
 }
 
 /// Why a network does not fit.
@@ -68,11 +115,11 @@ pub struct PartCost {
     pub synapse_bits: u64,
 }
 
-/// Input axons a part of `layer` needs: one per presynaptic value for on-chip synapses (two
-/// for a sign-split layer, at most).
+/// Input axons a part of `layer` needs: one per presynaptic value and synapse group (two for
+/// a sign-split layer, four with fine bits, at most).
 pub fn fan_in_axons(layer: &LifLayer) -> u64 {
     match &layer.input {
-        LifInput::Synapses(_) => layer.fan_in() as u64 * if is_sign_split(layer) { 2 } else { 1 },
+        LifInput::Synapses(s) => layer.fan_in() as u64 * synapse_groups(s).len() as u64,
         LifInput::Observation { .. } | LifInput::HostSpikes { .. } | LifInput::HostAffine(_) => 0,
     }
 }

@@ -9,10 +9,10 @@
 
 use std::collections::BTreeSet;
 
-use s2act_ir::program::{Board, limits};
+use s2act_ir::program::{Board, SynapseFormat, limits};
 use s2act_ir::{Graph, LifLayer, Op, Phase};
 
-use crate::partition::{PartCost, layer_nodes, part_cost};
+use crate::partition::{PartCost, layer_nodes, part_cost, synapse_groups};
 use crate::passes::{Changed, Pass, PassContext, PassError};
 
 /// Why placement failed.
@@ -63,7 +63,7 @@ struct Bin {
     cost: PartCost,
     vth: BTreeSet<u32>,
     cx: BTreeSet<(u16, u16, u8)>,
-    formats: BTreeSet<i8>,
+    formats: Vec<SynapseFormat>,
 }
 
 impl Bin {
@@ -74,9 +74,7 @@ impl Bin {
         let mut cx = self.cx.clone();
         cx.insert((l.decay_u, l.decay_v, l.refract_delay));
         let mut formats = self.formats.clone();
-        if let s2act_ir::LifInput::Synapses(s) = &l.input {
-            formats.insert(s.wgt_exp);
-        }
+        add_formats(&mut formats, l);
         self.vm.is_none_or(|v| v == vm)
             && self.cost.compartments + c.compartments <= limits::COMPARTMENTS as u64
             && self.cost.input_axons + c.input_axons <= limits::INPUT_AXONS as u64
@@ -95,8 +93,17 @@ impl Bin {
         self.cost.synapse_bits += c.synapse_bits;
         self.vth.insert(l.vth_mant);
         self.cx.insert((l.decay_u, l.decay_v, l.refract_delay));
-        if let s2act_ir::LifInput::Synapses(s) = &l.input {
-            self.formats.insert(s.wgt_exp);
+        add_formats(&mut self.formats, l);
+    }
+}
+
+/// Adds the synapse formats of `l`'s groups (a sign-split layer has two or four) to `formats`.
+fn add_formats(formats: &mut Vec<SynapseFormat>, l: &LifLayer) {
+    if let s2act_ir::LifInput::Synapses(s) = &l.input {
+        for (f, _) in synapse_groups(s) {
+            if !formats.contains(&f) {
+                formats.push(f);
+            }
         }
     }
 }

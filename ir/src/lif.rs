@@ -105,6 +105,19 @@ pub struct Synapses {
     /// unsigned each, PopSAN's authors' split) instead of one mixed-sign format: mantissas are
     /// every integer in ±255. Printed only when set.
     pub sign_split: bool,
+    /// With `sign_split`, how many low bits of each mantissa reach the layer through a second
+    /// excitatory/inhibitory pair of formats at `wgt_exp`; the rest go through a pair at
+    /// `wgt_exp` plus `fine_bits`. Mantissas are then every integer in ±255 · 2^fine_bits,
+    /// from 8-bit synapses (each source has up to four axons into the layer). The default, 0,
+    /// is one pair and is not printed.
+    pub fine_bits: u8,
+}
+
+impl Synapses {
+    /// The largest mantissa magnitude of sign-split synapses: 255 · 2^fine_bits.
+    pub fn split_mant_max(&self) -> i32 {
+        255 << self.fine_bits
+    }
 }
 
 /// Bias input: the host computes `W x + b` and writes it into the compartments' bias.
@@ -293,6 +306,9 @@ fn input_attr(input: &LifInput) -> AttrValue {
             if s.sign_split {
                 fields.push(("sign_split".into(), AttrValue::Bool(true)));
             }
+            if s.fine_bits > 0 {
+                fields.push(("fine_bits".into(), AttrValue::Int(i64::from(s.fine_bits))));
+            }
             AttrValue::Struct("synapses".into(), fields)
         }
         LifInput::HostAffine(h) => AttrValue::Struct(
@@ -315,6 +331,7 @@ fn input_from_record(name: &str, fields: Vec<Attr>) -> Result<LifInput, String> 
             wgt_exp: r.int("wgt_exp", -128, 127)? as i8,
             weight_bits: r.int("weight_bits", 0, 255)? as u8,
             sign_split: r.bool_or("sign_split", false)?,
+            fine_bits: r.int_opt("fine_bits", 0, 7)?.unwrap_or(0) as u8,
         }),
         "host_affine" => LifInput::HostAffine(HostAffine { weight: r.tensor("weight")?, bias: r.tensor("bias")? }),
         other => {

@@ -7,7 +7,7 @@ use std::fmt;
 use crate::graph::Graph;
 use crate::id::NodeId;
 use crate::infer::infer_types;
-use crate::lif::{LifInput, LifLayer, LifRole, RateModel};
+use crate::lif::{LifInput, LifLayer, LifRole, RateModel, Synapses};
 use crate::op::Op;
 use crate::phase::Phase;
 use crate::tensor::Tensor;
@@ -293,7 +293,7 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
         )),
     }
     match &l.input {
-        LifInput::Synapses(s) => check_synapses(&mut p, s.wgt_exp, s.weight_bits, s.sign_split, &s.weight_mant),
+        LifInput::Synapses(s) => check_synapses(&mut p, s),
         LifInput::HostAffine(h) => {
             if h.weight.dtype() != DType::F32 || h.weight.shape().len() != 2 || h.weight.shape()[0] != l.size {
                 p.push(format!("host-affine weight must be f32[{}, n_obs], found {}", l.size, h.weight.tensor_type()));
@@ -310,9 +310,19 @@ pub fn lif_problems(l: &LifLayer, phase: Phase) -> Vec<String> {
     p
 }
 
-fn check_synapses(p: &mut Vec<String>, wgt_exp: i8, weight_bits: u8, sign_split: bool, mant: &Tensor) {
+fn check_synapses(p: &mut Vec<String>, s: &Synapses) {
+    let (wgt_exp, weight_bits, sign_split, mant) = (s.wgt_exp, s.weight_bits, s.sign_split, &s.weight_mant);
     if !(-7..=7).contains(&wgt_exp) {
         p.push(format!("wgt_exp = {wgt_exp} is outside -7..=7 (LOIHI.md §5)"));
+    }
+    if s.fine_bits > 0 {
+        if !sign_split || weight_bits != 8 {
+            p.push(format!("fine_bits = {} needs sign-split 8-bit synapses", s.fine_bits));
+        }
+        // The coarse pair's exponent is wgt_exp + fine_bits.
+        if i32::from(wgt_exp) + i32::from(s.fine_bits) > 7 {
+            p.push(format!("wgt_exp + fine_bits = {} is above 7 (LOIHI.md §5)", wgt_exp + s.fine_bits as i8));
+        }
     }
     if ![1, 2, 3, 4, 5, 6, 8].contains(&weight_bits) {
         p.push(format!("weight_bits = {weight_bits} is not a real weight width (1-6 or 8, LOIHI.md §3.3)"));
@@ -326,10 +336,11 @@ fn check_synapses(p: &mut Vec<String>, wgt_exp: i8, weight_bits: u8, sign_split:
         p.push(format!("weight mantissas must be i32, found {}", mant.dtype()));
         return;
     };
-    let bad_range = values.iter().filter(|&&m| !(-256..=255).contains(&m)).count();
+    let (lo, hi) = if s.fine_bits > 0 { (-s.split_mant_max(), s.split_mant_max()) } else { (-256, 255) };
+    let bad_range = values.iter().filter(|&&m| !(lo..=hi).contains(&m)).count();
     let bad_step = values.iter().filter(|&&m| m % step != 0).count();
     if bad_range > 0 {
-        p.push(format!("weight mantissas: {bad_range} of {} are outside -256..=255", values.len()));
+        p.push(format!("weight mantissas: {bad_range} of {} are outside {lo}..={hi}", values.len()));
     }
     if bad_step > 0 {
         p.push(format!(

@@ -92,6 +92,7 @@ fn import(name: &str, bytes: Vec<u8>, steps: u32) -> Program {
         board: Board::preset("kapoho-bay").expect("preset"),
         packing: true,
         head: None,
+        fine_weights: false,
         source: Source::of(name, &[]),
     };
     import_nir(&graph, &o).unwrap_or_else(|e| panic!("{name}: {e}")).program

@@ -25,6 +25,7 @@ fn options(name: &str, timesteps: u32) -> NirImportOptions {
         board: Board::preset("kapoho-bay").expect("preset"),
         packing: true,
         head: None,
+        fine_weights: true,
         source: Source::of(name, &[]),
     }
 }

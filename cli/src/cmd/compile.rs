@@ -153,6 +153,12 @@ pub struct Options {
     /// `--emit program`, the simulator runs what Lava would.
     #[arg(long)]
     pub lava_compatible: bool,
+    /// NIR input with sign-split synapses (a PopSAN actor): one excitatory and one inhibitory
+    /// 8-bit format per layer, as PopSAN's authors deployed it, instead of a second pair that
+    /// carries up to 7 more bits of every weight (as many as the registers leave room for).
+    /// Implied by `--lava-compatible`: netx stores one 8-bit weight per synapse.
+    #[arg(long)]
+    pub no_fine_weights: bool,
     /// NIR input: the simulation step, in seconds, that the graph's time constants are
     /// discretized at (the NIR paper's graphs use 1e-4).
     #[arg(long, value_name = "SECONDS", default_value_t = 1e-4, value_parser = parse_dt)]
@@ -437,7 +443,6 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
     // own parameters; say so rather than ignore them quietly.
     let ignored: Vec<&str> = [
         (o.calibration.is_some(), "--calibration"),
-        (o.lava_compatible, "--lava-compatible (NIR imports are always Lava-compatible)"),
         (o.no_chip_calibration, "--no-chip-calibration"),
         (o.max_rate.is_some(), "--max-rate"),
     ]
@@ -455,6 +460,7 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
         board: Board::preset(&o.board).expect("validated by clap"),
         packing: !o.no_packing,
         head: o.head.clone(),
+        fine_weights: !(o.no_fine_weights || o.lava_compatible || o.emit == Emit::LavaNetx),
         source,
     };
     let started = std::time::Instant::now();
@@ -484,7 +490,7 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
             eprintln!("warning: layer `{}`: {w}", l.name);
         }
         eprintln!(
-            "  {:<16} {:<8} {:>5} neurons  decay_u {:>4}  decay_v {:>4}  vth_mant {:>6}  wgt_exp {:>2}  weight error {:.1e}, bias error {:.1e} of threshold (scale limited by {})",
+            "  {:<16} {:<8} {:>5} neurons  decay_u {:>4}  decay_v {:>4}  vth_mant {:>6}  wgt_exp {:>2}{}  weight error {:.1e}, bias error {:.1e} of threshold (scale limited by {})",
             l.name,
             l.neuron,
             l.size,
@@ -492,6 +498,7 @@ fn run_nir(o: &Options, bytes: Vec<u8>) -> Result<Status> {
             l.decay_v,
             l.vth_mant,
             l.wgt_exp,
+            if l.fine_bits > 0 { format!(" (+{} fine bits)", l.fine_bits) } else { String::new() },
             l.max_weight_error,
             l.max_bias_error,
             l.limited_by

@@ -108,6 +108,11 @@ pub struct NirImportOptions {
     /// The action head (default: the file's `s2act.head` metadata, else `continuous:N`, the
     /// output values themselves).
     pub head: Option<String>,
+    /// Sign-split layers (`s2act.synapses = sign-split`) carry up to 7 more bits of every
+    /// weight on a second pair of 8-bit formats, as many as the 21-bit synaptic input and the
+    /// 24-bit current leave room for (`Synapses::fine_bits`). Off: one pair, as PopSAN's
+    /// authors deployed it, and a program that lava-dl netx can store.
+    pub fine_weights: bool,
     /// The source file, for the provenance record.
     pub source: Source,
 }
@@ -127,8 +132,11 @@ pub struct NirLayerReport {
     pub decay_v: u16,
     /// Threshold mantissa (`vth = vth_mant · 64`).
     pub vth_mant: u32,
-    /// The weight exponent.
+    /// The weight exponent (of the fine pair, with `fine_bits`).
     pub wgt_exp: i8,
+    /// Low mantissa bits on a second pair of synapse formats (`Synapses::fine_bits`): the
+    /// weights have 8 + `fine_bits` bits.
+    pub fine_bits: u8,
     /// Integer threshold units per unit of the node's `v_threshold` (the smallest over the
     /// layer's neurons).
     pub scale: f64,
@@ -634,6 +642,11 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
         return Err(NirError::Node { node: order[0].clone(), what: "declares no input values".into() });
     }
     let parts = host::read(graph, n_in)?;
+    let synapse_kind = match (parts.sign_split, o.fine_weights) {
+        (false, _) => SynapseKind::Mixed,
+        (true, false) => SynapseKind::Split,
+        (true, true) => SynapseKind::SplitFine,
+    };
     let is_neuron = |name: &String| matches!(flat.nodes[name].kind.as_str(), "LIF" | "CubaLIF" | "IF");
     let n_neuron_layers = order.iter().filter(|n| is_neuron(n)).count();
     let last_neuron = order.iter().rposition(is_neuron);
@@ -718,7 +731,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
                 let layer = if parts.synaptic_bias {
                     let relay = neuron_index < n_neuron_layers;
                     let with_bias = host::with_bias_synapse(&lin, name, &mut d, host::RELAYS, relay)?;
-                    let layer = spiking_layer(name, &node.kind, &with_bias, &d, parts.sign_split, &mut reports)?;
+                    let layer = spiking_layer(name, &node.kind, &with_bias, &d, synapse_kind, &mut reports)?;
                     if relay && let Some(r) = reports.last_mut() {
                         r.warnings.push(format!(
                             "neurons {n} to {} are relays that spike every step: the next layer's bias sources",
@@ -727,7 +740,7 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
                     }
                     layer
                 } else {
-                    spiking_layer(name, &node.kind, &lin, &d, parts.sign_split, &mut reports)?
+                    spiking_layer(name, &node.kind, &lin, &d, synapse_kind, &mut reports)?
                 };
                 layers.push((layer, name.clone()));
                 lin = Linear::identity(n);
@@ -824,14 +837,26 @@ fn shape_size(node: &Node, name: &str, key: &str) -> Result<usize, NirError> {
 /// A spiking layer: integer registers for the neuron `d` reading `lin` of spikes.
 /// With `split` the weights are quantized for the excitatory/inhibitory split (8-bit unsigned
 /// mantissas of either sign, twice as fine as mixed sign).
+/// How an imported layer's synapses are formatted.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum SynapseKind {
+    /// One 8-bit mixed-sign format.
+    Mixed,
+    /// Excitatory and inhibitory 8-bit formats.
+    Split,
+    /// [`SynapseKind::Split`] with as many fine bits as the registers leave room for.
+    SplitFine,
+}
+
 fn spiking_layer(
     name: &str,
     kind: &str,
     lin: &Linear,
     d: &Dynamics,
-    split: bool,
+    synapse_kind: SynapseKind,
     reports: &mut Vec<NirLayerReport>,
 ) -> Result<LifLayer, NirError> {
+    let split = synapse_kind != SynapseKind::Mixed;
     let (n, fan_in) = (lin.rows, lin.cols);
     let m = lin.dense(name)?;
     // Per neuron, weights and bias relative to the threshold: the integer threshold `vth`
@@ -843,31 +868,38 @@ fn spiking_layer(
     let b_max = beta.iter().fold(0.0f64, |m, b| m.max(b.abs()));
     let mut vth = VTH_TARGET;
     let mut limited_by = "threshold";
-    let mut limit = |v: f64, why: &'static str| {
-        if v < vth {
-            vth = v;
-            limited_by = why;
+    let limit = |vth: &mut f64, limited_by: &mut &'static str, v: f64, why: &'static str| {
+        if v < *vth {
+            *vth = v;
+            *limited_by = why;
         }
     };
     let w_max = omega.iter().fold(0.0f64, |m, w| m.max(w.abs()));
-    if w_max > 0.0 {
-        // The largest weight at weight exponent 0 (mantissa 254): the 8-bit mantissas are as
-        // fine as ever, and the program stays within what lava-dl netx stores (W_eff / 64 in
-        // ±254), so every imported network can be exported to Lava exactly.
-        let mant_max = if split { crate::quantize::fixed::SPLIT_MANT_MAX } else { WGT_MANT_MAX };
-        limit((f64::from(mant_max) - 1.0) * 64.0 / w_max, "weight range");
-    }
     if row_sum > 0.0 {
         // Every input spiking in one step: the 21-bit accumulator, then `u`'s steady state
         // plus the bias inside 24 bits (Loihi 1 wraps u + bias), with room for each weight's
         // rounding (≤ 64 at exponent 0) and the bias's (≤ 128).
         let round = 64.0 * fan_in as f64;
-        limit((Q_LIMIT - 1.0 - round) / row_sum, "synaptic input");
+        limit(&mut vth, &mut limited_by, (Q_LIMIT - 1.0 - round) / row_sum, "synaptic input");
         let keep = 1.0 - d.u_retention;
-        limit((UV_LIMIT - 1.0 - 128.0 - round / keep) / (row_sum / keep + b_max), "current");
+        let current = (UV_LIMIT - 1.0 - 128.0 - round / keep) / (row_sum / keep + b_max);
+        limit(&mut vth, &mut limited_by, current, "current");
     }
     if b_max > 0.0 {
-        limit(BIAS_MAX / b_max, "bias");
+        limit(&mut vth, &mut limited_by, BIAS_MAX / b_max, "bias");
+    }
+    let mut fine_bits = 0u8;
+    if w_max > 0.0 {
+        // The largest weight at weight exponent 0 (mantissa 254, or 255 · 2^fine_bits): the
+        // mantissas are as fine as ever; without fine bits the program stays within what
+        // lava-dl netx stores (W_eff / 64 in ±254), so the network can be exported to Lava
+        // exactly. Fine bits, as many as bring the weight range up to the other limits.
+        let mant_max = if split { crate::quantize::fixed::SPLIT_MANT_MAX } else { WGT_MANT_MAX };
+        let range = |f: u8| (f64::from(mant_max << f) - 1.0) * 64.0 / w_max;
+        if synapse_kind == SynapseKind::SplitFine {
+            fine_bits = (0..7).find(|&f| range(f) >= vth).unwrap_or(7);
+        }
+        limit(&mut vth, &mut limited_by, range(fine_bits), "weight range");
     }
     // A limit computed through `e^(−dt/τ)` can land a hair below a whole mantissa (a gain of
     // 1 − 1e−16 from ½ · 2 · ¼ · 4): a relative slack of 1e−12 keeps the whole one, and the
@@ -888,7 +920,7 @@ fn spiking_layer(
     // (lava-dl netx stores bias / 64): 32 integer units off at most, 128 beyond 4095 · 64
     // where the exponent-7 split rounds to 128.
     let (syn, w_stats) =
-        if split { split_synapses(&omega, unit, n, fan_in) } else { synapses(&omega, unit, n, fan_in) };
+        if split { split_synapses(&omega, unit, n, fan_in, fine_bits) } else { synapses(&omega, unit, n, fan_in) };
     let (w_err, zeroed) = (w_stats.max_error, w_stats.zeroed);
     let (bias_mant, bias_exp, b_err, _) = biases(&beta, unit, true);
     let wgt_exp = syn.wgt_exp;
@@ -901,6 +933,7 @@ fn spiking_layer(
         decay_v: d.decay_v,
         vth_mant,
         wgt_exp,
+        fine_bits,
         scale,
         limited_by,
         max_weight_error: w_err,
@@ -910,7 +943,7 @@ fn spiking_layer(
             .warnings
             .iter()
             .cloned()
-            .chain((zeroed > 0).then(|| format!("{zeroed} non-zero weights round to 0 in 8 bits")))
+            .chain((zeroed > 0).then(|| format!("{zeroed} non-zero weights round to 0 in {} bits", 8 + fine_bits)))
             .collect(),
     });
     Ok(LifLayer {
@@ -979,6 +1012,7 @@ fn readout(lin: &Linear, timesteps: u32, reports: &mut Vec<NirLayerReport>) -> R
         decay_v: 0,
         vth_mant,
         wgt_exp: syn.wgt_exp,
+        fine_bits: 0,
         scale,
         limited_by,
         max_weight_error: w_err,

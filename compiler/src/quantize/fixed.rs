@@ -95,21 +95,33 @@ pub fn weight_mantissas(w_eff: &[f64]) -> (Vec<i32>, i8) {
 /// Largest weight mantissa magnitude of an 8-bit excitatory or inhibitory synapse (LOIHI.md §5).
 pub const SPLIT_MANT_MAX: i32 = 255;
 
-/// Mantissas and exponent for 8-bit excitatory/inhibitory synapses (the sign split): every
-/// integer in `−255..=255` at the smallest exponent from 0 up that holds the largest weight
-/// (below 0 the chip's shift drops bits), rounded to nearest, ties away from zero.
-pub fn split_weight_mantissas(w_eff: &[f64]) -> (Vec<i32>, i8) {
+/// Mantissas and exponent for 8-bit excitatory/inhibitory synapses (the sign split) with
+/// `fine_bits` low bits on a second pair of formats (`Synapses::fine_bits`): every integer in
+/// `±255 · 2^fine_bits` at the smallest exponent from 0 up that holds the largest weight
+/// (below 0 the chip's shift drops bits; the coarse pair's exponent, `exp + fine_bits`, stays
+/// within 7), rounded to nearest, ties away from zero.
+pub fn split_weight_mantissas(w_eff: &[f64], fine_bits: u8) -> (Vec<i32>, i8) {
     let max = w_eff.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    let mant_max = f64::from(SPLIT_MANT_MAX << fine_bits);
     let mut exp = 0i8;
-    while exp < 7 && max > f64::from(SPLIT_MANT_MAX) * 2f64.powi(6 + i32::from(exp)) {
+    while i32::from(exp) + i32::from(fine_bits) < 7 && max > mant_max * 2f64.powi(6 + i32::from(exp)) {
         exp += 1;
     }
     let unit = 2f64.powi(6 + i32::from(exp));
-    let mant = w_eff
-        .iter()
-        .map(|&w| round_away(w / unit).clamp(-f64::from(SPLIT_MANT_MAX), f64::from(SPLIT_MANT_MAX)) as i32)
-        .collect();
+    let mant = w_eff.iter().map(|&w| round_away(w / unit).clamp(-mant_max, mant_max) as i32).collect();
     (mant, exp)
+}
+
+/// A sign-split mantissa with `fine_bits` low bits as its coarse and fine parts, `mant =
+/// coarse · 2^fine_bits + fine`: the coarse part rounded to nearest (ties away from zero), so
+/// `|fine| ≤ 2^(fine_bits − 1)` and both fit an 8-bit synapse of either sign for `|mant| ≤
+/// 255 · 2^fine_bits`.
+pub fn split_fine(mant: i32, fine_bits: u8) -> (i32, i32) {
+    if fine_bits == 0 {
+        return (mant, 0);
+    }
+    let coarse = round_away(f64::from(mant) / f64::from(1 << fine_bits)) as i32;
+    (coarse, mant - (coarse << fine_bits))
 }
 
 /// The effective weight `mant · 2^(6 + exp)`.
@@ -152,5 +164,26 @@ mod tests {
         let (m, e) = weight_mantissas(&[1_000_000.0]);
         assert_eq!(e, 6);
         assert_eq!(weight_value(m[0], e), 999_424.0);
+    }
+
+    #[test]
+    fn fine_bits_widen_split_mantissas_and_split_back_exactly() {
+        // 8-bit split: 255 at exponent 0 holds 16,320; three fine bits hold 8 times more.
+        let (m, e) = split_weight_mantissas(&[16_320.0, -100.0], 0);
+        assert_eq!((m, e), (vec![255, -2], 0));
+        let (m, e) = split_weight_mantissas(&[130_560.0, -100.0, 70.0], 3);
+        assert_eq!((m, e), (vec![2040, -2, 1], 0));
+        // Beyond the coarse pair's exponent 7 the fine exponent stops at 7 − fine_bits.
+        let (_, e) = split_weight_mantissas(&[1e9], 3);
+        assert_eq!(e, 4);
+        for f in 1..=7u8 {
+            let max = 255i32 << f;
+            for mant in (-max..=max).step_by(7).chain([max, -max]) {
+                let (c, r) = split_fine(mant, f);
+                assert_eq!(c * (1 << f) + r, mant, "mant {mant}, fine_bits {f}");
+                assert!(c.abs() <= 255 && r.abs() <= 1 << (f - 1), "mant {mant} split into {c}, {r}");
+            }
+        }
+        assert_eq!(split_fine(-77, 0), (-77, 0));
     }
 }

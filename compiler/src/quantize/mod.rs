@@ -1018,10 +1018,20 @@ pub(crate) fn synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (S
 }
 
 /// [`synapses`] with the excitatory/inhibitory split's mantissas
-/// ([`fixed::split_weight_mantissas`]): every integer in ±255, twice as fine as mixed sign.
-pub(crate) fn split_synapses(w: &[f64], w_scale: f64, out: usize, fan_in: usize) -> (Synapses, WeightStats) {
+/// ([`fixed::split_weight_mantissas`]): every integer in ±255 · 2^fine_bits, twice as fine as
+/// mixed sign with no fine bits.
+pub(crate) fn split_synapses(
+    w: &[f64],
+    w_scale: f64,
+    out: usize,
+    fan_in: usize,
+    fine_bits: u8,
+) -> (Synapses, WeightStats) {
     let eff: Vec<f64> = w.iter().map(|x| x * w_scale).collect();
-    quantized_synapses(w, w_scale, out, fan_in, fixed::split_weight_mantissas(&eff), true)
+    let (mut syn, stats) =
+        quantized_synapses(w, w_scale, out, fan_in, fixed::split_weight_mantissas(&eff, fine_bits), true);
+    syn.fine_bits = fine_bits;
+    (syn, stats)
 }
 
 fn quantized_synapses(
@@ -1043,8 +1053,13 @@ fn quantized_synapses(
             stats.sign_changed += 1;
         }
     }
-    let syn =
-        Synapses { weight_mant: Tensor::from_i32(vec![out, fan_in], mant), wgt_exp: exp, weight_bits: 8, sign_split };
+    let syn = Synapses {
+        weight_mant: Tensor::from_i32(vec![out, fan_in], mant),
+        wgt_exp: exp,
+        weight_bits: 8,
+        sign_split,
+        fine_bits: 0,
+    };
     (syn, stats)
 }
 

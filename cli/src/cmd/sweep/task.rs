@@ -324,6 +324,7 @@ fn evaluate_spiking_chip(root: &Path, task: &Task) -> Result<SpikingChipOutcome>
         board,
         packing: true,
         head: None,
+        fine_weights: true,
         source,
     };
     let program = import_nir(&graph, &options).with_context(|| format!("compiling {}", path.display()))?.program;
