@@ -326,6 +326,19 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_specs_resolve() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sweeps");
+        let smoke = Plan::from_spec(&dir.join("smoke.toml")).unwrap();
+        assert_eq!((smoke.settings.scenarios.len(), smoke.settings.seeds.len()), (2, 2));
+        let baselines = Plan::from_spec(&dir.join("baselines.toml")).unwrap();
+        assert_eq!(baselines.settings.methods, ["s2act", "ann", "popsan", "rsnn", "hybrid-snn"]);
+        assert_eq!((baselines.settings.scenarios.len(), baselines.settings.seeds), (3, vec![1, 2, 3]));
+        // The reported configurations' step budgets, not an override.
+        assert_eq!(baselines.settings.steps, None);
+        assert!(baselines.settings.sweep.is_empty());
+    }
+
+    #[test]
     fn bad_specs_name_the_file_and_the_key() {
         let base = "scenarios = [\"ctf-1v1\"]\nseeds = [1]\n";
         let e = error(&format!("{base}methods = [\"s2act\", \"ann-ppo\"]\n"));
