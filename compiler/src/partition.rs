@@ -74,11 +74,11 @@ pub fn synapse_groups(s: &Synapses) -> Vec<(SynapseFormat, Share)> {
     if !s.sign_split {
         return vec![(dense_format(s.wgt_exp), Share::All)];
     }
-    let [exc, inh] = split_formats(s.wgt_exp + s.fine_bits as i8);
-    let mut groups = vec![(exc, Share::Excitatory), (inh, Share::Inhibitory)];
+    let [exc, inhib] = split_formats(s.wgt_exp + s.fine_bits as i8);
+    let mut groups = vec![(exc, Share::Excitatory), (inhib, Share::Inhibitory)];
     if s.fine_bits > 0 {
-        let [exc, inh] = split_formats(s.wgt_exp);
-        groups.extend([(exc, Share::FineExcitatory), (inh, Share::FineInhibitory)]);
+        let [exc, inhib] = split_formats(s.wgt_exp);
+        groups.extend([(exc, Share::FineExcitatory), (inhib, Share::FineInhibitory)]);
     }
     groups
 }
