@@ -45,10 +45,8 @@ pub enum Share {
     Excitatory,
     /// The negative part of the coarse share.
     Inhibitory,
-    /// The positive part of the fine share (the low `fine_bits` bits).
-    FineExcitatory,
-    /// The negative part of the fine share.
-    FineInhibitory,
+    /// The fine share: the low `fine_bits` bits, never negative.
+    Fine,
 }
 
 impl Share {
@@ -60,8 +58,7 @@ impl Share {
             Share::All => mant,
             Share::Excitatory => coarse.max(0),
             Share::Inhibitory => coarse.min(0),
-            Share::FineExcitatory => fine.max(0),
-            Share::FineInhibitory => fine.min(0),
+            Share::Fine => fine,
         }
     }
 }
@@ -69,7 +66,8 @@ impl Share {
 /// A layer's synapse groups: each source reaches the layer through one axon per group (the
 /// emitter leaves out a source's axon when its group carries only zeros, except the first).
 /// One mixed-sign group; for a sign-split layer an excitatory and an inhibitory one, and with
-/// `fine_bits` the coarse pair at `wgt_exp + fine_bits` and a fine pair at `wgt_exp`.
+/// `fine_bits` the coarse pair at `wgt_exp + fine_bits` and an excitatory format for the low
+/// bits at `wgt_exp`.
 pub fn synapse_groups(s: &Synapses) -> Vec<(SynapseFormat, Share)> {
     if !s.sign_split {
         return vec![(dense_format(s.wgt_exp), Share::All)];
@@ -77,8 +75,8 @@ pub fn synapse_groups(s: &Synapses) -> Vec<(SynapseFormat, Share)> {
     let [exc, inhib] = split_formats(s.wgt_exp + s.fine_bits as i8);
     let mut groups = vec![(exc, Share::Excitatory), (inhib, Share::Inhibitory)];
     if s.fine_bits > 0 {
-        let [exc, inhib] = split_formats(s.wgt_exp);
-        groups.extend([(exc, Share::FineExcitatory), (inhib, Share::FineInhibitory)]);
+        let [exc, _] = split_formats(s.wgt_exp);
+        groups.push((exc, Share::Fine));
     }
     groups
 }
@@ -116,7 +114,7 @@ pub struct PartCost {
 }
 
 /// Input axons a part of `layer` needs: one per presynaptic value and synapse group (two for
-/// a sign-split layer, four with fine bits, at most).
+/// a sign-split layer, three with fine bits, at most).
 pub fn fan_in_axons(layer: &LifLayer) -> u64 {
     match &layer.input {
         LifInput::Synapses(s) => layer.fan_in() as u64 * synapse_groups(s).len() as u64,

@@ -105,11 +105,11 @@ pub struct Synapses {
     /// unsigned each, PopSAN's authors' split) instead of one mixed-sign format: mantissas are
     /// every integer in ±255. Printed only when set.
     pub sign_split: bool,
-    /// With `sign_split`, how many low bits of each mantissa reach the layer through a second
-    /// excitatory/inhibitory pair of formats at `wgt_exp`; the rest go through a pair at
-    /// `wgt_exp` plus `fine_bits`. Mantissas are then every integer in ±255 · 2^fine_bits,
-    /// from 8-bit synapses (each source has up to four axons into the layer). The default, 0,
-    /// is one pair and is not printed.
+    /// With `sign_split`, how many low bits of each mantissa reach the layer through a third,
+    /// excitatory format at `wgt_exp` (the low bits of a two's-complement mantissa are never
+    /// negative); the rest go through the pair at `wgt_exp` plus `fine_bits`. Mantissas are
+    /// then every integer in ±255 · 2^fine_bits, from 8-bit synapses (each source has up to
+    /// three axons into the layer). The default, 0, is the pair alone and is not printed.
     pub fine_bits: u8,
 }
 

@@ -169,12 +169,12 @@ fn fine_weight_bits_are_computed_exactly_on_their_grid() {
     let (program, layers) = compile(&net, true);
     let got: Vec<(u32, u8)> = layers.iter().map(|l| (l.vth_mant, l.fine_bits)).collect();
     assert_eq!(got, [(16_384, 5), (16_384, 5), (16_384, 4)], "{layers:#?}");
-    // Coarse pairs at exponents 5 and 4, the fine pair at 0: six formats, and every source
-    // has its fine axons where its low bits are not all zero.
+    // Coarse pairs at exponents 5 and 4, the excitatory fine format at 0: five formats, and
+    // every source has its fine axon where its low bits are not all zero.
     let formats = &program.cores[0].synapse_formats;
     let mut exps: Vec<(i8, bool)> = formats.iter().map(|f| (f.wgt_exp, f.inhibitory)).collect();
     exps.sort();
-    assert_eq!(exps, [(0, false), (0, true), (4, false), (4, true), (5, false), (5, true)]);
+    assert_eq!(exps, [(0, false), (4, false), (4, true), (5, false), (5, true)]);
     let fine_axons = program.cores[0].input_axons.iter().filter(|a| formats[a.format as usize].wgt_exp == 0).count();
     assert!(fine_axons > 30, "{fine_axons} fine axons");
     let spiking = chip_equals_float(&program, &net);

@@ -154,7 +154,7 @@ pub struct Options {
     #[arg(long)]
     pub lava_compatible: bool,
     /// NIR input with sign-split synapses (a PopSAN actor): one excitatory and one inhibitory
-    /// 8-bit format per layer, as PopSAN's authors deployed it, instead of a second pair that
+    /// 8-bit format per layer, as PopSAN's authors deployed it, without the third format that
     /// carries up to 7 more bits of every weight (as many as the registers leave room for).
     /// Implied by `--lava-compatible`: netx stores one 8-bit weight per synapse.
     #[arg(long)]

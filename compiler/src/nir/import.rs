@@ -109,7 +109,7 @@ pub struct NirImportOptions {
     /// output values themselves).
     pub head: Option<String>,
     /// Sign-split layers (`s2act.synapses = sign-split`) carry up to 7 more bits of every
-    /// weight on a second pair of 8-bit formats, as many as the 21-bit synaptic input and the
+    /// weight on a third, excitatory 8-bit format, as many as the 21-bit synaptic input and the
     /// 24-bit current leave room for (`Synapses::fine_bits`). Off: one pair, as PopSAN's
     /// authors deployed it, and a program that lava-dl netx can store.
     pub fine_weights: bool,
@@ -132,9 +132,9 @@ pub struct NirLayerReport {
     pub decay_v: u16,
     /// Threshold mantissa (`vth = vth_mant · 64`).
     pub vth_mant: u32,
-    /// The weight exponent (of the fine pair, with `fine_bits`).
+    /// The weight exponent (of the fine format, with `fine_bits`).
     pub wgt_exp: i8,
-    /// Low mantissa bits on a second pair of synapse formats (`Synapses::fine_bits`): the
+    /// Low mantissa bits on a third synapse format (`Synapses::fine_bits`): the
     /// weights have 8 + `fine_bits` bits.
     pub fine_bits: u8,
     /// Integer threshold units per unit of the node's `v_threshold` (the smallest over the

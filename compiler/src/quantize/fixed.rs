@@ -96,7 +96,7 @@ pub fn weight_mantissas(w_eff: &[f64]) -> (Vec<i32>, i8) {
 pub const SPLIT_MANT_MAX: i32 = 255;
 
 /// Mantissas and exponent for 8-bit excitatory/inhibitory synapses (the sign split) with
-/// `fine_bits` low bits on a second pair of formats (`Synapses::fine_bits`): every integer in
+/// `fine_bits` low bits on a third format (`Synapses::fine_bits`): every integer in
 /// `±255 · 2^fine_bits` at the smallest exponent from 0 up that holds the largest weight
 /// (below 0 the chip's shift drops bits; the coarse pair's exponent, `exp + fine_bits`, stays
 /// within 7), rounded to nearest, ties away from zero.
@@ -113,14 +113,11 @@ pub fn split_weight_mantissas(w_eff: &[f64], fine_bits: u8) -> (Vec<i32>, i8) {
 }
 
 /// A sign-split mantissa with `fine_bits` low bits as its coarse and fine parts, `mant =
-/// coarse · 2^fine_bits + fine`: the coarse part rounded to nearest (ties away from zero), so
-/// `|fine| ≤ 2^(fine_bits − 1)` and both fit an 8-bit synapse of either sign for `|mant| ≤
-/// 255 · 2^fine_bits`.
+/// coarse · 2^fine_bits + fine`: the coarse part rounded down, so the fine part is the low
+/// bits, `0 ≤ fine < 2^fine_bits`, and one excitatory format carries it; for `|mant| ≤ 255 ·
+/// 2^fine_bits` the coarse part fits an 8-bit synapse of either sign.
 pub fn split_fine(mant: i32, fine_bits: u8) -> (i32, i32) {
-    if fine_bits == 0 {
-        return (mant, 0);
-    }
-    let coarse = round_away(f64::from(mant) / f64::from(1 << fine_bits)) as i32;
+    let coarse = mant >> fine_bits;
     (coarse, mant - (coarse << fine_bits))
 }
 
@@ -181,9 +178,10 @@ mod tests {
             for mant in (-max..=max).step_by(7).chain([max, -max]) {
                 let (c, r) = split_fine(mant, f);
                 assert_eq!(c * (1 << f) + r, mant, "mant {mant}, fine_bits {f}");
-                assert!(c.abs() <= 255 && r.abs() <= 1 << (f - 1), "mant {mant} split into {c}, {r}");
+                assert!(c.abs() <= 255 && (0..1 << f).contains(&r), "mant {mant} split into {c}, {r}");
             }
         }
         assert_eq!(split_fine(-77, 0), (-77, 0));
+        assert_eq!(split_fine(-1, 3), (-1, 7));
     }
 }

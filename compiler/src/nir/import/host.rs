@@ -22,7 +22,7 @@
 //! * `s2act.synapses = sign-split`: each layer's synapses are split into an excitatory and an
 //!   inhibitory 8-bit format (as PopSAN's authors deployed them, `numWeightBits = 8`), whose
 //!   mantissas are every integer in ±255 instead of mixed sign's even ones: twice as fine.
-//!   Unless `NirImportOptions::fine_weights` is off, a second pair of formats three to seven
+//!   Unless `NirImportOptions::fine_weights` is off, a third, excitatory format three to seven
 //!   exponents lower carries each weight's low bits (`Synapses::fine_bits`), as many as the
 //!   21-bit synaptic input leaves room for: 8-bit weights alone cost ctf-2v2's actor 1.4 % of
 //!   its actions.
