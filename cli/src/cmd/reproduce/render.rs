@@ -312,12 +312,14 @@ pub fn markdown(rep: &Report) -> String {
                     100.0 * x.float.stats.outcomes[r.success],
                     chip.map_or("–".into(), |c| format!("{:.1} %", 100.0 * c.eval.stats.outcomes[r.success])),
                     chip.map_or("–".into(), |c| {
+                        // A continuous head has no action to agree on: the values say it.
+                        let on = match c.agreement {
+                            Some(a) => format!("{:.1} % of", 100.0 * a),
+                            None => "continuous actions; on".into(),
+                        };
                         format!(
-                            "{} of {} calibration observations (output gain {:.3}, rel. RMSE {:.3})",
-                            c.agreement.map_or("–".into(), |a| format!("{:.1} %", 100.0 * a)),
-                            c.observations,
-                            c.gain,
-                            c.relative_rmse
+                            "{on} {} calibration observations (output gain {:.3}, rel. RMSE {:.3})",
+                            c.observations, c.gain, c.relative_rmse
                         )
                     }),
                 ));
