@@ -817,7 +817,8 @@ pub fn import_nir(graph: &NirGraph, o: &NirImportOptions) -> Result<NirImported,
     let chip_head = if decoder.is_some() { format!("continuous:{n_probed}") } else { head.clone() };
     let mut program = emit_validated(&g, &o.board, provenance, Some(&chip_head))?;
     if host_parts {
-        host::patch(&mut program, &parts, decoder, &head)?;
+        let fine_bits = reports.iter().map(|r| r.fine_bits).max().unwrap_or(0);
+        host::patch(&mut program, &parts, decoder, &head, fine_bits)?;
     }
     Ok(NirImported { program, placed: g, passes, layers: reports })
 }

@@ -197,13 +197,14 @@ pub(super) fn with_bias_synapse(
 
 /// Rewrites the emitted program's input port and outputs for the host's parts: the population
 /// encoder (and the every-step channel, the port's last, when biases are synaptic), the host
-/// decoder `decoder` (`[outputs, probes]` weights and biases), and the real `head`. Validates
-/// the result.
+/// decoder `decoder` (`[outputs, probes]` weights and biases), and the real `head`; the
+/// provenance records the most fine weight bits of any layer. Validates the result.
 pub(super) fn patch(
     program: &mut Program,
     parts: &HostParts,
     decoder: Option<(Vec<f64>, Vec<f64>)>,
     head: &str,
+    fine_bits: u8,
 ) -> Result<(), NirError> {
     let emitted = |what: String| NirError::Options(format!("internal: the emitted program {what}"));
     if let Some(spec) = &parts.encoder {
@@ -256,7 +257,14 @@ pub(super) fn patch(
         o.insert("decoder".into(), "host".into());
     }
     if parts.sign_split {
-        o.insert("synapses".into(), "sign-split (excitatory and inhibitory 8-bit)".into());
+        let synapses = if fine_bits > 0 {
+            format!(
+                "sign-split (excitatory and inhibitory 8-bit, up to {fine_bits} fine weight bits on a third format)"
+            )
+        } else {
+            "sign-split (excitatory and inhibitory 8-bit)".into()
+        };
+        o.insert("synapses".into(), synapses);
     }
     program.validate().map_err(|e| emitted(format!("does not validate: {e}")))
 }
