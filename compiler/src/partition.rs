@@ -6,28 +6,16 @@
 //! (§3.3). A part's output axons depend on how the next layer is split, so the split is
 //! repeated until it is stable. Placement may later share cores between small parts.
 
-use s2act_ir::program::{Compression, SynapseFormat, limits};
+use s2act_ir::program::{SynapseFormat, limits};
 use s2act_ir::{Graph, LifInput, LifLayer, NodeId, Op, Part, Phase, Synapses};
 use serde::Serialize;
 
 use crate::passes::{Changed, Pass, PassContext, PassError};
 
-/// The synapse format of s2act's layers: 8-bit mixed-sign weights, dense lists.
-pub fn dense_format(wgt_exp: i8) -> SynapseFormat {
-    SynapseFormat {
-        wgt_exp,
-        weight_bits: 8,
-        mixed_sign: true,
-        inhibitory: false,
-        compression: Compression::Dense,
-        idx_bits: 0,
-    }
-}
-
 /// The two formats of a sign-split layer: 8-bit excitatory and inhibitory weights, dense
 /// lists (each presynaptic neuron reaches the layer through one axon of each).
 pub fn split_formats(wgt_exp: i8) -> [SynapseFormat; 2] {
-    let unsigned = SynapseFormat { mixed_sign: false, ..dense_format(wgt_exp) };
+    let unsigned = SynapseFormat { mixed_sign: false, ..SynapseFormat::dense(wgt_exp) };
     [unsigned, SynapseFormat { inhibitory: true, ..unsigned }]
 }
 
@@ -70,7 +58,7 @@ impl Share {
 /// bits at `wgt_exp`.
 pub fn synapse_groups(s: &Synapses) -> Vec<(SynapseFormat, Share)> {
     if !s.sign_split {
-        return vec![(dense_format(s.wgt_exp), Share::All)];
+        return vec![(SynapseFormat::dense(s.wgt_exp), Share::All)];
     }
     let [exc, inhib] = split_formats(s.wgt_exp + s.fine_bits as i8);
     let mut groups = vec![(exc, Share::Excitatory), (inhib, Share::Inhibitory)];
@@ -126,7 +114,7 @@ pub fn fan_in_axons(layer: &LifLayer) -> u64 {
 pub fn part_cost(layer: &LifLayer, m: u64, next_parts: u64) -> PartCost {
     let axons = fan_in_axons(layer);
     let bits = match &layer.input {
-        LifInput::Synapses(s) => axons * dense_format(s.wgt_exp).bits_per_axon(m as usize),
+        LifInput::Synapses(s) => axons * SynapseFormat::dense(s.wgt_exp).bits_per_axon(m as usize),
         _ => 0,
     };
     PartCost { compartments: m, input_axons: axons, output_axons: m * next_parts, synapse_bits: bits }

@@ -257,6 +257,19 @@ pub struct SynapseFormat {
 }
 
 impl SynapseFormat {
+    /// The format of s2act's own layers (and nengo-loihi's): 8-bit mixed-sign weights at
+    /// exponent `wgt_exp`, dense lists.
+    pub fn dense(wgt_exp: i8) -> SynapseFormat {
+        SynapseFormat {
+            wgt_exp,
+            weight_bits: 8,
+            mixed_sign: true,
+            inhibitory: false,
+            compression: Compression::Dense,
+            idx_bits: 0,
+        }
+    }
+
     /// Bits per synapse (no delay or tag bits, as s2act configures them).
     pub fn bits_per_synapse(&self) -> u64 {
         u64::from(self.weight_bits) + if self.compression == Compression::Sparse { u64::from(self.idx_bits) } else { 0 }
@@ -1248,14 +1261,7 @@ mod tests {
 
     #[test]
     fn bits_per_axon_matches_loihi_md_examples() {
-        let f = SynapseFormat {
-            wgt_exp: 0,
-            weight_bits: 8,
-            mixed_sign: true,
-            inhibitory: false,
-            compression: Compression::Dense,
-            idx_bits: 0,
-        };
+        let f = SynapseFormat::dense(0);
         assert_eq!(f.bits_per_axon(64), 576);
         assert_eq!(64 * f.bits_per_axon(64), 36_864);
         assert_eq!(f.bits_per_axon(1024), 9_216);

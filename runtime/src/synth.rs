@@ -16,9 +16,8 @@ use std::collections::BTreeMap;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use s2act_ir::program::{
-    Board, Compartment, CompartmentRef, Compression, Core, CxProfile, Decode, Head, InputAxon, InputEncoding,
-    InputPort, Layer, LayerPart, OutputAxon, OutputProbe, Program, Provenance, RateTarget, SynapseFormat, SynapseList,
-    limits,
+    Board, Compartment, CompartmentRef, Core, CxProfile, Decode, Head, InputAxon, InputEncoding, InputPort, Layer,
+    LayerPart, OutputAxon, OutputProbe, Program, Provenance, RateTarget, SynapseFormat, SynapseList, limits,
 };
 
 /// Neuron parameters shared by a layer (one profile per core, LOIHI.md §3.2).
@@ -161,17 +160,6 @@ struct Stage<'a> {
     bias_mant: Vec<i32>,
     bias_exp: u8,
     neurons: Neurons,
-}
-
-fn format(wgt_exp: i8) -> SynapseFormat {
-    SynapseFormat {
-        wgt_exp,
-        weight_bits: 8,
-        mixed_sign: true,
-        inhibitory: false,
-        compression: Compression::Dense,
-        idx_bits: 0,
-    }
 }
 
 /// The readout's accumulator neurons: no leak, never fire, signed voltage (LOIHI.md §7.4).
@@ -338,7 +326,8 @@ fn split(stages: &[Stage]) -> Result<Vec<usize>, SynthError> {
         }
         let fits = |parts: usize| {
             let per = s.size.div_ceil(parts);
-            per <= limits::COMPARTMENTS && s.n_src as u64 * format(s.wgt_exp).bits_per_axon(per) <= limits::SYNAPSE_BITS
+            per <= limits::COMPARTMENTS
+                && s.n_src as u64 * SynapseFormat::dense(s.wgt_exp).bits_per_axon(per) <= limits::SYNAPSE_BITS
         };
         let parts = (1..=s.size).find(|&p| fits(p)).ok_or_else(|| {
             SynthError::Placement(format!("layer `{}` does not fit synapse memory even one neuron per core", s.name))
@@ -398,7 +387,7 @@ fn core(
         pos_vm_limit: n.pos_vm_limit,
         vth_profiles: vec![n.vth_mant],
         cx_profiles: vec![n.profile],
-        synapse_formats: if stage.n_src > 0 { vec![format(stage.wgt_exp)] } else { vec![] },
+        synapse_formats: if stage.n_src > 0 { vec![SynapseFormat::dense(stage.wgt_exp)] } else { vec![] },
         compartments,
         input_axons,
         output_axons,
@@ -598,7 +587,7 @@ pub fn single_compartment(neurons: Neurons, bias_mant: i32, bias_exp: u8, axons:
     let input_axons = axons
         .iter()
         .map(|&(mant, exp)| {
-            let f = format(exp);
+            let f = SynapseFormat::dense(exp);
             let index = formats.iter().position(|g| *g == f).unwrap_or_else(|| {
                 formats.push(f);
                 formats.len() - 1
