@@ -118,7 +118,7 @@ pub fn emit_program(
         let mant = syn.weight_mant.as_i32().ok_or_else(|| EmitError::NotPlaced("weights are not i32".into()))?;
         let fan_in = lifs[i].fan_in();
         // One mixed-sign axon per source, or for a sign-split layer an excitatory one and (when
-        // the source has such weights) an inhibitory one and the fine bits' pair.
+        // the source has such weights) an inhibitory one and the fine bits' format.
         let formats = synapse_groups(syn);
         for &(core, first, start, len) in &placed[i].parts {
             let c = cores.get_mut(&core).expect("core exists");

@@ -97,7 +97,7 @@ impl Bin {
     }
 }
 
-/// Adds the synapse formats of `l`'s groups (a sign-split layer has two or four) to `formats`.
+/// Adds the synapse formats of `l`'s groups (a sign-split layer has two, or three with fine bits) to `formats`.
 fn add_formats(formats: &mut Vec<SynapseFormat>, l: &LifLayer) {
     if let s2act_ir::LifInput::Synapses(s) = &l.input {
         for (f, _) in synapse_groups(s) {
