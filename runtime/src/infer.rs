@@ -93,6 +93,8 @@ enum Port {
         offset: usize,
         size: usize,
         scale: f64,
+        /// Input-major (`weight[k * targets.len() + i]`: input `k` to target `i`), so that
+        /// the products are summed for all targets at once, each in input order.
         weight: Vec<f64>,
         bias: Vec<f64>,
         targets: Vec<Slot>,
@@ -164,6 +166,8 @@ pub(crate) struct Io {
     scale: Vec<f32>,
     /// The clamped observation (scratch, so encoding does not allocate).
     clamped: Vec<f32>,
+    /// The host affine ports' sums (scratch).
+    affine: Vec<f64>,
 }
 
 impl Io {
@@ -214,7 +218,10 @@ impl Io {
                     offset,
                     size: port.size as usize,
                     scale: *scale,
-                    weight: weight.iter().map(|&w| f64::from(w)).collect(),
+                    weight: {
+                        let (n, size) = (targets.len(), port.size as usize);
+                        (0..size * n).map(|j| f64::from(weight[(j % n) * size + j / n])).collect()
+                    },
                     bias: bias.iter().map(|&b| f64::from(b)).collect(),
                     targets: targets.iter().map(|t| slot(t.core, t.compartment)).collect(),
                 },
@@ -266,6 +273,7 @@ impl Io {
             outputs,
             writes: Vec::with_capacity(n_writes),
             clamped: Vec::with_capacity(clip.len()),
+            affine: Vec::new(),
             scale: program
                 .inputs
                 .iter()
@@ -322,10 +330,21 @@ impl Io {
                     }
                 }
                 Port::Affine { name, offset, size, scale, weight, bias, targets } => {
+                    // `bias + Σ_k w[i][k] · x[k]`, summed in input order from -0.0 as a
+                    // sequential sum would, with the targets side by side: independent
+                    // accumulators instead of one chain of dependent adds per target.
                     let x = &observation[*offset..offset + size];
+                    let n = targets.len();
+                    self.affine.clear();
+                    self.affine.resize(n, -0.0);
+                    for (k, &xk) in x.iter().enumerate() {
+                        let xk = f64::from(xk);
+                        for (acc, &w) in self.affine.iter_mut().zip(&weight[k * n..(k + 1) * n]) {
+                            *acc += w * xk;
+                        }
+                    }
                     for (i, &slot) in targets.iter().enumerate() {
-                        let row = &weight[i * size..(i + 1) * size];
-                        let j: f64 = bias[i] + row.iter().zip(x).map(|(w, &x)| w * f64::from(x)).sum::<f64>();
+                        let j = bias[i] + self.affine[i];
                         self.writes.push((slot, host_bias(name, i, scale * j)?));
                     }
                 }
