@@ -6,29 +6,39 @@
 //! read once per step for all lanes while they are in cache; that is what batching buys on
 //! programs whose weights do not fit in L1 (the 1024-wide MLP's cores hold 130–260 KB each).
 //!
-//! **Layout.** Each core's state is one array per register (`u`, `v`, `q`, refractory
-//! counter, bias) holding the lanes one after another, each lane's block padded to a
-//! 64-byte multiple. SIMD runs across a lane's compartments, not across lanes: spikes are
-//! sparse (about one compartment in ten fires per step), so delivery must stay one
-//! contiguous vector add of a synapse row into one lane's `q`. Interleaving lanes (`q[cx][lane]`)
-//! would make every delivered row a strided scalar scatter, or, with masks, an add over all
-//! lanes where one fired: at the bench actor's activity that costs about six times the
-//! contiguous add, and the compartment update is equally vectorizable either way.
+//! **Layout.** The state is one array per register (`u`, `v`, `q`, refractory counter,
+//! bias, spike count) holding the lanes one after another; within a lane's block each core
+//! starts at a multiple of 64 compartments. Fire flags are bits, one `u64` per 64
+//! compartments. SIMD runs across a lane's compartments, not across lanes: spikes are
+//! sparse (about one compartment in ten fires per step), so delivery must stay a contiguous
+//! vector add of a synapse row into one lane's `q`. Interleaving lanes (`q[cx][lane]`) would
+//! make every delivered row a strided scalar scatter, or, with masks, an add over all lanes
+//! where one fired: at the bench actor's activity that costs about six times the contiguous
+//! add, and the compartment update is equally vectorizable either way.
 //!
-//! **Kernel.** The compartment update is the reference's (`sim::update_range`, LOIHI.md
-//! §4.2) rewritten branch-free in 32-bit integers so that it vectorizes: the decay multiply
-//! `sign(x) · ((|x| · r) >> 12)` splits `|x|` at bit 12 (`(hi · r) + ((lo · r) >> 12)`, both
-//! products below 2^24), which is exact for the 24-bit registers; wraps are shifts; every
-//! overflow counter is a vector sum. Weights are stored pre-shifted as `i32`. On x86-64 the
-//! step loop is compiled three times, for the baseline target, AVX2 and AVX-512, and the best
-//! copy the CPU runs is chosen at load ([`BatchSimulator::set_kernel`] picks another). A program whose synaptic input could exceed 32 bits
-//! in one step (the reference then keeps `q` in 64 bits) runs each lane on a reference
-//! [`Simulator`] instead, with the same results.
+//! **Delivery.** At load, each core's routes are grouped into projections: runs of
+//! consecutive compartments whose rows all go to the same dense span of one core (a layer,
+//! or a part of one). A projection's rows are stored one after another, padded with zeros
+//! to a multiple of 8, and delivered in chunks of up to 64 columns that stay in registers
+//! while every fired row of the run is added: one load-add per 8 synapses, instead of a
+//! load, add and store plus the row's bookkeeping per spike. Sparse rows are scattered one
+//! by one. The counts that follow from the spike counts (spikes, messages, hops, synaptic
+//! operations, deliveries per axon) are derived when a lane's result is assembled; per step
+//! only the step record is kept.
+//!
+//! **Kernel.** The compartment update (`kernel.rs`) is the reference's
+//! (`sim::update_range`, LOIHI.md §4.2) rewritten branch-free in 32-bit integers, in copies
+//! specialized at load by what each segment can do: no synaptic input, no possible wrap or
+//! clip, no refractory period. Weights are stored pre-shifted as `i32`. On x86-64 the step
+//! loop is compiled three times, for the baseline target, AVX2 and AVX-512, and the best copy
+//! the CPU runs is chosen at load ([`BatchSimulator::set_kernel`] picks another). A program
+//! whose synaptic input could exceed 32 bits in one step (the reference then keeps `q` in 64
+//! bits) runs each lane on a reference [`Simulator`] instead, with the same results.
 //!
 //! **Scope.** Every inference starts from zero state (the default of [`SimOptions`]); state
 //! carried from one inference to the next stays with [`Simulator`]. Results, counters and
 //! step logs equal the reference's; the tests in `tests/tests/runtime_batch.rs` check that on
-//! random, stress, rate-input and host-spike programs.
+//! random, stress, rate-input, host-spike, compiled, sparse-row and multi-core programs.
 //!
 //! [`SimOptions`]: crate::SimOptions
 
@@ -42,10 +52,15 @@ use crate::infer::{Inference, Io, Probe, action};
 use crate::sim::{
     Footprint, SegmentStats, Simulator, assemble_counters, count_bias_saturation, layer_spike_counts, locate,
 };
-use crate::tables::{CoreTables, Row};
+use crate::tables::{self, CoreTables, Row};
 
-/// Lane blocks are padded to this many `i32` (64 bytes: no two lanes share a cache line).
-const PAD: usize = 16;
+mod kernel;
+
+use kernel::{Params, Registers, Shape};
+
+/// A core's block in a lane starts at a multiple of this many compartments, so that its fire
+/// flags fill whole `u64` words and no two lanes share a cache line.
+const ALIGN: usize = 64;
 
 /// A batched simulator of one program: `lanes` independent chips stepped together.
 ///
@@ -69,125 +84,346 @@ enum Engine {
     Reference(Vec<Simulator>),
 }
 
-/// One core's tables widened for the kernel (narrow integer types keep LLVM from
-/// vectorizing the loop).
-#[derive(Debug)]
-struct Wide {
-    /// Synapse weights as delivered (mantissa shifted into place).
-    weights: Vec<i32>,
-    /// Refractory delays.
-    refract: Vec<i32>,
-    /// Per segment of the core's tables: how its current and voltage decay, so that the
-    /// kernel can skip the multiplies of a decay that keeps or drops everything.
-    decays: Vec<(DecayKind, DecayKind)>,
+/// One synapse row as delivery adds it into a lane's `q`: `len` weights from `weights[w..]`,
+/// to the positions `q, q + 1, …` (dense) or `targets[w..w + len]` (sparse), of core `dest`.
+#[derive(Clone, Copy, Debug)]
+struct Delivery {
+    q: u32,
+    w: u32,
+    len: u32,
+    dest: u32,
+    sparse: bool,
 }
 
+/// The deliveries of a run of consecutive compartments `src` of one core whose `j`-th route
+/// (for one `j`) each goes to the same dense span `q..q + len` of core `dest`: their rows
+/// are stored one after another from `w` in `Plan::proj_weights`, each padded with zeros to
+/// `width` (a multiple of 8), so that delivery adds them into that span in register-sized
+/// chunks. A sparse row is a projection of one compartment (`sparse`; `w` then indexes
+/// `Plan::weights` and `Plan::targets`).
+#[derive(Clone, Copy, Debug)]
+struct Projection {
+    src_start: u32,
+    src_end: u32,
+    dest: u32,
+    q: u32,
+    len: u32,
+    width: u32,
+    w: u32,
+    sparse: bool,
+}
+
+/// What one spike of a compartment adds to its core's step record: its messages and its
+/// slowest route (with that route's latency key, `tables::route_latency_key`).
+#[derive(Clone, Copy, Debug, Default)]
+struct Send {
+    msgs: u32,
+    key: u32,
+    worst: (u16, u16, u16),
+}
+
+/// What the fast lanes read and never write: the lane layout, each segment's kernel shape,
+/// and the synapse rows resolved into lane positions. Positions index a lane's block, in
+/// which core `c`'s compartment `cx` is at `core_off[c] + cx`.
+#[derive(Debug)]
+struct Plan {
+    /// `i32` per lane block.
+    stride: usize,
+    /// Fire-flag words per lane (`stride / 64`).
+    words: usize,
+    core_off: Vec<usize>,
+    /// Per core, per segment: which copy of the kernel updates it.
+    shapes: Vec<Vec<Shape>>,
+    /// Per core: the index of its first segment among all cores' segments.
+    seg_base: Vec<usize>,
+    n_segs: usize,
+    /// Per core: the compartment parameters as the kernel reads them, padded to the core's
+    /// block with inert compartments (no decay, a threshold nothing reaches).
+    params: Vec<CoreParams>,
+    /// Per core, per segment: how many compartments the kernel updates. The last segment
+    /// of a core runs on into the padding up to a multiple of 32 compartments, so that a
+    /// small core runs on the vector loop rather than its scalar remainder; the padding's
+    /// registers stay 0.
+    kernel_len: Vec<Vec<usize>>,
+    /// Every core's synapse weights as delivered (mantissa shifted into place; exact in
+    /// `i32`, since the tables keep a 32-bit `q` only when every step's input fits).
+    weights: Vec<i32>,
+    /// Sparse rows' targets as positions, indexed like `weights`.
+    targets: Vec<u32>,
+    /// Per core: its compartments' deliveries, grouped into projections.
+    projections: Vec<Vec<Projection>>,
+    /// The dense projections' rows, each padded with zeros to its projection's width.
+    proj_weights: Vec<i32>,
+    /// Per position.
+    send: Vec<Send>,
+    /// Per core: what every compartment's spike sends, if all send the same.
+    uniform_send: Vec<Option<Send>>,
+    /// Per core: the index of its first input axon among all cores' axons.
+    axon_base: Vec<usize>,
+    n_axons: usize,
+    /// Per axon of every core: its row.
+    axon_row: Vec<Delivery>,
+}
+
+impl Plan {
+    fn new(tables: &[CoreTables]) -> Plan {
+        let mut core_off = Vec::with_capacity(tables.len());
+        let mut stride = 0;
+        for t in tables {
+            core_off.push(stride);
+            stride += t.n_cx().div_ceil(ALIGN).max(1) * ALIGN;
+        }
+        let mut axon_base = Vec::with_capacity(tables.len());
+        let mut n_axons = 0;
+        for t in tables {
+            axon_base.push(n_axons);
+            n_axons += t.rows.len();
+        }
+        let (mut weights, mut targets, mut axon_row) = (Vec::new(), Vec::new(), Vec::with_capacity(n_axons));
+        for (c, t) in tables.iter().enumerate() {
+            let first = weights.len() as u32;
+            for row in &t.rows {
+                let (start, len) = (row.start as usize, row.len as usize);
+                weights.extend(t.weights[start..start + len].iter().map(|&m| i32::from(m) << row.shift));
+                let sparse = row.base == Row::SPARSE;
+                if sparse {
+                    targets.resize(first as usize + start, 0);
+                    targets
+                        .extend(t.targets[start..start + len].iter().map(|&x| (core_off[c] + usize::from(x)) as u32));
+                }
+                let q = if sparse { 0 } else { (core_off[c] + row.base as usize) as u32 };
+                axon_row.push(Delivery { q, w: first + row.start, len: row.len, dest: c as u32, sparse });
+            }
+        }
+        targets.resize(weights.len(), 0);
+        // Deliveries per input axon in one step: one per route into it, plus one host spike.
+        let mut multiplicity: Vec<Vec<i64>> = tables.iter().map(|t| vec![1; t.rows.len()]).collect();
+        let mut send = vec![Send::default(); stride];
+        let (mut projections, mut proj_weights, mut uniform_send) = (Vec::new(), Vec::new(), Vec::new());
+        for (c, t) in tables.iter().enumerate() {
+            let outs: Vec<Vec<Delivery>> = (0..t.n_cx())
+                .map(|cx| {
+                    let pos = core_off[c] + cx;
+                    let f = t.fanout[cx];
+                    send[pos] = Send { msgs: f.msgs, key: tables::route_latency_key(f.worst), worst: f.worst };
+                    t.outs_of(cx)
+                        .iter()
+                        .map(|d| {
+                            multiplicity[d.core as usize][d.axon as usize] += 1;
+                            axon_row[axon_base[d.core as usize] + d.axon as usize]
+                        })
+                        .collect()
+                })
+                .collect();
+            let first = send[core_off[c]];
+            let same = |s: &Send| (s.msgs, s.worst) == (first.msgs, first.worst);
+            uniform_send.push(send[core_off[c]..core_off[c] + t.n_cx()].iter().all(same).then_some(first));
+            projections.push(project(&outs, &weights, &mut proj_weights));
+        }
+        let shapes: Vec<Vec<Shape>> = tables
+            .iter()
+            .zip(&multiplicity)
+            .map(|(t, m)| t.segments.iter().map(|seg| Shape::of(t, seg, m)).collect())
+            .collect();
+        let mut seg_base = Vec::with_capacity(tables.len());
+        let mut n_segs = 0;
+        for s in &shapes {
+            seg_base.push(n_segs);
+            n_segs += s.len();
+        }
+        Plan {
+            stride,
+            words: stride / 64,
+            core_off,
+            shapes,
+            seg_base,
+            n_segs,
+            params: tables
+                .iter()
+                .map(|t| {
+                    let block = t.n_cx().div_ceil(ALIGN).max(1) * ALIGN;
+                    let pad = |x: &[i32], fill: i32| {
+                        let mut v = x.to_vec();
+                        v.resize(block, fill);
+                        v
+                    };
+                    let refract: Vec<i32> = t.refract.iter().map(|&r| i32::from(r)).collect();
+                    CoreParams {
+                        r_u: pad(&t.r_u, 0),
+                        r_v: pad(&t.r_v, 0),
+                        vth: pad(&t.vth, i32::MAX),
+                        refract: pad(&refract, 0),
+                    }
+                })
+                .collect(),
+            kernel_len: tables
+                .iter()
+                .map(|t| {
+                    let block = t.n_cx().div_ceil(ALIGN).max(1) * ALIGN;
+                    t.segments
+                        .iter()
+                        .map(|seg| {
+                            let end =
+                                if seg.end == t.n_cx() { seg.end.next_multiple_of(32).min(block) } else { seg.end };
+                            end - seg.start
+                        })
+                        .collect()
+                })
+                .collect(),
+            weights,
+            targets,
+            projections,
+            proj_weights,
+            send,
+            uniform_send,
+            axon_base,
+            n_axons,
+            axon_row,
+        }
+    }
+}
+
+/// One core's per-compartment parameters, padded (see `Plan::params`).
+#[derive(Debug)]
+struct CoreParams {
+    r_u: Vec<i32>,
+    r_v: Vec<i32>,
+    vth: Vec<i32>,
+    refract: Vec<i32>,
+}
+
+/// One segment's activity and overflow counts summed over one lane's inference.
+#[derive(Clone, Copy, Debug, Default)]
+struct SegTotals {
+    active: u64,
+    q_wrap: u64,
+    u_wrap: u64,
+    u2_wrap: u64,
+    v_clip_max: u64,
+    v_clip_min: u64,
+}
+
+impl SegTotals {
+    fn add(&mut self, st: &SegmentStats) {
+        self.active += u64::from(st.active);
+        self.q_wrap += u64::from(st.q_wrap);
+        self.u_wrap += u64::from(st.u_wrap);
+        self.u2_wrap += u64::from(st.u2_wrap);
+        self.v_clip_max += u64::from(st.v_clip_max);
+        self.v_clip_min += u64::from(st.v_clip_min);
+    }
+}
+
+/// The state of every lane. Registers are lane-major: lane `l`'s position `p` is at
+/// `l * plan.stride + p`. Counts that follow from the spike counts (spikes, messages, hops,
+/// synaptic operations, deliveries per axon) are derived when a lane's result is assembled,
+/// not counted per spike.
 #[derive(Debug, Clone)]
 struct Fast {
-    /// Per core: what the 32-bit kernel reads beyond the reference's tables.
-    wide: Arc<[Wide]>,
-    cores: Vec<CoreLanes>,
-    /// Per core, per lane: compartments fired in the last update phase.
-    fired: Vec<Vec<Vec<u16>>>,
-    /// Per lane: input ports, host spike encoder, output probes.
-    io: Vec<Io>,
-    /// Which copy of the step loop runs (the best this CPU has, chosen at load).
-    isa: Isa,
-}
-
-/// The state of one core for every lane: lane `l`'s compartment `i` is at `l * stride + i`.
-#[derive(Debug, Clone)]
-struct CoreLanes {
-    stride: usize,
-    n_axons: usize,
+    plan: Arc<Plan>,
     u: Vec<i32>,
     v: Vec<i32>,
     q: Vec<i32>,
     refc: Vec<i32>,
     bias: Vec<i32>,
     spike_count: Vec<u32>,
-    /// Deliveries per input axon, lane-major (`l * n_axons + axon`).
-    delivered: Vec<u32>,
-    /// Per lane: host spikes waiting for the delivery phase; flags lane-major like `delivered`.
-    host: Vec<Vec<u32>>,
-    host_flag: Vec<bool>,
-    counts: Vec<Counts>,
-    /// Lane-major: `l * n_layers + layer`.
-    layer_counts: Vec<Counts>,
+    /// Fire flags of the last update phase, one bit per position (`l * plan.words + p / 64`).
+    fired: Vec<u64>,
+    /// Fire flags of one segment, one byte each (scratch; padded to whole `u64`s).
+    flags: Vec<u8>,
+    /// Per lane, per segment (`l * plan.n_segs + seg_base[c] + s`).
+    totals: Vec<SegTotals>,
+    /// Per lane, per core: host spikes received.
+    host_spikes: Vec<u64>,
+    /// Per lane, per core, and per lane, core and layer: bias saturations of the writes.
+    saturation: Vec<Counts>,
+    saturation_layer: Vec<Counts>,
     n_layers: usize,
+    /// Per lane: host spikes waiting for the delivery phase, as (core, axon).
+    host: Vec<Vec<(u32, u32)>>,
+    /// Per lane, per axon of every core (`l * plan.n_axons + axon_base[c] + axon`).
+    host_flag: Vec<bool>,
+    host_delivered: Vec<u32>,
+    /// Per lane, per core: the running step's record.
     step: Vec<CoreStep>,
+    /// Per lane: the step log, step-major.
     log: Vec<Vec<CoreStep>>,
-    /// Fire flags of one segment (scratch; `i32` so the kernel vectorizes).
-    spiked: Vec<i32>,
+    /// Per lane: input ports, host spike encoder, output probes.
+    io: Vec<Io>,
+    /// Which copy of the step loop runs (the best this CPU has, chosen at load).
+    isa: Isa,
 }
 
-impl CoreLanes {
-    fn new(t: &CoreTables, lanes: usize, n_layers: usize, timesteps: usize) -> CoreLanes {
-        let stride = t.n_cx().div_ceil(PAD) * PAD;
-        let n_axons = t.rows.len();
-        let mut bias = vec![0; lanes * stride];
-        for l in 0..lanes {
-            bias[l * stride..l * stride + t.n_cx()].copy_from_slice(&t.bias);
-        }
-        CoreLanes {
-            stride,
-            n_axons,
+impl Fast {
+    fn new(program: &Program, tables: &[CoreTables], template: &Simulator, lanes: usize) -> Fast {
+        let plan = Plan::new(tables);
+        let (stride, n_cores, n_layers) = (plan.stride, tables.len(), program.layers.len());
+        let max_seg = plan.kernel_len.iter().flatten().copied().max().unwrap_or(0);
+        let per_lane_log = program.timesteps as usize * n_cores;
+        let mut fast = Fast {
             u: vec![0; lanes * stride],
             v: vec![0; lanes * stride],
-            q: vec![0; lanes * stride],
+            // Dense projections add whole chunks of 8 columns: room for the last one's padding.
+            q: vec![0; lanes * stride + ALIGN],
             refc: vec![0; lanes * stride],
-            bias,
+            bias: vec![0; lanes * stride],
             spike_count: vec![0; lanes * stride],
-            delivered: vec![0; lanes * n_axons],
-            host: (0..lanes).map(|_| Vec::with_capacity(n_axons)).collect(),
-            host_flag: vec![false; lanes * n_axons],
-            counts: vec![Counts::default(); lanes],
-            layer_counts: vec![Counts::default(); lanes * n_layers],
+            fired: vec![0; lanes * plan.words],
+            flags: vec![0; max_seg.div_ceil(8) * 8],
+            totals: vec![SegTotals::default(); lanes * plan.n_segs],
+            host_spikes: vec![0; lanes * n_cores],
+            saturation: vec![Counts::default(); lanes * n_cores],
+            saturation_layer: vec![Counts::default(); lanes * n_cores * n_layers],
             n_layers,
-            step: vec![CoreStep::default(); lanes],
-            log: (0..lanes).map(|_| Vec::with_capacity(timesteps)).collect(),
-            spiked: vec![0; t.n_cx()],
+            host: (0..lanes).map(|_| Vec::with_capacity(plan.n_axons)).collect(),
+            host_flag: vec![false; lanes * plan.n_axons],
+            host_delivered: vec![0; lanes * plan.n_axons],
+            step: vec![CoreStep::default(); lanes * n_cores],
+            log: (0..lanes).map(|_| Vec::with_capacity(per_lane_log)).collect(),
+            io: vec![template.io.clone(); lanes],
+            isa: Isa::detect(),
+            plan: Arc::new(plan),
+        };
+        for l in 0..lanes {
+            fast.reset_lane(tables, l);
         }
+        fast
     }
 
-    /// What output probe `kind` reads of lane `l`'s compartment `cx`.
-    fn probe(&self, kind: Probe, l: usize, cx: usize) -> i64 {
-        match kind {
-            Probe::Voltage => i64::from(self.v[l * self.stride + cx]),
-            Probe::Spikes => i64::from(self.spike_count[l * self.stride + cx]),
-        }
+    /// Lane `l`'s position `p`.
+    fn at(&self, l: usize, core_idx: usize, cx: usize) -> usize {
+        l * self.plan.stride + self.plan.core_off[core_idx] + cx
     }
 
-    /// Lane `l`'s compartments.
-    fn lane(&self, l: usize) -> std::ops::Range<usize> {
-        l * self.stride..(l + 1) * self.stride
+    /// What output probe `kind` reads of lane `l`'s compartment `cx` of core `core_idx`.
+    fn probe(&self, kind: Probe, l: usize, core_idx: usize, cx: usize) -> i64 {
+        probe(&self.plan, &self.v, &self.spike_count, kind, l, core_idx, cx)
     }
 
     /// Zero state, the program's biases and zeroed counters for lane `l`.
-    fn reset_lane(&mut self, t: &CoreTables, l: usize) {
-        let r = self.lane(l);
-        self.u[r.clone()].fill(0);
-        self.v[r.clone()].fill(0);
-        self.q[r.clone()].fill(0);
-        self.refc[r.clone()].fill(0);
+    fn reset_lane(&mut self, tables: &[CoreTables], l: usize) {
+        let plan = &*self.plan;
+        let r = l * plan.stride..(l + 1) * plan.stride;
+        for a in [&mut self.u, &mut self.v, &mut self.q, &mut self.refc] {
+            a[r.clone()].fill(0);
+        }
         self.spike_count[r.clone()].fill(0);
-        self.bias[r.start..r.start + t.n_cx()].copy_from_slice(&t.bias);
-        self.delivered[l * self.n_axons..(l + 1) * self.n_axons].fill(0);
-        for &axon in &self.host[l] {
-            self.host_flag[l * self.n_axons + axon as usize] = false;
+        for (t, &off) in tables.iter().zip(&plan.core_off) {
+            self.bias[r.start + off..r.start + off + t.n_cx()].copy_from_slice(&t.bias);
+        }
+        self.fired[l * plan.words..(l + 1) * plan.words].fill(0);
+        self.totals[l * plan.n_segs..(l + 1) * plan.n_segs].fill(SegTotals::default());
+        let n_cores = tables.len();
+        self.host_spikes[l * n_cores..(l + 1) * n_cores].fill(0);
+        self.saturation[l * n_cores..(l + 1) * n_cores].fill(Counts::default());
+        let nl = n_cores * self.n_layers;
+        self.saturation_layer[l * nl..(l + 1) * nl].fill(Counts::default());
+        for &(c, axon) in &self.host[l] {
+            self.host_flag[l * plan.n_axons + plan.axon_base[c as usize] + axon as usize] = false;
         }
         self.host[l].clear();
-        self.counts[l] = Counts::default();
-        self.layer_counts[l * self.n_layers..(l + 1) * self.n_layers].fill(Counts::default());
+        self.host_delivered[l * plan.n_axons..(l + 1) * plan.n_axons].fill(0);
         self.log[l].clear();
-    }
-
-    fn inject(&mut self, l: usize, axon: u32) {
-        let flag = &mut self.host_flag[l * self.n_axons + axon as usize];
-        if !*flag {
-            *flag = true;
-            self.host[l].push(axon);
-        }
     }
 }
 
@@ -204,27 +440,7 @@ impl BatchSimulator {
         let engine = if tables.iter().any(|t| t.wide_q) {
             Engine::Reference(vec![template; lanes])
         } else {
-            let wide: Arc<[Wide]> = tables
-                .iter()
-                .map(|t| Wide {
-                    weights: shifted_weights(t),
-                    refract: t.refract.iter().map(|&r| i32::from(r)).collect(),
-                    decays: t
-                        .segments
-                        .iter()
-                        .map(|s| (DecayKind::of(&t.r_u[s.start..s.end]), DecayKind::of(&t.r_v[s.start..s.end])))
-                        .collect(),
-                })
-                .collect();
-            let n_layers = program.layers.len();
-            let timesteps = program.timesteps as usize;
-            Engine::Fast(Fast {
-                wide,
-                cores: tables.iter().map(|t| CoreLanes::new(t, lanes, n_layers, timesteps)).collect(),
-                fired: tables.iter().map(|t| (0..lanes).map(|_| Vec::with_capacity(t.n_cx())).collect()).collect(),
-                io: vec![template.io.clone(); lanes],
-                isa: Isa::detect(),
-            })
+            Engine::Fast(Fast::new(program, &tables, &template, lanes))
         };
         Ok(BatchSimulator { program: Arc::new(program.clone()), tables, lanes, engine, footprint })
     }
@@ -269,6 +485,20 @@ impl BatchSimulator {
         Ok(())
     }
 
+    /// How many of the program's segments (runs of one layer's compartments on one core) run
+    /// on the copy of the kernel without overflow checks, out of how many (both 0 on
+    /// reference lanes). A segment gets it when its registers provably cannot wrap or clip
+    /// (the [module documentation](self)).
+    pub fn unchecked_segments(&self) -> (usize, usize) {
+        match &self.engine {
+            Engine::Fast(f) => {
+                let shapes = f.plan.shapes.iter().flatten();
+                (shapes.clone().filter(|s| !s.checks).count(), shapes.count())
+            }
+            Engine::Reference(_) => (0, 0),
+        }
+    }
+
     /// Runs one inference per observation, `lanes` at a time, each from zero state: the
     /// results equal [`Simulator::infer`]'s on each observation, in order. Every observation
     /// is checked before its group runs; the first bad one stops the batch with an error
@@ -310,28 +540,25 @@ impl BatchSimulator {
         &self,
         lane: usize,
         r: CompartmentRef,
-        fast: impl Fn(&CoreLanes, usize) -> T,
+        fast: impl Fn(&Fast, usize) -> T,
         reference: impl Fn(&Simulator, CompartmentRef) -> Result<T, SimError>,
     ) -> Result<T, SimError> {
         self.check_lane(lane)?;
         let (core_idx, cx) = locate(&self.program, &self.tables, r)?;
         match &self.engine {
-            Engine::Fast(f) => {
-                let c = &f.cores[core_idx];
-                Ok(fast(c, lane * c.stride + cx))
-            }
+            Engine::Fast(f) => Ok(fast(f, f.at(lane, core_idx, cx))),
             Engine::Reference(sims) => reference(&sims[lane], r),
         }
     }
 
     /// The current `u` of a compartment of lane `lane` at the end of its last inference.
     pub fn current(&self, lane: usize, r: CompartmentRef) -> Result<i32, SimError> {
-        self.read(lane, r, |c, i| c.u[i], Simulator::current)
+        self.read(lane, r, |f, i| f.u[i], Simulator::current)
     }
 
     /// The voltage `v` of a compartment of lane `lane` at the end of its last inference.
     pub fn voltage(&self, lane: usize, r: CompartmentRef) -> Result<i32, SimError> {
-        self.read(lane, r, |c, i| c.v[i], Simulator::voltage)
+        self.read(lane, r, |f, i| f.v[i], Simulator::voltage)
     }
 
     /// Spikes per neuron of layer `layer` (an index into `program.layers`, in neuron order) in
@@ -342,29 +569,16 @@ impl BatchSimulator {
         Ok(match &self.engine {
             Engine::Reference(sims) => sims[lane].layer_spike_counts(layer),
             Engine::Fast(f) => layer_spike_counts(&self.program, layer, |c| {
-                let core = &f.cores[c];
-                &core.spike_count[core.lane(lane)]
+                let start = f.at(lane, c, 0);
+                &f.spike_count[start..start + self.tables[c].n_cx()]
             }),
         })
     }
 
     /// Spikes of a compartment of lane `lane` in its last inference.
     pub fn spike_count(&self, lane: usize, r: CompartmentRef) -> Result<u32, SimError> {
-        self.read(lane, r, |c, i| c.spike_count[i], Simulator::spike_count)
+        self.read(lane, r, |f, i| f.spike_count[i], Simulator::spike_count)
     }
-}
-
-/// A core's weights as delivered: `mantissa << shift`, exact in `i32` (the tables keep a
-/// 32-bit `q` only when every step's input sum fits).
-fn shifted_weights(t: &CoreTables) -> Vec<i32> {
-    let mut w = vec![0i32; t.weights.len()];
-    for row in &t.rows {
-        let (start, len) = (row.start as usize, row.len as usize);
-        for (d, &m) in w[start..start + len].iter_mut().zip(&t.weights[start..start + len]) {
-            *d = i32::from(m) << row.shift;
-        }
-    }
-    w
 }
 
 /// The copies of the step loop: one source, compiled for these instruction sets.
@@ -412,24 +626,21 @@ impl Isa {
 impl Fast {
     /// One inference window for lanes `0..k`, whose observations are planned.
     fn infer_group(&mut self, program: &Program, tables: &[CoreTables], k: usize) {
+        let n_cores = tables.len();
         for l in 0..k {
-            for (c, t) in self.cores.iter_mut().zip(tables) {
-                c.reset_lane(t, l);
-            }
-            for f in &mut self.fired {
-                f[l].clear();
-            }
+            self.reset_lane(tables, l);
             self.io[l].reset_host_encoder();
-            for &((core_idx, cx), write) in self.io[l].writes() {
-                let c = &mut self.cores[core_idx];
-                c.bias[l * c.stride + cx] = write.value();
+            for i in 0..self.io[l].writes().len() {
+                let ((core_idx, cx), write) = self.io[l].writes()[i];
+                let at = self.at(l, core_idx, cx);
+                self.bias[at] = write.value();
                 if write.saturated {
-                    let n_layers = c.n_layers;
+                    let lc = l * n_cores + core_idx;
                     count_bias_saturation(
                         &tables[core_idx],
                         cx,
-                        &mut c.counts[l],
-                        &mut c.layer_counts[l * n_layers..(l + 1) * n_layers],
+                        &mut self.saturation[lc],
+                        &mut self.saturation_layer[lc * self.n_layers..(lc + 1) * self.n_layers],
                     );
                 }
             }
@@ -441,39 +652,85 @@ impl Fast {
     }
 
     fn snapshot(&mut self, k: usize) {
-        let cores = &self.cores;
-        for (l, io) in self.io.iter_mut().enumerate().take(k) {
-            io.snapshot(|kind, core_idx, cx| cores[core_idx].probe(kind, l, cx));
+        let Fast { io, v, spike_count, plan, .. } = self;
+        for (l, io) in io.iter_mut().enumerate().take(k) {
+            io.snapshot(|kind, core_idx, cx| probe(plan, v, spike_count, kind, l, core_idx, cx));
         }
     }
 
-    /// Lane `l`'s result.
+    /// Lane `l`'s result. The counts that follow from the spike counts are derived here:
+    /// each spike of a compartment sent its fan-out's messages and delivered one spike to
+    /// each of its routes' axons (host spikes were counted as they came).
     fn finish(&self, program: &Program, tables: &[CoreTables], footprint: Footprint, l: usize) -> Inference {
+        let plan = &*self.plan;
         let window = program.timesteps - program.warmup;
-        let outputs = self.io[l].decode(window, |kind, core_idx, cx| self.cores[core_idx].probe(kind, l, cx));
+        let outputs = self.io[l].decode(window, |kind, core_idx, cx| self.probe(kind, l, core_idx, cx));
+        let (n_cores, n_layers) = (tables.len(), self.n_layers);
+        let steps = u64::from(program.timesteps);
+        let mut delivered: Vec<Vec<u32>> = (0..n_cores)
+            .map(|c| {
+                let base = l * plan.n_axons + plan.axon_base[c];
+                self.host_delivered[base..base + tables[c].rows.len()].to_vec()
+            })
+            .collect();
+        let mut counts = vec![Counts::default(); n_cores];
+        let mut layer_counts = vec![Counts::default(); n_cores * n_layers];
+        for (c, t) in tables.iter().enumerate() {
+            let lc = l * n_cores + c;
+            let core = &mut counts[c];
+            for (s, seg) in t.segments.iter().enumerate() {
+                let tot = self.totals[l * plan.n_segs + plan.seg_base[c] + s];
+                let mut k = Counts {
+                    cx_active: tot.active,
+                    cx_inactive: steps * (seg.end - seg.start) as u64 - tot.active,
+                    ..Counts::default()
+                };
+                let o = &mut k.overflows;
+                (o.q_wrap, o.u_wrap, o.u2_wrap, o.v_clip_max, o.v_clip_min) =
+                    (tot.q_wrap, tot.u_wrap, tot.u2_wrap, tot.v_clip_max, tot.v_clip_min);
+                for cx in seg.start..seg.end {
+                    let n = self.spike_count[self.at(l, c, cx)];
+                    if n == 0 {
+                        continue;
+                    }
+                    let (n, f) = (u64::from(n), &t.fanout[cx]);
+                    k.spikes += n;
+                    k.spike_msgs += n * u64::from(f.msgs);
+                    k.hops_ew += n * u64::from(f.hops_ew);
+                    k.hops_ns += n * u64::from(f.hops_ns);
+                    k.chip_crossings += n * u64::from(f.chip_crossings);
+                    for d in t.outs_of(cx) {
+                        delivered[d.core as usize][d.axon as usize] += n as u32;
+                    }
+                }
+                core.add(&k);
+                if let Some(layer) = seg.layer {
+                    layer_counts[c * n_layers + layer].add(&k);
+                }
+            }
+            core.add(&self.saturation[lc]);
+            core.host_spikes = self.host_spikes[lc];
+            for (layer, sat) in layer_counts[c * n_layers..(c + 1) * n_layers]
+                .iter_mut()
+                .zip(&self.saturation_layer[lc * n_layers..(lc + 1) * n_layers])
+            {
+                layer.add(sat);
+            }
+        }
+        for ((core, t), d) in counts.iter_mut().zip(tables).zip(&delivered) {
+            core.synops = t.rows.iter().zip(d).map(|(row, &n)| u64::from(n) * u64::from(row.len)).sum();
+        }
         let counters = assemble_counters(
             program,
             tables,
-            self.cores.iter().map(|c| {
-                (
-                    &c.counts[l],
-                    &c.layer_counts[l * c.n_layers..(l + 1) * c.n_layers],
-                    &c.delivered[l * c.n_axons..(l + 1) * c.n_axons],
-                )
-            }),
-            u64::from(program.timesteps),
+            (0..n_cores).map(|c| (&counts[c], &layer_counts[c * n_layers..(c + 1) * n_layers], &delivered[c][..])),
+            steps,
         );
-        let n_cores = self.cores.len();
-        let n_steps = self.cores.iter().map(|c| c.log[l].len()).min().unwrap_or(0);
-        let mut steps = Vec::with_capacity(n_steps * n_cores);
-        for t in 0..n_steps {
-            steps.extend(self.cores.iter().map(|c| c.log[l][t]));
-        }
         Inference {
             action: action(&program.head, &outputs),
             outputs,
             counters,
-            step_log: StepLog { n_cores, steps, truncated: false },
+            step_log: StepLog { n_cores, steps: self.log[l].clone(), truncated: false },
             footprint,
         }
     }
@@ -511,322 +768,320 @@ impl Fast {
         let host = self.io.first().is_some_and(Io::has_host_spikes);
         for _ in 0..n {
             if host {
-                for l in 0..k {
-                    for &(core_idx, axon) in self.io[l].host_step() {
-                        self.cores[core_idx].inject(l, axon);
+                let Fast { io, plan, host, host_flag, .. } = self;
+                for (l, io) in io.iter_mut().enumerate().take(k) {
+                    for &(core_idx, axon) in io.host_step() {
+                        let flag = &mut host_flag[l * plan.n_axons + plan.axon_base[core_idx] + axon as usize];
+                        if !*flag {
+                            *flag = true;
+                            host[l].push((core_idx as u32, axon));
+                        }
                     }
                 }
             }
-            self.step(tables, k);
+            self.update(tables, k);
+            self.deliver(tables.len(), k);
+            self.finish_step(tables.len(), k);
         }
     }
 
-    /// One time step of lanes `0..k`: the update phase of every core and lane, then delivery,
-    /// then host spikes and the step records, as `Simulator::step` orders them.
+    /// The update phase of every core and lane `0..k`: each segment through its kernel, its
+    /// fire flags packed into bits, its counts into the lane's totals and step record.
     #[inline(always)]
-    fn step(&mut self, tables: &[CoreTables], k: usize) {
-        for (((t, w), c), fired) in tables.iter().zip(self.wide.iter()).zip(&mut self.cores).zip(&mut self.fired) {
-            for (l, f) in fired.iter_mut().enumerate().take(k) {
-                update_lane(t, w, c, l, f);
+    fn update(&mut self, tables: &[CoreTables], k: usize) {
+        let plan = &*self.plan;
+        let n_cores = tables.len();
+        for (c, t) in tables.iter().enumerate() {
+            let off = plan.core_off[c];
+            let (w0, w1) = (off / 64, (off + t.n_cx()).div_ceil(64));
+            for l in 0..k {
+                let base = l * plan.stride + off;
+                let words = &mut self.fired[l * plan.words + w0..l * plan.words + w1];
+                words.fill(0);
+                let mut active = 0;
+                for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
+                    let n = plan.kernel_len[c][s];
+                    let (r, lr) = (seg.start..seg.start + n, base + seg.start..base + seg.start + n);
+                    let cp = &plan.params[c];
+                    let p = Params {
+                        r_u: &cp.r_u[r.clone()],
+                        r_v: &cp.r_v[r.clone()],
+                        vth: &cp.vth[r.clone()],
+                        refract: &cp.refract[r],
+                    };
+                    let regs = Registers {
+                        q: &mut self.q[lr.clone()],
+                        u: &mut self.u[lr.clone()],
+                        v: &mut self.v[lr.clone()],
+                        refc: &mut self.refc[lr.clone()],
+                        bias: &self.bias[lr.clone()],
+                        spike_count: &mut self.spike_count[lr],
+                    };
+                    let st = shape.update(t.vmin, t.vmax, p, regs, &mut self.flags[..n]);
+                    active += st.active;
+                    self.totals[l * plan.n_segs + plan.seg_base[c] + s].add(&st);
+                    pack_flags(&mut self.flags, n, seg.start, words);
+                }
+                self.step[l * n_cores + c] =
+                    CoreStep { cx_active: active, cx_inactive: t.n_cx() as u32 - active, ..CoreStep::default() };
             }
         }
-        for (src, fired) in self.fired.iter().enumerate() {
-            let t = &tables[src];
-            for (l, f) in fired.iter().enumerate().take(k) {
-                for &cx in f {
-                    for d in t.outs_of(usize::from(cx)) {
-                        let dest = d.core as usize;
-                        deliver(&tables[dest], &self.wide[dest].weights, &mut self.cores[dest], l, d.axon);
+    }
+
+    /// The delivery phase: every fired compartment's rows added into its lane's `q`, source
+    /// core by source core, projection by projection, and each core's spikes, messages and
+    /// slowest route recorded.
+    #[inline(always)]
+    fn deliver(&mut self, n_cores: usize, k: usize) {
+        let plan = &*self.plan;
+        for c in 0..n_cores {
+            let off = plan.core_off[c];
+            let end = plan.core_off.get(c + 1).copied().unwrap_or(plan.stride);
+            for l in 0..k {
+                let words = &self.fired[l * plan.words + off / 64..l * plan.words + end / 64];
+                let q = &mut self.q[l * plan.stride..];
+                let step = &mut self.step[l * n_cores..(l + 1) * n_cores];
+                for p in &plan.projections[c] {
+                    let n = if p.sparse {
+                        let mut n = 0;
+                        let d = Delivery { q: 0, w: p.w, len: p.len, dest: p.dest, sparse: true };
+                        for_each_bit(words, p.src_start as usize, p.src_end as usize, |_| {
+                            add_row(q, &plan.weights, &plan.targets, &d);
+                            n += 1;
+                        });
+                        n
+                    } else {
+                        add_projection(q, p, &plan.proj_weights, words)
+                    };
+                    let r = &mut step[p.dest as usize];
+                    r.synops += n * p.len;
+                    r.msgs_in += n;
+                }
+                let r = &mut step[c];
+                match plan.uniform_send[c] {
+                    Some(send) => {
+                        let spikes: u32 = words.iter().map(|w| w.count_ones()).sum();
+                        r.spikes = spikes;
+                        r.msgs_out = spikes * send.msgs;
+                        r.worst_route = (spikes > 0 && send.msgs > 0).then_some(send.worst);
+                    }
+                    None => {
+                        let (mut spikes, mut msgs, mut worst) = (0u32, 0u32, None::<(u32, (u16, u16, u16))>);
+                        for_each_bit(words, 0, words.len() * 64, |cx| {
+                            let send = plan.send[off + cx];
+                            spikes += 1;
+                            msgs += send.msgs;
+                            if send.msgs > 0 && worst.is_none_or(|(key, _)| send.key > key) {
+                                worst = Some((send.key, send.worst));
+                            }
+                        });
+                        (r.spikes, r.msgs_out, r.worst_route) = (spikes, msgs, worst.map(|(_, route)| route));
                     }
                 }
             }
         }
-        for ((t, c), w) in tables.iter().zip(&mut self.cores).zip(self.wide.iter()) {
-            for l in 0..k {
-                for i in 0..c.host[l].len() {
-                    let axon = c.host[l][i];
-                    c.host_flag[l * c.n_axons + axon as usize] = false;
-                    deliver(t, &w.weights, c, l, axon);
+    }
+
+    /// Host spikes delivered after the chip's own, then each core's step record logged.
+    #[inline(always)]
+    fn finish_step(&mut self, n_cores: usize, k: usize) {
+        let plan = &*self.plan;
+        for l in 0..k {
+            let q = &mut self.q[l * plan.stride..(l + 1) * plan.stride];
+            for &(c, axon) in &self.host[l] {
+                let a = l * plan.n_axons + plan.axon_base[c as usize] + axon as usize;
+                self.host_flag[a] = false;
+                self.host_delivered[a] += 1;
+                self.host_spikes[l * n_cores + c as usize] += 1;
+                let d = &plan.axon_row[a - l * plan.n_axons];
+                add_row(q, &plan.weights, &plan.targets, d);
+                let r = &mut self.step[l * n_cores + c as usize];
+                r.synops += d.len;
+                r.msgs_in += 1;
+            }
+            self.host[l].clear();
+            self.log[l].extend_from_slice(&self.step[l * n_cores..(l + 1) * n_cores]);
+        }
+    }
+}
+
+/// Groups one core's deliveries (`outs[cx]`, per compartment) into projections, appending
+/// the dense ones' padded rows to `proj_weights`.
+fn project(outs: &[Vec<Delivery>], weights: &[i32], proj_weights: &mut Vec<i32>) -> Vec<Projection> {
+    let mut out: Vec<Projection> = Vec::new();
+    let most = outs.iter().map(Vec::len).max().unwrap_or(0);
+    for j in 0..most {
+        let mut open: Option<Projection> = None;
+        let mut close = |p: Projection, out: &mut Vec<Projection>| {
+            let mut p = p;
+            if !p.sparse {
+                p.w = proj_weights.len() as u32;
+                for cx in p.src_start..p.src_end {
+                    let d = outs[cx as usize][j];
+                    proj_weights.extend_from_slice(&weights[d.w as usize..(d.w + d.len) as usize]);
+                    proj_weights.resize(proj_weights.len() + (p.width - p.len) as usize, 0);
                 }
-                c.counts[l].host_spikes += c.host[l].len() as u64;
-                c.host[l].clear();
-                let record = c.step[l];
-                c.log[l].push(record);
             }
+            out.push(p);
+        };
+        for (cx, ds) in outs.iter().enumerate() {
+            let cx = cx as u32;
+            let Some(d) = ds.get(j) else {
+                if let Some(p) = open.take() {
+                    close(p, &mut out);
+                }
+                continue;
+            };
+            if let Some(p) = &mut open
+                && !d.sparse
+                && !p.sparse
+                && (p.dest, p.q, p.len, p.src_end) == (d.dest, d.q, d.len, cx)
+            {
+                p.src_end += 1;
+                continue;
+            }
+            if let Some(p) = open.take() {
+                close(p, &mut out);
+            }
+            let width = d.len.div_ceil(8) * 8;
+            open = Some(Projection {
+                src_start: cx,
+                src_end: cx + 1,
+                dest: d.dest,
+                q: d.q,
+                len: d.len,
+                width,
+                w: d.w,
+                sparse: d.sparse,
+            });
+        }
+        if let Some(p) = open.take() {
+            close(p, &mut out);
+        }
+    }
+    out
+}
+
+/// Calls `f(i)` for every set bit `start + i` of `words`, `start + i < end`, in order.
+#[inline(always)]
+fn for_each_bit(words: &[u64], start: usize, end: usize, mut f: impl FnMut(usize)) {
+    if start >= end {
+        return;
+    }
+    let (first, last) = (start / 64, (end - 1) / 64);
+    for (w, &word) in words[first..=last].iter().enumerate() {
+        let w = first + w;
+        let mut m = word;
+        if w == first {
+            m &= u64::MAX << (start % 64);
+        }
+        if w == last && !end.is_multiple_of(64) {
+            m &= u64::MAX >> (64 - end % 64);
+        }
+        while m != 0 {
+            let bit = 64 * w + m.trailing_zeros() as usize;
+            m &= m - 1;
+            f(bit - start);
         }
     }
 }
 
-/// The update phase of one core for lane `l`: every segment through the kernel, then its
-/// spikes recorded in compartment order, as `sim::update_core` does.
+/// Adds the rows of projection `p` whose source fired (`words`, bits by compartment of the
+/// source core) into `q`, in chunks of at most 64 columns held in registers across the
+/// rows; returns how many rows were added.
 #[inline(always)]
-fn update_lane(t: &CoreTables, w: &Wide, c: &mut CoreLanes, l: usize, fired: &mut Vec<u16>) {
-    fired.clear();
-    let mut record = CoreStep::default();
-    let off = l * c.stride;
-    let n_layers = c.n_layers;
-    for (seg, &(du, dv)) in t.segments.iter().zip(&w.decays) {
-        let r = seg.start..seg.end;
-        let lr = off + seg.start..off + seg.end;
-        let spiked = &mut c.spiked[r.clone()];
-        let p =
-            Params { r_u: &t.r_u[r.clone()], r_v: &t.r_v[r.clone()], vth: &t.vth[r.clone()], refract: &w.refract[r] };
-        let s = Registers {
-            q: &mut c.q[lr.clone()],
-            u: &mut c.u[lr.clone()],
-            v: &mut c.v[lr.clone()],
-            refc: &mut c.refc[lr.clone()],
-            bias: &c.bias[lr],
+fn add_projection(q: &mut [i32], p: &Projection, weights: &[i32], words: &[u64]) -> u32 {
+    let width = p.width as usize;
+    let (mut col, mut n) = (0, 0);
+    while col < width {
+        let rest = width - col;
+        let step = if rest >= 64 {
+            64
+        } else if rest >= 32 {
+            32
+        } else if rest >= 16 {
+            16
+        } else {
+            8
         };
-        let (vmin, vmax) = (t.vmin, t.vmax);
-        // One copy of the kernel per pair of decay kinds (LOIHI.md §4.3: decay_u = 4095 drops
-        // the current, decay_v = 0 keeps the voltage; those are the compiler's rate neurons).
-        let mut st = match (du, dv) {
-            (DecayKind::Zero, DecayKind::Keep) => kernel(Zero, Keep, vmin, vmax, p, s, spiked),
-            (DecayKind::Zero, DecayKind::Uniform(b)) => kernel(Zero, Uniform(b), vmin, vmax, p, s, spiked),
-            (DecayKind::Zero, _) => kernel(Zero, PerCx, vmin, vmax, p, s, spiked),
-            (DecayKind::Uniform(a), DecayKind::Keep) => kernel(Uniform(a), Keep, vmin, vmax, p, s, spiked),
-            (DecayKind::Uniform(a), DecayKind::Uniform(b)) => kernel(Uniform(a), Uniform(b), vmin, vmax, p, s, spiked),
-            _ => kernel(PerCx, PerCx, vmin, vmax, p, s, spiked),
+        n = match step {
+            64 => add_chunk::<64>(q, p, weights, words, col),
+            32 => add_chunk::<32>(q, p, weights, words, col),
+            16 => add_chunk::<16>(q, p, weights, words, col),
+            _ => add_chunk::<8>(q, p, weights, words, col),
         };
-        // Spikes are sparse: eight flags become one mask, and only its set bits are visited.
-        for (j, chunk) in spiked.chunks(8).enumerate() {
-            let mut mask = chunk.iter().enumerate().fold(0u32, |m, (i, &f)| m | ((f as u32) << i));
-            while mask != 0 {
-                let cx = seg.start + 8 * j + mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                c.spike_count[off + cx] += 1;
-                fired.push(cx as u16);
-                st.record_spike(&t.fanout[cx]);
-            }
-        }
-        st.close(seg, &mut c.counts[l], &mut c.layer_counts[l * n_layers..(l + 1) * n_layers], &mut record);
+        col += step;
     }
-    c.step[l] = record;
+    n
 }
 
-/// Delivers one spike to input axon `axon` of a core in lane `l`: its synapse row is added
-/// into that lane's `q`, and the delivery is counted as `sim::deliver` counts it.
+/// Columns `col..col + W` of [`add_projection`].
 #[inline(always)]
-fn deliver(t: &CoreTables, weights: &[i32], c: &mut CoreLanes, l: usize, axon: u32) {
-    let row = t.rows[axon as usize];
-    c.delivered[l * c.n_axons + axon as usize] += 1;
-    c.counts[l].synops += u64::from(row.len);
-    c.step[l].synops += row.len;
-    c.step[l].msgs_in += 1;
-    let (start, len) = (row.start as usize, row.len as usize);
-    let w = &weights[start..start + len];
-    let q = &mut c.q[l * c.stride..(l + 1) * c.stride];
-    if row.base == Row::SPARSE {
-        for (&target, &w) in t.targets[start..start + len].iter().zip(w) {
-            let slot = &mut q[usize::from(target)];
-            *slot = slot.wrapping_add(w);
+fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], words: &[u64], col: usize) -> u32 {
+    let width = p.width as usize;
+    let q0 = p.q as usize + col;
+    let slot: &mut [i32; W] = (&mut q[q0..q0 + W]).try_into().expect("W columns");
+    let mut acc = *slot;
+    let mut n = 0;
+    let base = p.w as usize + col;
+    for_each_bit(words, p.src_start as usize, p.src_end as usize, |i| {
+        let row: &[i32; W] = weights[base + i * width..base + i * width + W].try_into().expect("W weights");
+        for j in 0..W {
+            acc[j] = acc[j].wrapping_add(row[j]);
+        }
+        n += 1;
+    });
+    *slot = acc;
+    n
+}
+
+/// What output probe `kind` reads of lane `l`'s compartment `cx` of core `core_idx`.
+fn probe(plan: &Plan, v: &[i32], spike_count: &[u32], kind: Probe, l: usize, core_idx: usize, cx: usize) -> i64 {
+    let i = l * plan.stride + plan.core_off[core_idx] + cx;
+    match kind {
+        Probe::Voltage => i64::from(v[i]),
+        Probe::Spikes => i64::from(spike_count[i]),
+    }
+}
+
+/// ORs the fire flags of one segment (`flags[..n]`, one byte each, of the segment starting at
+/// compartment `start` of its core) into the core's bit words. Eight bytes of 0/1 become
+/// eight bits by one multiply: byte `i` lands on bit `56 + i` and no partial sums carry.
+#[inline(always)]
+fn pack_flags(flags: &mut [u8], n: usize, start: usize, words: &mut [u64]) {
+    let padded = n.div_ceil(8) * 8;
+    flags[n..padded].fill(0);
+    for (j, chunk) in flags[..padded].chunks_exact(8).enumerate() {
+        let bytes = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
+        if bytes == 0 {
+            continue;
+        }
+        let bits = bytes.wrapping_mul(0x0102_0408_1020_4080) >> 56;
+        let p = start + 8 * j;
+        words[p / 64] |= bits << (p % 64);
+        if p % 64 > 56 {
+            words[p / 64 + 1] |= bits >> (64 - p % 64);
+        }
+    }
+}
+
+/// Adds one synapse row into a lane's `q` (wrapping, as the 32-bit register of the
+/// reference's narrow `q` does; the order of adds does not change a wrapped sum).
+#[inline(always)]
+fn add_row(q: &mut [i32], weights: &[i32], targets: &[u32], d: &Delivery) {
+    let (w, len) = (d.w as usize, d.len as usize);
+    let ws = &weights[w..w + len];
+    if d.sparse {
+        for (&target, &x) in targets[w..w + len].iter().zip(ws) {
+            let slot = &mut q[target as usize];
+            *slot = slot.wrapping_add(x);
         }
     } else {
         // Equal-length slices indexed together: the add vectorizes (a zipped iterator
         // stayed scalar here).
-        let base = row.base as usize;
-        let q = &mut q[base..base + len];
+        let q = &mut q[d.q as usize..d.q as usize + len];
         for i in 0..len {
-            q[i] = q[i].wrapping_add(w[i]);
-        }
-    }
-}
-
-/// The per-compartment parameters of one segment.
-struct Params<'a> {
-    r_u: &'a [i32],
-    r_v: &'a [i32],
-    vth: &'a [i32],
-    refract: &'a [i32],
-}
-
-/// The registers of one segment of one lane.
-struct Registers<'a> {
-    q: &'a mut [i32],
-    u: &'a mut [i32],
-    v: &'a mut [i32],
-    refc: &'a mut [i32],
-    bias: &'a [i32],
-}
-
-/// `sign(x) · ((|x| · r) >> 12)` in 32 bits, exact for `|x| ≤ 2^23` and `0 ≤ r ≤ 4096`:
-/// with `|x| = hi · 4096 + lo`, `(|x| · r) >> 12 = hi · r + ((lo · r) >> 12)`, and both
-/// products stay below 2^24 (`lif::sdiv12` computes the same in 64 bits).
-#[inline(always)]
-fn sdiv12(x: i32, r: i32) -> i32 {
-    let a = x.wrapping_abs();
-    let m = (a >> 12) * r + (((a & 4095) * r) >> 12);
-    let sign = x >> 31;
-    (m ^ sign) - sign
-}
-
-/// Two's-complement wrap into `bits` bits plus sign (`lif::wrap_signed` in 32 bits).
-#[inline(always)]
-fn wrap(x: i32, bits: u32) -> i32 {
-    let shift = 31 - bits;
-    (x << shift) >> shift
-}
-
-/// LOIHI.md §4.2 over one segment of one lane, branch-free so that it vectorizes; writes
-/// each compartment's fire flag into `spiked` and returns the segment's counts (spikes are
-/// added by the caller).
-#[inline(always)]
-fn kernel<DU: Decay, DV: Decay>(
-    du: DU,
-    dv: DV,
-    vmin: i32,
-    vmax: i32,
-    p: Params<'_>,
-    s: Registers<'_>,
-    spiked: &mut [i32],
-) -> SegmentStats {
-    let n = s.q.len();
-    let (r_u, r_v, vth, refract) = (&p.r_u[..n], &p.r_v[..n], &p.vth[..n], &p.refract[..n]);
-    let (u, v, refc, bias, spiked) = (&mut s.u[..n], &mut s.v[..n], &mut s.refc[..n], &s.bias[..n], &mut spiked[..n]);
-    let q = s.q;
-    let neg_vmin = u32::from(vmin < 0);
-    let (mut active, mut q_wrap, mut u_wrap, mut u2_wrap, mut clip_max, mut clip_min) = (0u32, 0u32, 0, 0, 0, 0);
-    for i in 0..n {
-        let q_raw = q[i];
-        q[i] = 0;
-        let q_in = wrap(q_raw, lif_bits::Q);
-        q_wrap += u32::from(q_in != q_raw);
-        let (u0, v0, r0) = (u[i], v[i], refc[i]);
-        let u_sum = du.apply(u0, r_u[i]) + q_in;
-        let u1 = wrap(u_sum, lif_bits::U);
-        u_wrap += u32::from(u1 != u_sum);
-        let u2_sum = u1 + bias[i];
-        let u2 = wrap(u2_sum, lif_bits::U);
-        u2_wrap += u32::from(u2 != u2_sum);
-        let v_sum = dv.apply(v0, r_v[i]) + u2;
-        clip_max += u32::from(v_sum > vmax);
-        clip_min += u32::from(v_sum < vmin) & neg_vmin;
-        let v1 = v_sum.min(vmax).max(vmin);
-        active += u32::from((q_raw | u0 | v0 | v1 | r0) != 0);
-        let v2 = if r0 > 0 { 0 } else { v1 };
-        let fire = v2 > vth[i];
-        v[i] = if fire { 0 } else { v2 };
-        refc[i] = (if fire { refract[i] } else { r0 } - 1).max(0);
-        u[i] = u1;
-        spiked[i] = i32::from(fire);
-    }
-    let mut st = SegmentStats::default();
-    (st.active, st.q_wrap, st.u_wrap, st.u2_wrap, st.v_clip_max, st.v_clip_min) =
-        (active, q_wrap, u_wrap, u2_wrap, clip_max, clip_min);
-    st
-}
-
-/// How a segment's compartments decay one register: the factor `r` of `sdiv12(x, r)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum DecayKind {
-    /// `r = 0` for every compartment: nothing is kept (`decay_u = 4095`).
-    Zero,
-    /// `r = 4096` for every compartment: everything is kept (`decay_v = 0`).
-    Keep,
-    /// One `r` for every compartment.
-    Uniform(i32),
-    /// Compartments differ.
-    PerCx,
-}
-
-impl DecayKind {
-    fn of(r: &[i32]) -> DecayKind {
-        match r.first() {
-            Some(&first) if r.iter().all(|&x| x == first) => match first {
-                0 => DecayKind::Zero,
-                4096 => DecayKind::Keep,
-                r => DecayKind::Uniform(r),
-            },
-            _ => DecayKind::PerCx,
-        }
-    }
-}
-
-/// A decay as the kernel applies it: `apply(x, r)` equals `sdiv12(x, r)` for the `r` of the
-/// compartment, whose kind the implementation was chosen by.
-trait Decay: Copy {
-    fn apply(self, x: i32, r: i32) -> i32;
-}
-
-#[derive(Clone, Copy)]
-struct Zero;
-#[derive(Clone, Copy)]
-struct Keep;
-#[derive(Clone, Copy)]
-struct Uniform(i32);
-#[derive(Clone, Copy)]
-struct PerCx;
-
-impl Decay for Zero {
-    #[inline(always)]
-    fn apply(self, _: i32, _: i32) -> i32 {
-        0
-    }
-}
-
-impl Decay for Keep {
-    #[inline(always)]
-    fn apply(self, x: i32, _: i32) -> i32 {
-        x
-    }
-}
-
-impl Decay for Uniform {
-    #[inline(always)]
-    fn apply(self, x: i32, _: i32) -> i32 {
-        sdiv12(x, self.0)
-    }
-}
-
-impl Decay for PerCx {
-    #[inline(always)]
-    fn apply(self, x: i32, r: i32) -> i32 {
-        sdiv12(x, r)
-    }
-}
-
-/// The register widths of `lif`, as the 32-bit kernel's shifts take them.
-mod lif_bits {
-    pub const Q: u32 = crate::lif::Q_BITS;
-    pub const U: u32 = crate::lif::U_BITS;
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_32_bit_decay_equals_the_64_bit_one_at_every_corner() {
-        let xs = [0, 1, -1, 4095, -4095, 4096, -4096, 4097, (1 << 23) - 1, -(1 << 23), 12_800, -12_800, 777_777];
-        for &x in &xs {
-            for r in [0, 1, 2, 1024, 3072, 3686, 4094, 4095, 4096] {
-                assert_eq!(i64::from(sdiv12(x, r)), crate::lif::sdiv12(i64::from(x), i64::from(r)), "x {x} r {r}");
-            }
-        }
-    }
-
-    #[test]
-    fn each_decay_kind_equals_the_64_bit_decay() {
-        for x in [0, 1, -1, 4095, -4096, (1 << 23) - 1, -(1 << 23), 12_800, -777_777] {
-            let exact = |r: i32| crate::lif::sdiv12(i64::from(x), i64::from(r));
-            assert_eq!(i64::from(Zero.apply(x, 0)), exact(0), "x {x}");
-            assert_eq!(i64::from(Keep.apply(x, 4096)), exact(4096), "x {x}");
-            assert_eq!(i64::from(Uniform(3686).apply(x, 3686)), exact(3686), "x {x}");
-            assert_eq!(i64::from(PerCx.apply(x, 1024)), exact(1024), "x {x}");
-        }
-        assert_eq!(DecayKind::of(&[0, 0]), DecayKind::Zero);
-        assert_eq!(DecayKind::of(&[4096]), DecayKind::Keep);
-        assert_eq!(DecayKind::of(&[3072, 3072]), DecayKind::Uniform(3072));
-        assert_eq!(DecayKind::of(&[0, 4096]), DecayKind::PerCx);
-    }
-
-    #[test]
-    fn the_32_bit_wrap_equals_the_64_bit_one() {
-        for x in [0, 1, -1, (1 << 21) - 1, 1 << 21, -(1 << 21), -(1 << 21) - 1, 1 << 23, -(1 << 23) - 1, 3 << 22] {
-            for bits in [21, 23] {
-                assert_eq!(i64::from(wrap(x, bits)), crate::lif::wrap_signed(i64::from(x), bits), "x {x} bits {bits}");
-            }
+            q[i] = q[i].wrapping_add(ws[i]);
         }
     }
 }

@@ -169,3 +169,61 @@ fn a_cloned_simulator_logs_and_costs_every_step() {
     let e = inf.energy(&s2act_runtime::EnergyModel::new(s2act_runtime::Profile::SanaFe));
     assert!(e.chip_time_s > 0.0);
 }
+
+#[test]
+fn sparse_rows_and_partial_rows_match_the_reference() {
+    // Every other axon's row becomes sparse with its targets reversed (a scatter), and every
+    // third keeps only its second half (a dense row that starts inside the core): projection
+    // runs break at each, and sparse rows take the scatter path.
+    use s2act_ir::program::SynapseList;
+    for seed in 0..4u64 {
+        let mut program = synth::build(&synth::random_network(seed, &RandomOptions::mlp(6, &[24, 20], 4))).unwrap();
+        for core in &mut program.cores {
+            for (a, axon) in core.input_axons.iter_mut().enumerate() {
+                let SynapseList::Dense { base, wgt_mant } = &axon.synapses else { continue };
+                let (base, wgt_mant) = (*base, wgt_mant.clone());
+                if a % 2 == 0 {
+                    let targets: Vec<u16> = (0..wgt_mant.len() as u16).rev().map(|i| base + i).collect();
+                    axon.synapses = SynapseList::Sparse { targets, wgt_mant: wgt_mant.into_iter().rev().collect() };
+                } else if a % 3 == 0 && wgt_mant.len() > 2 {
+                    let half = wgt_mant.len() / 2;
+                    axon.synapses =
+                        SynapseList::Dense { base: base + half as u16, wgt_mant: wgt_mant[half..].to_vec() };
+                }
+            }
+        }
+        let obs = observations(9, program.n_inputs(), seed + 7, 0.0, 1.0);
+        assert!(check(&program, &obs, 4, Some("vector")).0 > 0, "seed {seed}: no spikes");
+    }
+}
+
+#[test]
+fn a_network_split_over_several_cores_matches_the_reference() {
+    // Layers wider than a core's synapse memory are split, so a neuron's spike goes to
+    // several cores: several projections per compartment, and sends that differ by core.
+    let opts = RandomOptions { timesteps: 12, ..RandomOptions::mlp(40, &[700, 600], 5) };
+    let program = synth::build(&synth::random_network(9, &opts)).unwrap();
+    assert!(program.cores.len() >= 4, "{} cores: the split is not exercised", program.cores.len());
+    let obs = observations(5, program.n_inputs(), 9, 0.0, 1.0);
+    assert!(check(&program, &obs, 3, Some("vector")).0 > 0);
+}
+
+#[test]
+fn segments_without_possible_overflows_get_the_unchecked_kernel() {
+    // The bench actor's host-driven first layer has no synaptic input: nothing can wrap.
+    // Its second layer can (64 full inputs exceed q's 21 bits), its readout clips at a
+    // negative vmin; the stress programs' overflows need the checked copy everywhere they
+    // happen (the debug build asserts the unchecked copies' bounds as they run).
+    let program = synth::build(&synth::random_network(30, &RandomOptions::mlp(30, &[64, 64], 5))).unwrap();
+    assert_eq!(BatchSimulator::new(&program, 2).unwrap().unchecked_segments(), (1, 3));
+    // The compiled actor's rate neurons (no leak, no refractory period) are bounded by their
+    // thresholds; its readout's voltage accumulates and needs the checks.
+    let compiled = compiled(InputEncoding::Bias);
+    assert_eq!(BatchSimulator::new(&compiled, 2).unwrap().unchecked_segments(), (2, 3));
+    // Reference lanes have no kernel copies to count.
+    let mut spec = synth::random_network(3, &RandomOptions::mlp(5, &[1100, 4], 3));
+    spec.layers[1].wgt_exp = 7;
+    spec.layers[1].wgt_mant.iter_mut().for_each(|m| *m = if *m < 0 { -254 } else { 254 });
+    let wide = BatchSimulator::new(&synth::build(&spec).unwrap(), 2).unwrap();
+    assert_eq!((wide.kernel(), wide.unchecked_segments()), ("reference", (0, 0)));
+}

@@ -1,0 +1,356 @@
+//! The batched simulator's compartment update: LOIHI.md §4.2 over one segment of one lane,
+//! branch-free in 32-bit integers so that it vectorizes, in copies specialized by what the
+//! segment can do.
+//!
+//! The decay multiply `sign(x) · ((|x| · r) >> 12)` splits `|x|` at bit 12
+//! (`(hi · r) + ((lo · r) >> 12)`, both products below 2^24), which is exact for the 24-bit
+//! registers; wraps are shifts; every overflow counter is a vector sum.
+//!
+//! **Specialization.** [`Shape::of`] works out at load, from the program alone, what a
+//! segment's registers can reach in any inference that starts from zero state:
+//!
+//! * a core without input axons never has synaptic input, so its `u` stays 0
+//!   ([`NoInput`]: `q` and `u` are not touched);
+//! * the step's input is bounded by the summed magnitude of every synapse into the
+//!   compartment times the deliveries its axon can get in one step; `u` by that bound over
+//!   `1 − r_u / 4096` (the fixed point of the decay, by induction from 0); `u + bias` by
+//!   that plus the largest bias a host write can set; `v` before clipping by the threshold
+//!   plus that. When none of these reaches its register's limit and `vmin ≥ 0`, no wrap or
+//!   clip can be counted and the copy without checks runs (`CHECKS = false`), whose
+//!   arithmetic is then the same as the checked one's;
+//! * with every refractory delay at most 1, the refractory counter stays 0
+//!   (`REFRACT = false`).
+//!
+//! Debug builds assert those facts inside the unchecked copies, so a wrong bound fails the
+//! tests instead of silently diverging from the reference.
+
+use crate::lif;
+use crate::sim::SegmentStats;
+use crate::tables::{CoreTables, Row, Segment};
+
+/// The per-compartment parameters of one segment.
+pub(super) struct Params<'a> {
+    pub r_u: &'a [i32],
+    pub r_v: &'a [i32],
+    pub vth: &'a [i32],
+    pub refract: &'a [i32],
+}
+
+/// The registers of one segment of one lane, and each compartment's spike count.
+pub(super) struct Registers<'a> {
+    pub q: &'a mut [i32],
+    pub u: &'a mut [i32],
+    pub v: &'a mut [i32],
+    pub refc: &'a mut [i32],
+    pub bias: &'a [i32],
+    pub spike_count: &'a mut [u32],
+}
+
+/// What the update of one segment needs to know beyond its parameters: the decays, whether
+/// checks can fire and whether compartments can be refractory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Shape {
+    pub du: DecayKind,
+    pub dv: DecayKind,
+    pub checks: bool,
+    pub refract: bool,
+}
+
+/// The largest bias magnitude a host write can set (LOIHI.md §4.4: a 13-bit mantissa at
+/// exponent 7, clamped; one more than the mantissa's top for the negative side).
+const HOST_BIAS_MAX: i64 = (lif::BIAS_MANT_MAX + 1) << lif::BIAS_EXP_MAX;
+
+impl Shape {
+    /// The shape of segment `seg` of core `t`, whose input axons can each be delivered at
+    /// most `multiplicity[axon]` times in one step.
+    pub fn of(t: &CoreTables, seg: &Segment, multiplicity: &[i64]) -> Shape {
+        let r = seg.start..seg.end;
+        let input = !t.rows.is_empty();
+        let du = if input { DecayKind::of(&t.r_u[r.clone()]) } else { DecayKind::NoInput };
+        let dv = DecayKind::of(&t.r_v[r.clone()]);
+        let refract = t.refract[r.clone()].iter().any(|&d| d > 1);
+        // The step's input bound per compartment of the segment.
+        let mut q_bound = vec![0i64; r.len()];
+        for (row, &mult) in t.rows.iter().zip(multiplicity) {
+            let (start, len) = (row.start as usize, row.len as usize);
+            for i in 0..len {
+                let target =
+                    if row.base == Row::SPARSE { usize::from(t.targets[start + i]) } else { row.base as usize + i };
+                if r.contains(&target) {
+                    let w = i64::from(t.weights[start + i]) << row.shift;
+                    q_bound[target - r.start] += mult * w.abs();
+                }
+            }
+        }
+        let q_max = q_bound.iter().copied().max().unwrap_or(0);
+        let r_u_max = t.r_u[r.clone()].iter().copied().max().unwrap_or(0).clamp(0, 4095);
+        let den = 4096 - i64::from(r_u_max);
+        let u_max = (q_max * 4096 + den - 1) / den;
+        let bias_max = t.bias[r.clone()].iter().map(|&b| i64::from(b).abs()).max().unwrap_or(0).max(HOST_BIAS_MAX);
+        let vth_max = t.vth[r].iter().copied().max().unwrap_or(0).max(0);
+        let q_limit = (1i64 << lif::Q_BITS) - 1;
+        let u_limit = (1i64 << lif::U_BITS) - 1;
+        let checks = q_max > q_limit
+            || u_max > u_limit
+            || u_max + bias_max > u_limit
+            || i64::from(vth_max) + u_max + bias_max > i64::from(t.vmax)
+            || t.vmin < 0;
+        Shape { du, dv, checks, refract }
+    }
+
+    /// The update of one segment of one lane on the copy this shape selects.
+    #[inline(always)]
+    pub fn update(self, vmin: i32, vmax: i32, p: Params<'_>, s: Registers<'_>, fired: &mut [u8]) -> SegmentStats {
+        use DecayKind as D;
+        macro_rules! flags {
+            ($du:expr, $dv:expr) => {
+                match (self.checks, self.refract) {
+                    (true, true) => kernel::<_, _, true, true>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired),
+                    (true, false) => kernel::<_, _, true, false>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired),
+                    (false, true) => kernel::<_, _, false, true>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired),
+                    (false, false) => {
+                        kernel::<_, _, false, false>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired)
+                    }
+                }
+            };
+        }
+        // One copy per pair of decay kinds (LOIHI.md §4.3: decay_u = 4095 drops the current,
+        // decay_v = 0 keeps the voltage; those are the compiler's rate neurons).
+        match (self.du, self.dv) {
+            (D::NoInput, D::Keep) => flags!(NoInput, Keep),
+            (D::NoInput, D::Uniform(b)) => flags!(NoInput, Uniform(b)),
+            (D::NoInput, _) => flags!(NoInput, PerCx),
+            (D::Zero, D::Keep) => flags!(Zero, Keep),
+            (D::Zero, D::Uniform(b)) => flags!(Zero, Uniform(b)),
+            (D::Zero, _) => flags!(Zero, PerCx),
+            (D::Uniform(a), D::Keep) => flags!(Uniform(a), Keep),
+            (D::Uniform(a), D::Uniform(b)) => flags!(Uniform(a), Uniform(b)),
+            _ => flags!(PerCx, PerCx),
+        }
+    }
+}
+
+/// `sign(x) · ((|x| · r) >> 12)` in 32 bits, exact for `|x| ≤ 2^23` and `0 ≤ r ≤ 4096`:
+/// with `|x| = hi · 4096 + lo`, `(|x| · r) >> 12 = hi · r + ((lo · r) >> 12)`, and both
+/// products stay below 2^24 (`lif::sdiv12` computes the same in 64 bits).
+#[inline(always)]
+pub(super) fn sdiv12(x: i32, r: i32) -> i32 {
+    let a = x.wrapping_abs();
+    let m = (a >> 12) * r + (((a & 4095) * r) >> 12);
+    let sign = x >> 31;
+    (m ^ sign) - sign
+}
+
+/// Two's-complement wrap into `bits` bits plus sign (`lif::wrap_signed` in 32 bits).
+#[inline(always)]
+pub(super) fn wrap(x: i32, bits: u32) -> i32 {
+    let shift = 31 - bits;
+    (x << shift) >> shift
+}
+
+/// The parameters of a kernel copy that do not vary by compartment.
+#[derive(Clone, Copy)]
+struct Consts<DU, DV> {
+    du: DU,
+    dv: DV,
+    vmin: i32,
+    vmax: i32,
+}
+
+/// LOIHI.md §4.2 over one segment of one lane. Adds each compartment's spike to its spike
+/// count and writes its fire flag (0 or 1) to `fired`; returns the segment's counts of
+/// activity and overflows. One loop over the segment, which LLVM vectorizes (a fixed-size
+/// inner block of eight did not, with the flags packed in the loop).
+#[inline(always)]
+fn kernel<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
+    k: Consts<DU, DV>,
+    p: Params<'_>,
+    s: Registers<'_>,
+    fired: &mut [u8],
+) -> SegmentStats {
+    let n = s.v.len();
+    let (r_u, r_v, vth, refract) = (&p.r_u[..n], &p.r_v[..n], &p.vth[..n], &p.refract[..n]);
+    let (q, u, v, refc, bias) = (&mut s.q[..n], &mut s.u[..n], s.v, &mut s.refc[..n], &s.bias[..n]);
+    let (spike_count, fired) = (&mut s.spike_count[..n], &mut fired[..n]);
+    let (du, dv, vmin, vmax) = (k.du, k.dv, k.vmin, k.vmax);
+    let neg_vmin = u32::from(vmin < 0);
+    let (mut active, mut q_wrap, mut u_wrap, mut u2_wrap, mut clip_max, mut clip_min) = (0u32, 0u32, 0, 0, 0, 0);
+    for i in 0..n {
+        let q_raw = if DU::INPUT {
+            let x = q[i];
+            q[i] = 0;
+            x
+        } else {
+            0
+        };
+        let q_in = if CHECKS { wrap(q_raw, lif::Q_BITS) } else { q_raw };
+        let u0 = if DU::INPUT { u[i] } else { 0 };
+        let u_sum = du.apply(u0, r_u[i]) + q_in;
+        let u1 = if CHECKS { wrap(u_sum, lif::U_BITS) } else { u_sum };
+        let u2_sum = u1 + bias[i];
+        let u2 = if CHECKS { wrap(u2_sum, lif::U_BITS) } else { u2_sum };
+        let v0 = v[i];
+        let v_sum = dv.apply(v0, r_v[i]) + u2;
+        let v1 = if CHECKS {
+            q_wrap += u32::from(q_in != q_raw);
+            u_wrap += u32::from(u1 != u_sum);
+            u2_wrap += u32::from(u2 != u2_sum);
+            clip_max += u32::from(v_sum > vmax);
+            clip_min += u32::from(v_sum < vmin) & neg_vmin;
+            v_sum.min(vmax).max(vmin)
+        } else {
+            debug_assert!(
+                wrap(q_raw, lif::Q_BITS) == q_raw
+                    && wrap(u_sum, lif::U_BITS) == u_sum
+                    && wrap(u2_sum, lif::U_BITS) == u2_sum
+                    && v_sum <= vmax,
+                "a segment proved free of overflows overflowed (q {q_raw}, u {u_sum}, u + bias {u2_sum}, v {v_sum})"
+            );
+            v_sum.max(vmin)
+        };
+        let r0 = if REFRACT { refc[i] } else { 0 };
+        active += u32::from((q_raw | u0 | v0 | v1 | r0) != 0);
+        // Selects as masks, and every store unconditional: a conditional store compiles to
+        // masked stores, which cost several times a plain one on some CPUs (AMD Zen).
+        let v2 = if REFRACT { v1 & !-i32::from(r0 > 0) } else { v1 };
+        let fire = v2 > vth[i];
+        let f = -i32::from(fire);
+        v[i] = v2 & !f;
+        if REFRACT {
+            refc[i] = ((refract[i] & f) | (r0 & !f)).wrapping_sub(1).max(0);
+        } else {
+            debug_assert!(refc[i] == 0 && refract[i] <= 1, "a segment proved free of refractory periods has one");
+        }
+        if DU::INPUT {
+            u[i] = u1;
+        }
+        spike_count[i] += u32::from(fire);
+        fired[i] = u8::from(fire);
+    }
+    let mut st = SegmentStats::default();
+    (st.active, st.q_wrap, st.u_wrap, st.u2_wrap, st.v_clip_max, st.v_clip_min) =
+        (active, q_wrap, u_wrap, u2_wrap, clip_max, clip_min);
+    st
+}
+
+/// How a segment's compartments decay one register: the factor `r` of `sdiv12(x, r)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum DecayKind {
+    /// The core has no input axons: `q` and `u` stay 0 whatever the decay.
+    NoInput,
+    /// `r = 0` for every compartment: nothing is kept (`decay_u = 4095`).
+    Zero,
+    /// `r = 4096` for every compartment: everything is kept (`decay_v = 0`).
+    Keep,
+    /// One `r` for every compartment.
+    Uniform(i32),
+    /// Compartments differ.
+    PerCx,
+}
+
+impl DecayKind {
+    pub(super) fn of(r: &[i32]) -> DecayKind {
+        match r.first() {
+            Some(&first) if r.iter().all(|&x| x == first) => match first {
+                0 => DecayKind::Zero,
+                4096 => DecayKind::Keep,
+                r => DecayKind::Uniform(r),
+            },
+            _ => DecayKind::PerCx,
+        }
+    }
+}
+
+/// A decay as the kernel applies it: `apply(x, r)` equals `sdiv12(x, r)` for the `r` of the
+/// compartment, whose kind the implementation was chosen by. `INPUT` is false only for
+/// [`NoInput`], whose `u` is never read.
+pub(super) trait Decay: Copy {
+    const INPUT: bool = true;
+    fn apply(self, x: i32, r: i32) -> i32;
+}
+
+#[derive(Clone, Copy)]
+pub(super) struct NoInput;
+#[derive(Clone, Copy)]
+pub(super) struct Zero;
+#[derive(Clone, Copy)]
+pub(super) struct Keep;
+#[derive(Clone, Copy)]
+pub(super) struct Uniform(pub i32);
+#[derive(Clone, Copy)]
+pub(super) struct PerCx;
+
+impl Decay for NoInput {
+    const INPUT: bool = false;
+    #[inline(always)]
+    fn apply(self, _: i32, _: i32) -> i32 {
+        0
+    }
+}
+
+impl Decay for Zero {
+    #[inline(always)]
+    fn apply(self, _: i32, _: i32) -> i32 {
+        0
+    }
+}
+
+impl Decay for Keep {
+    #[inline(always)]
+    fn apply(self, x: i32, _: i32) -> i32 {
+        x
+    }
+}
+
+impl Decay for Uniform {
+    #[inline(always)]
+    fn apply(self, x: i32, _: i32) -> i32 {
+        sdiv12(x, self.0)
+    }
+}
+
+impl Decay for PerCx {
+    #[inline(always)]
+    fn apply(self, x: i32, r: i32) -> i32 {
+        sdiv12(x, r)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_32_bit_decay_equals_the_64_bit_one_at_every_corner() {
+        let xs = [0, 1, -1, 4095, -4095, 4096, -4096, 4097, (1 << 23) - 1, -(1 << 23), 12_800, -12_800, 777_777];
+        for &x in &xs {
+            for r in [0, 1, 2, 1024, 3072, 3686, 4094, 4095, 4096] {
+                assert_eq!(i64::from(sdiv12(x, r)), crate::lif::sdiv12(i64::from(x), i64::from(r)), "x {x} r {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn each_decay_kind_equals_the_64_bit_decay() {
+        for x in [0, 1, -1, 4095, -4096, (1 << 23) - 1, -(1 << 23), 12_800, -777_777] {
+            let exact = |r: i32| crate::lif::sdiv12(i64::from(x), i64::from(r));
+            assert_eq!(i64::from(Zero.apply(x, 0)), exact(0), "x {x}");
+            assert_eq!(i64::from(Keep.apply(x, 4096)), exact(4096), "x {x}");
+            assert_eq!(i64::from(Uniform(3686).apply(x, 3686)), exact(3686), "x {x}");
+            assert_eq!(i64::from(PerCx.apply(x, 1024)), exact(1024), "x {x}");
+        }
+        assert_eq!(DecayKind::of(&[0, 0]), DecayKind::Zero);
+        assert_eq!(DecayKind::of(&[4096]), DecayKind::Keep);
+        assert_eq!(DecayKind::of(&[3072, 3072]), DecayKind::Uniform(3072));
+        assert_eq!(DecayKind::of(&[0, 4096]), DecayKind::PerCx);
+    }
+
+    #[test]
+    fn the_32_bit_wrap_equals_the_64_bit_one() {
+        for x in [0, 1, -1, (1 << 21) - 1, 1 << 21, -(1 << 21), -(1 << 21) - 1, 1 << 23, -(1 << 23) - 1, 3 << 22] {
+            for bits in [21, 23] {
+                assert_eq!(i64::from(wrap(x, bits)), crate::lif::wrap_signed(i64::from(x), bits), "x {x} bits {bits}");
+            }
+        }
+    }
+}
