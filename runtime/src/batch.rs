@@ -140,11 +140,12 @@ struct Plan {
     /// Per core: the compartment parameters as the kernel reads them, padded to the core's
     /// block with inert compartments (no decay, a threshold nothing reaches).
     params: Vec<CoreParams>,
-    /// Per core, per segment: how many compartments the kernel updates. The last segment
-    /// of a core runs on into the padding up to a multiple of 32 compartments, so that a
-    /// small core runs on the vector loop rather than its scalar remainder; the padding's
+    /// Per core, per segment: how many compartments the kernel updates, for the portable
+    /// kernel and for the AVX2 one. The last segment of a core runs on into the padding, up
+    /// to a multiple of 32 (the portable kernel's vector loop) or 8 (one AVX2 vector), so
+    /// that a small core runs on vectors rather than on a scalar remainder; the padding's
     /// registers stay 0.
-    kernel_len: Vec<Vec<usize>>,
+    kernel_len: Vec<Vec<[usize; 2]>>,
     /// Every core's synapse weights as delivered (mantissa shifted into place; exact in
     /// `i32`, since the tables keep a 32-bit `q` only when every step's input fits).
     weights: Vec<i32>,
@@ -263,9 +264,10 @@ impl Plan {
                     t.segments
                         .iter()
                         .map(|seg| {
-                            let end =
-                                if seg.end == t.n_cx() { seg.end.next_multiple_of(32).min(block) } else { seg.end };
-                            end - seg.start
+                            let end = |m: usize| {
+                                if seg.end == t.n_cx() { seg.end.next_multiple_of(m).min(block) } else { seg.end }
+                            };
+                            [end(32) - seg.start, end(8) - seg.start]
                         })
                         .collect()
                 })
@@ -358,7 +360,7 @@ impl Fast {
     fn new(program: &Program, tables: &[CoreTables], template: &Simulator, lanes: usize) -> Fast {
         let plan = Plan::new(tables);
         let (stride, n_cores, n_layers) = (plan.stride, tables.len(), program.layers.len());
-        let max_seg = plan.kernel_len.iter().flatten().copied().max().unwrap_or(0);
+        let max_seg = plan.kernel_len.iter().flatten().flatten().copied().max().unwrap_or(0);
         let per_lane_log = program.timesteps as usize * n_cores;
         let mut fast = Fast {
             u: vec![0; lanes * stride],
@@ -754,17 +756,23 @@ impl Fast {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
     fn run_avx512(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_portable(tables, k, n);
+        self.run_with::<false>(tables, k, n);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn run_avx2(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_portable(tables, k, n);
+        self.run_with::<true>(tables, k, n);
     }
 
-    #[inline(always)]
     fn run_portable(&mut self, tables: &[CoreTables], k: usize, n: u32) {
+        self.run_with::<false>(tables, k, n);
+    }
+
+    /// The step loop; `AVX2` picks the intrinsics kernel (the AVX-512 copy keeps the portable
+    /// kernel, which LLVM vectorizes 16 lanes wide there).
+    #[inline(always)]
+    fn run_with<const AVX2: bool>(&mut self, tables: &[CoreTables], k: usize, n: u32) {
         let host = self.io.first().is_some_and(Io::has_host_spikes);
         for _ in 0..n {
             if host {
@@ -779,7 +787,7 @@ impl Fast {
                     }
                 }
             }
-            self.update(tables, k);
+            self.update::<AVX2>(tables, k);
             self.deliver(tables.len(), k);
             self.finish_step(tables.len(), k);
         }
@@ -788,7 +796,7 @@ impl Fast {
     /// The update phase of every core and lane `0..k`: each segment through its kernel, its
     /// fire flags packed into bits, its counts into the lane's totals and step record.
     #[inline(always)]
-    fn update(&mut self, tables: &[CoreTables], k: usize) {
+    fn update<const AVX2: bool>(&mut self, tables: &[CoreTables], k: usize) {
         let plan = &*self.plan;
         let n_cores = tables.len();
         for (c, t) in tables.iter().enumerate() {
@@ -800,7 +808,7 @@ impl Fast {
                 words.fill(0);
                 let mut active = 0;
                 for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
-                    let n = plan.kernel_len[c][s];
+                    let n = plan.kernel_len[c][s][usize::from(AVX2)];
                     let (r, lr) = (seg.start..seg.start + n, base + seg.start..base + seg.start + n);
                     let cp = &plan.params[c];
                     let p = Params {
@@ -817,10 +825,9 @@ impl Fast {
                         bias: &self.bias[lr.clone()],
                         spike_count: &mut self.spike_count[lr],
                     };
-                    let st = shape.update(t.vmin, t.vmax, p, regs, &mut self.flags[..n]);
+                    let st = shape.update::<AVX2>(t.vmin, t.vmax, p, regs, &mut self.flags, words, seg.start);
                     active += st.active;
                     self.totals[l * plan.n_segs + plan.seg_base[c] + s].add(&st);
-                    pack_flags(&mut self.flags, n, seg.start, words);
                 }
                 self.step[l * n_cores + c] =
                     CoreStep { cx_active: active, cx_inactive: t.n_cx() as u32 - active, ..CoreStep::default() };
@@ -1041,27 +1048,6 @@ fn probe(plan: &Plan, v: &[i32], spike_count: &[u32], kind: Probe, l: usize, cor
     match kind {
         Probe::Voltage => i64::from(v[i]),
         Probe::Spikes => i64::from(spike_count[i]),
-    }
-}
-
-/// ORs the fire flags of one segment (`flags[..n]`, one byte each, of the segment starting at
-/// compartment `start` of its core) into the core's bit words. Eight bytes of 0/1 become
-/// eight bits by one multiply: byte `i` lands on bit `56 + i` and no partial sums carry.
-#[inline(always)]
-fn pack_flags(flags: &mut [u8], n: usize, start: usize, words: &mut [u64]) {
-    let padded = n.div_ceil(8) * 8;
-    flags[n..padded].fill(0);
-    for (j, chunk) in flags[..padded].chunks_exact(8).enumerate() {
-        let bytes = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
-        if bytes == 0 {
-            continue;
-        }
-        let bits = bytes.wrapping_mul(0x0102_0408_1020_4080) >> 56;
-        let p = start + 8 * j;
-        words[p / 64] |= bits << (p % 64);
-        if p % 64 > 56 {
-            words[p / 64 + 1] |= bits >> (64 - p % 64);
-        }
     }
 }
 

@@ -24,6 +24,9 @@
 //! Debug builds assert those facts inside the unchecked copies, so a wrong bound fails the
 //! tests instead of silently diverging from the reference.
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 use crate::lif;
 use crate::sim::SegmentStats;
 use crate::tables::{CoreTables, Row, Segment};
@@ -100,19 +103,31 @@ impl Shape {
 
     /// The update of one segment of one lane on the copy this shape selects.
     #[inline(always)]
-    pub fn update(self, vmin: i32, vmax: i32, p: Params<'_>, s: Registers<'_>, fired: &mut [u8]) -> SegmentStats {
+    /// Fire flags go to `words` from bit `bit0`; `fired` is scratch of at least the segment's
+    /// length rounded up to 8. `AVX2` selects the intrinsics kernel: only the AVX2 and AVX-512
+    /// copies of the step loop pass it, which run only where the CPU has AVX2.
+    #[allow(clippy::too_many_arguments)] // the kernel's inputs, passed through
+    pub fn update<const AVX2: bool>(
+        self,
+        vmin: i32,
+        vmax: i32,
+        p: Params<'_>,
+        s: Registers<'_>,
+        fired: &mut [u8],
+        words: &mut [u64],
+        bit0: usize,
+    ) -> SegmentStats {
         use DecayKind as D;
         macro_rules! flags {
-            ($du:expr, $dv:expr) => {
+            ($du:expr, $dv:expr) => {{
+                let k = Consts { du: $du, dv: $dv, vmin, vmax };
                 match (self.checks, self.refract) {
-                    (true, true) => kernel::<_, _, true, true>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired),
-                    (true, false) => kernel::<_, _, true, false>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired),
-                    (false, true) => kernel::<_, _, false, true>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired),
-                    (false, false) => {
-                        kernel::<_, _, false, false>(Consts { du: $du, dv: $dv, vmin, vmax }, p, s, fired)
-                    }
+                    (true, true) => run::<_, _, true, true, AVX2>(k, p, s, fired, words, bit0),
+                    (true, false) => run::<_, _, true, false, AVX2>(k, p, s, fired, words, bit0),
+                    (false, true) => run::<_, _, false, true, AVX2>(k, p, s, fired, words, bit0),
+                    (false, false) => run::<_, _, false, false, AVX2>(k, p, s, fired, words, bit0),
                 }
-            };
+            }};
         }
         // One copy per pair of decay kinds (LOIHI.md §4.3: decay_u = 4095 drops the current,
         // decay_v = 0 keeps the voltage; those are the compiler's rate neurons).
@@ -126,6 +141,50 @@ impl Shape {
             (D::Uniform(a), D::Keep) => flags!(Uniform(a), Keep),
             (D::Uniform(a), D::Uniform(b)) => flags!(Uniform(a), Uniform(b)),
             _ => flags!(PerCx, PerCx),
+        }
+    }
+}
+
+/// One segment on the intrinsics kernel (`AVX2`) or on the portable one.
+#[inline(always)]
+fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2: bool>(
+    k: Consts<DU, DV>,
+    p: Params<'_>,
+    s: Registers<'_>,
+    fired: &mut [u8],
+    words: &mut [u64],
+    bit0: usize,
+) -> SegmentStats {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        #[allow(unsafe_code)]
+        // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
+        // run only when `is_x86_feature_detected!` said the CPU has AVX2 (`Isa::available`).
+        return unsafe { avx2::kernel8::<DU, DV, CHECKS, REFRACT>(k, p, s, fired, words, bit0) };
+    }
+    let n = s.v.len();
+    let st = kernel::<DU, DV, CHECKS, REFRACT>(k, p, s, &mut fired[..n]);
+    pack_flags(fired, n, bit0, words);
+    st
+}
+
+/// ORs the fire flags of one segment (`flags[..n]`, one byte each, of the segment starting at
+/// compartment `start` of its core) into the core's bit words. Eight bytes of 0/1 become
+/// eight bits by one multiply: byte `i` lands on bit `56 + i` and no partial sums carry.
+#[inline(always)]
+pub(super) fn pack_flags(flags: &mut [u8], n: usize, start: usize, words: &mut [u64]) {
+    let padded = n.div_ceil(8) * 8;
+    flags[n..padded].fill(0);
+    for (j, chunk) in flags[..padded].chunks_exact(8).enumerate() {
+        let bytes = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
+        if bytes == 0 {
+            continue;
+        }
+        let bits = bytes.wrapping_mul(0x0102_0408_1020_4080) >> 56;
+        let p = start + 8 * j;
+        words[p / 64] |= bits << (p % 64);
+        if p % 64 > 56 {
+            words[p / 64 + 1] |= bits >> (64 - p % 64);
         }
     }
 }
@@ -150,7 +209,7 @@ pub(super) fn wrap(x: i32, bits: u32) -> i32 {
 
 /// The parameters of a kernel copy that do not vary by compartment.
 #[derive(Clone, Copy)]
-struct Consts<DU, DV> {
+pub(super) struct Consts<DU, DV> {
     du: DU,
     dv: DV,
     vmin: i32,
@@ -266,7 +325,21 @@ impl DecayKind {
 /// [`NoInput`], whose `u` is never read.
 pub(super) trait Decay: Copy {
     const INPUT: bool = true;
+    /// What the decay does, for the vector kernels.
+    const KIND: Kind = Kind::Mul;
     fn apply(self, x: i32, r: i32) -> i32;
+    /// The one factor of every compartment, if there is one.
+    fn factor(self) -> Option<i32> {
+        None
+    }
+}
+
+/// What a decay does to its register: nothing is kept, everything is, or a multiply.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(super) enum Kind {
+    Zero,
+    Keep,
+    Mul,
 }
 
 #[derive(Clone, Copy)]
@@ -282,6 +355,7 @@ pub(super) struct PerCx;
 
 impl Decay for NoInput {
     const INPUT: bool = false;
+    const KIND: Kind = Kind::Zero;
     #[inline(always)]
     fn apply(self, _: i32, _: i32) -> i32 {
         0
@@ -289,6 +363,7 @@ impl Decay for NoInput {
 }
 
 impl Decay for Zero {
+    const KIND: Kind = Kind::Zero;
     #[inline(always)]
     fn apply(self, _: i32, _: i32) -> i32 {
         0
@@ -296,6 +371,7 @@ impl Decay for Zero {
 }
 
 impl Decay for Keep {
+    const KIND: Kind = Kind::Keep;
     #[inline(always)]
     fn apply(self, x: i32, _: i32) -> i32 {
         x
@@ -306,6 +382,10 @@ impl Decay for Uniform {
     #[inline(always)]
     fn apply(self, x: i32, _: i32) -> i32 {
         sdiv12(x, self.0)
+    }
+
+    fn factor(self) -> Option<i32> {
+        Some(self.0)
     }
 }
 

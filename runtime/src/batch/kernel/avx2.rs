@@ -1,0 +1,216 @@
+//! The compartment update in AVX2 intrinsics: the same arithmetic as the portable kernel
+//! (`super::kernel`), eight compartments per vector with no scalar remainder where the
+//! segment is padded to a multiple of 8, fire flags taken with one `movemask` per vector,
+//! and the counters kept as per-lane vector sums.
+//!
+//! The portable kernel auto-vectorizes too, but LLVM's vector loop needs 32 compartments
+//! (8 lanes, interleaved 4 times) before it leaves its scalar remainder, which is where a
+//! small core (the actor's 5-neuron readout) spent its time, and it spills several vectors
+//! per iteration in the checked copy. Only pointer loads and stores need `unsafe`; each is
+//! wrapped over a fixed-size array, whose reference proves the 32 bytes are there.
+
+#![allow(unsafe_code)] // unaligned vector loads and stores through `&[i32; 8]`
+
+use std::arch::x86_64::{
+    __m256i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32, _mm256_abs_epi32, _mm256_add_epi32, _mm256_and_si256,
+    _mm256_andnot_si256, _mm256_blendv_epi8, _mm256_castsi256_ps, _mm256_cmpeq_epi32, _mm256_cmpgt_epi32,
+    _mm256_extracti128_si256, _mm256_loadu_si256, _mm256_max_epi32, _mm256_min_epi32, _mm256_movemask_ps,
+    _mm256_mullo_epi32, _mm256_or_si256, _mm256_set1_epi32, _mm256_setzero_si256, _mm256_slli_epi32, _mm256_srai_epi32,
+    _mm256_srli_epi32, _mm256_storeu_si256, _mm256_sub_epi32, _mm256_xor_si256,
+};
+
+use super::{Consts, Decay, Kind, Params, Registers, kernel, pack_flags};
+use crate::lif;
+use crate::sim::SegmentStats;
+
+/// Eight `i32` from `at`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load(x: &[i32], at: usize) -> __m256i {
+    let a: &[i32; 8] = x[at..at + 8].try_into().expect("eight values");
+    // SAFETY: `a` is 32 readable bytes; `loadu` has no alignment requirement.
+    unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
+}
+
+/// Stores eight `i32` from `at`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store(x: &mut [i32], at: usize, v: __m256i) {
+    let a: &mut [i32; 8] = (&mut x[at..at + 8]).try_into().expect("eight values");
+    // SAFETY: `a` is 32 writable bytes, borrowed exclusively; `storeu` has no alignment
+    // requirement.
+    unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) }
+}
+
+/// Eight `u32` from `at`, as `i32` lanes.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load_u(x: &[u32], at: usize) -> __m256i {
+    let a: &[u32; 8] = x[at..at + 8].try_into().expect("eight values");
+    // SAFETY: as `load`.
+    unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store_u(x: &mut [u32], at: usize, v: __m256i) {
+    let a: &mut [u32; 8] = (&mut x[at..at + 8]).try_into().expect("eight values");
+    // SAFETY: as `store`.
+    unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) }
+}
+
+/// The sum of the eight lanes.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn hsum(v: __m256i) -> u32 {
+    let x = _mm_add_epi32(_mm256_extracti128_si256::<0>(v), _mm256_extracti128_si256::<1>(v));
+    let x = _mm_add_epi32(x, _mm_shuffle_epi32::<0b01_00_11_10>(x));
+    let x = _mm_add_epi32(x, _mm_shuffle_epi32::<0b10_11_00_01>(x));
+    _mm_cvtsi128_si32(x) as u32
+}
+
+/// `wrap(x, bits)` on every lane: two's complement in `bits` bits plus sign.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn wrap<const SHIFT: i32>(x: __m256i) -> __m256i {
+    _mm256_srai_epi32::<SHIFT>(_mm256_slli_epi32::<SHIFT>(x))
+}
+
+/// `super::sdiv12` on every lane.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn sdiv12(x: __m256i, r: __m256i) -> __m256i {
+    let a = _mm256_abs_epi32(x);
+    let hi = _mm256_mullo_epi32(_mm256_srli_epi32::<12>(a), r);
+    let lo = _mm256_srli_epi32::<12>(_mm256_mullo_epi32(_mm256_and_si256(a, _mm256_set1_epi32(4095)), r));
+    let sign = _mm256_srai_epi32::<31>(x);
+    _mm256_sub_epi32(_mm256_xor_si256(_mm256_add_epi32(hi, lo), sign), sign)
+}
+
+/// The decay `d` of `x` (compartments `at..at + 8`), reading the factors `r` only where `d`
+/// has no single one.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn decay<D: Decay>(d: D, x: __m256i, r: &[i32], at: usize) -> __m256i {
+    match D::KIND {
+        Kind::Zero => _mm256_setzero_si256(),
+        Kind::Keep => x,
+        Kind::Mul => sdiv12(
+            x,
+            match d.factor() {
+                Some(f) => _mm256_set1_epi32(f),
+                None => load(r, at),
+            },
+        ),
+    }
+}
+
+/// `super::kernel` on AVX2: eight compartments per vector, the remainder on the portable
+/// kernel; fire flags go to `words` from bit `bit0` (`fired` is scratch for the remainder).
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
+    k: Consts<DU, DV>,
+    p: Params<'_>,
+    s: Registers<'_>,
+    fired: &mut [u8],
+    words: &mut [u64],
+    bit0: usize,
+) -> SegmentStats {
+    let n = s.v.len();
+    let full = n / 8 * 8;
+    let zero = _mm256_setzero_si256();
+    let one = _mm256_set1_epi32(1);
+    let (vmin, vmax) = (_mm256_set1_epi32(k.vmin), _mm256_set1_epi32(k.vmax));
+    let neg_vmin = k.vmin < 0;
+    // Per lane: compartments that were inactive, whose q, u and u + bias did not wrap, and
+    // whose v clipped (the first four count equalities, subtracted from the total at the end).
+    let (mut idle, mut q_same, mut u_same, mut u2_same, mut clip_max, mut clip_min) =
+        (zero, zero, zero, zero, zero, zero);
+    for at in (0..full).step_by(8) {
+        let q_raw = if DU::INPUT {
+            let x = load(s.q, at);
+            store(s.q, at, zero);
+            x
+        } else {
+            zero
+        };
+        let q_in = if CHECKS { wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw) } else { q_raw };
+        let u0 = if DU::INPUT { load(s.u, at) } else { zero };
+        let u_sum = _mm256_add_epi32(decay(k.du, u0, p.r_u, at), q_in);
+        let u1 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u_sum) } else { u_sum };
+        let u2_sum = _mm256_add_epi32(u1, load(s.bias, at));
+        let u2 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum) } else { u2_sum };
+        let v0 = load(s.v, at);
+        let v_sum = _mm256_add_epi32(decay(k.dv, v0, p.r_v, at), u2);
+        let v1 = if CHECKS {
+            q_same = _mm256_sub_epi32(q_same, _mm256_cmpeq_epi32(q_in, q_raw));
+            u_same = _mm256_sub_epi32(u_same, _mm256_cmpeq_epi32(u1, u_sum));
+            u2_same = _mm256_sub_epi32(u2_same, _mm256_cmpeq_epi32(u2, u2_sum));
+            clip_max = _mm256_sub_epi32(clip_max, _mm256_cmpgt_epi32(v_sum, vmax));
+            if neg_vmin {
+                clip_min = _mm256_sub_epi32(clip_min, _mm256_cmpgt_epi32(vmin, v_sum));
+            }
+            _mm256_max_epi32(_mm256_min_epi32(v_sum, vmax), vmin)
+        } else {
+            _mm256_max_epi32(v_sum, vmin)
+        };
+        let r0 = if REFRACT { load(s.refc, at) } else { zero };
+        let any = _mm256_or_si256(_mm256_or_si256(_mm256_or_si256(q_raw, u0), _mm256_or_si256(v0, v1)), r0);
+        idle = _mm256_sub_epi32(idle, _mm256_cmpeq_epi32(any, zero));
+        let v2 = if REFRACT { _mm256_andnot_si256(_mm256_cmpgt_epi32(r0, zero), v1) } else { v1 };
+        let fire = _mm256_cmpgt_epi32(v2, load(p.vth, at));
+        store(s.v, at, _mm256_andnot_si256(fire, v2));
+        if REFRACT {
+            let next = _mm256_blendv_epi8(r0, load(p.refract, at), fire);
+            store(s.refc, at, _mm256_max_epi32(_mm256_sub_epi32(next, one), zero));
+        }
+        if DU::INPUT {
+            store(s.u, at, u1);
+        }
+        store_u(s.spike_count, at, _mm256_sub_epi32(load_u(s.spike_count, at), fire));
+        let bits = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u64;
+        if bits != 0 {
+            let b = bit0 + at;
+            words[b / 64] |= bits << (b % 64);
+            if b % 64 > 56 {
+                words[b / 64 + 1] |= bits >> (64 - b % 64);
+            }
+        }
+    }
+    let mut st = SegmentStats::default();
+    st.active = full as u32 - hsum(idle);
+    if CHECKS {
+        st.q_wrap = full as u32 - hsum(q_same);
+        st.u_wrap = full as u32 - hsum(u_same);
+        st.u2_wrap = full as u32 - hsum(u2_same);
+        st.v_clip_max = hsum(clip_max);
+        st.v_clip_min = hsum(clip_min);
+    }
+    if full < n {
+        let r = full..n;
+        let tail = Params {
+            r_u: &p.r_u[r.clone()],
+            r_v: &p.r_v[r.clone()],
+            vth: &p.vth[r.clone()],
+            refract: &p.refract[r.clone()],
+        };
+        let regs = Registers {
+            q: &mut s.q[r.clone()],
+            u: &mut s.u[r.clone()],
+            v: &mut s.v[r.clone()],
+            refc: &mut s.refc[r.clone()],
+            bias: &s.bias[r.clone()],
+            spike_count: &mut s.spike_count[r],
+        };
+        let t = kernel::<DU, DV, CHECKS, REFRACT>(k, tail, regs, &mut fired[..n - full]);
+        pack_flags(fired, n - full, bit0 + full, words);
+        st.active += t.active;
+        st.q_wrap += t.q_wrap;
+        st.u_wrap += t.u_wrap;
+        st.u2_wrap += t.u2_wrap;
+        st.v_clip_max += t.v_clip_max;
+        st.v_clip_min += t.v_clip_min;
+    }
+    st
+}
