@@ -256,15 +256,15 @@ pub fn simulate(program: &Program, observations: &[Vec<f32>]) -> Result<ChipRun>
     let mut sim = s2act_runtime::BatchSimulator::new(program, lanes).context("loading the program")?;
     let mut counts = vec![Vec::with_capacity(observations.len()); program.layers.len()];
     let mut outputs = Vec::with_capacity(observations.len());
+    let mut inferences = Vec::with_capacity(lanes);
     for (g, group) in observations.chunks(lanes).enumerate() {
-        let inferences = sim
-            .infer_batch(group)
+        sim.infer_batch_into(group, &mut inferences)
             .map_err(|e| crate::policy::batch_error(e, g * lanes).context("simulating the observations"))?;
-        for (lane, inference) in inferences.into_iter().enumerate() {
+        for (lane, inference) in inferences.iter().enumerate() {
             for (l, c) in counts.iter_mut().enumerate() {
                 c.push(sim.layer_spike_counts(lane, l)?);
             }
-            outputs.push(inference.outputs);
+            outputs.push(inference.outputs.clone());
         }
     }
     Ok(ChipRun { counts, outputs })

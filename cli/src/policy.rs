@@ -320,6 +320,8 @@ pub struct ChipProgram {
     /// together (built at the first call, with as many lanes as it brought, at most
     /// [`MAX_LANES`]).
     batch: Option<s2act_runtime::BatchSimulator>,
+    /// The batch's last results, whose buffers the next batch reuses.
+    results: Vec<s2act_runtime::Inference>,
     /// With carried state: one chip per environment, by the environment's index.
     per_env: Option<Vec<s2act_runtime::Simulator>>,
     energy: s2act_runtime::EnergyModel,
@@ -382,6 +384,7 @@ impl ChipProgram {
         Ok(ChipProgram {
             sim,
             batch: None,
+            results: Vec::new(),
             per_env: None,
             energy,
             path: path.to_path_buf(),
@@ -472,13 +475,15 @@ impl ChipProgram {
             self.batch = Some(batch);
         }
         let batch = self.batch.as_mut().expect("built above");
-        let inferences = batch
-            .infer_batch(obs)
+        let mut results = std::mem::take(&mut self.results);
+        batch
+            .infer_batch_into(obs, &mut results)
             .with_context(|| format!("{}: simulating a batch of inferences", self.path.display()))?;
         let wall = t0.elapsed().as_secs_f64() / obs.len() as f64;
-        for (inference, action) in inferences.iter().zip(actions.iter_mut()) {
+        for (inference, action) in results.iter().zip(actions.iter_mut()) {
             self.add(inference, wall, action);
         }
+        self.results = results;
         Ok(())
     }
 

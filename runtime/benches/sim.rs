@@ -12,7 +12,8 @@
 //! synaptic events/s from a timed batch, and, when Python 3 is available, the nengo-loihi
 //! emulator's steps/s on the same program with the same biases
 //! (`tests/interop/nengo/time_emulator.py`, in the `nengo` interop environment) and the
-//! ratio. Set `S2ACT_BENCH_NENGO=0` to skip the emulator.
+//! ratio. Set `S2ACT_BENCH_NENGO=0` to skip the emulator. The batched rows reuse their
+//! results' buffers from call to call (`infer_batch_into`), as the evaluation loops do.
 
 #![allow(clippy::print_stdout, clippy::print_stderr)] // a benchmark reports on stdout
 
@@ -67,8 +68,12 @@ fn bench(c: &mut Criterion, nets: &[Net]) {
             let mut sim = BatchSimulator::new(&net.program, lanes).expect("loads");
             let batch = &net.observations[..lanes.min(net.observations.len())];
             group.throughput(Throughput::Elements(batch.len() as u64));
+            let mut out = Vec::new();
             group.bench_function(format!("{}/T{}/lanes{lanes}", net.name, net.program.timesteps), |b| {
-                b.iter(|| black_box(sim.infer_batch(batch).expect("infers")))
+                b.iter(|| {
+                    sim.infer_batch_into(batch, &mut out).expect("infers");
+                    black_box(&out);
+                })
             });
         }
     }
@@ -76,16 +81,18 @@ fn bench(c: &mut Criterion, nets: &[Net]) {
 }
 
 /// Inferences/s of the batched path with `lanes` lanes on `kernel` over a timed run of at
-/// least `min_time`.
+/// least `min_time`, with the results' buffers reused from call to call as an evaluation
+/// loop reuses them (`infer_batch_into`).
 fn measure_batched(net: &Net, lanes: usize, kernel: &str, min_time: Duration) -> f64 {
     let mut sim = BatchSimulator::new(&net.program, lanes).expect("loads");
     sim.set_kernel(kernel).expect("a kernel this CPU runs");
     // Many observations per call, so that a call fills every lane several times.
     let batch: Vec<&Vec<f32>> = net.observations.iter().cycle().take(lanes.max(64) * 4).collect();
-    let mut n = 0u64;
+    let (mut n, mut out) = (0u64, Vec::new());
     let start = Instant::now();
     while start.elapsed() < min_time {
-        n += sim.infer_batch(&batch).expect("infers").len() as u64;
+        sim.infer_batch_into(&batch, &mut out).expect("infers");
+        n += out.len() as u64;
     }
     n as f64 / start.elapsed().as_secs_f64()
 }

@@ -46,11 +46,11 @@ use std::sync::Arc;
 
 use s2act_ir::program::{CompartmentRef, Program};
 
-use crate::counters::{CoreStep, Counts, StepLog};
+use crate::counters::{CoreStep, Counts};
 use crate::error::SimError;
 use crate::infer::{Inference, Io, Probe, action};
 use crate::sim::{
-    Footprint, SegmentStats, Simulator, assemble_counters, count_bias_saturation, layer_spike_counts, locate,
+    Footprint, SegmentStats, Simulator, assemble_counters_into, count_bias_saturation, layer_spike_counts, locate,
 };
 use crate::tables::{self, CoreTables, Row};
 
@@ -354,6 +354,17 @@ struct Fast {
     io: Vec<Io>,
     /// Which copy of the step loop runs (the best this CPU has, chosen at load).
     isa: Isa,
+    scratch: Scratch,
+}
+
+/// Buffers for assembling one lane's result (kept so that it does not allocate).
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// Deliveries per axon of every core (`axon_base[c] + axon`).
+    delivered: Vec<u32>,
+    counts: Vec<Counts>,
+    /// Per core, per layer.
+    layer_counts: Vec<Counts>,
 }
 
 impl Fast {
@@ -384,6 +395,7 @@ impl Fast {
             log: (0..lanes).map(|_| Vec::with_capacity(per_lane_log)).collect(),
             io: vec![template.io.clone(); lanes],
             isa: Isa::detect(),
+            scratch: Scratch::default(),
             plan: Arc::new(plan),
         };
         for l in 0..lanes {
@@ -395,11 +407,6 @@ impl Fast {
     /// Lane `l`'s position `p`.
     fn at(&self, l: usize, core_idx: usize, cx: usize) -> usize {
         l * self.plan.stride + self.plan.core_off[core_idx] + cx
-    }
-
-    /// What output probe `kind` reads of lane `l`'s compartment `cx` of core `core_idx`.
-    fn probe(&self, kind: Probe, l: usize, core_idx: usize, cx: usize) -> i64 {
-        probe(&self.plan, &self.v, &self.spike_count, kind, l, core_idx, cx)
     }
 
     /// Zero state, the program's biases and zeroed counters for lane `l`.
@@ -507,27 +514,48 @@ impl BatchSimulator {
     /// naming its position (the groups before it have run).
     pub fn infer_batch<O: AsRef<[f32]>>(&mut self, observations: &[O]) -> Result<Vec<Inference>, SimError> {
         let mut out = Vec::with_capacity(observations.len());
+        self.infer_batch_into(observations, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`BatchSimulator::infer_batch`] into `out`, reusing the buffers of the inferences
+    /// already there: `out` ends with one inference per observation. A loop that calls this
+    /// with the same `out` allocates nothing per inference once `out` has grown (the results'
+    /// step logs alone are kilobytes each). On an error, `out` holds the groups that ran.
+    pub fn infer_batch_into<O: AsRef<[f32]>>(
+        &mut self,
+        observations: &[O],
+        out: &mut Vec<Inference>,
+    ) -> Result<(), SimError> {
+        out.truncate(observations.len());
         for (g, group) in observations.chunks(self.lanes).enumerate() {
             let first = g * self.lanes;
+            let fail = |i: usize, e: SimError, out: &mut Vec<Inference>| {
+                out.truncate(first);
+                SimError::InBatch { index: first + i, source: Box::new(e) }
+            };
             match &mut self.engine {
                 Engine::Reference(sims) => {
                     for (i, (sim, o)) in sims.iter_mut().zip(group).enumerate() {
-                        out.push(
-                            sim.infer(o.as_ref())
-                                .map_err(|e| SimError::InBatch { index: first + i, source: Box::new(e) })?,
-                        );
+                        let inf = sim.infer(o.as_ref()).map_err(|e| fail(i, e, out))?;
+                        put(out, first + i, inf);
                     }
                 }
                 Engine::Fast(fast) => {
                     for (i, (io, o)) in fast.io.iter_mut().zip(group).enumerate() {
-                        io.plan(o.as_ref()).map_err(|e| SimError::InBatch { index: first + i, source: Box::new(e) })?;
+                        io.plan(o.as_ref()).map_err(|e| fail(i, e, out))?;
                     }
                     fast.infer_group(&self.program, &self.tables, group.len());
-                    out.extend((0..group.len()).map(|l| fast.finish(&self.program, &self.tables, self.footprint, l)));
+                    for l in 0..group.len() {
+                        if out.len() <= first + l {
+                            out.push(Inference::empty(self.footprint));
+                        }
+                        fast.finish(&self.program, &self.tables, self.footprint, l, &mut out[first + l]);
+                    }
                 }
             }
         }
-        Ok(out)
+        Ok(())
     }
 
     fn check_lane(&self, lane: usize) -> Result<(), SimError> {
@@ -660,23 +688,35 @@ impl Fast {
         }
     }
 
-    /// Lane `l`'s result. The counts that follow from the spike counts are derived here:
-    /// each spike of a compartment sent its fan-out's messages and delivered one spike to
-    /// each of its routes' axons (host spikes were counted as they came).
-    fn finish(&self, program: &Program, tables: &[CoreTables], footprint: Footprint, l: usize) -> Inference {
+    /// Lane `l`'s result, written into `inf` (its buffers reused). The counts that follow
+    /// from the spike counts are derived here: each spike of a compartment sent its
+    /// fan-out's messages and delivered one spike to each of its routes' axons (host spikes
+    /// were counted as they came).
+    fn finish(
+        &mut self,
+        program: &Program,
+        tables: &[CoreTables],
+        footprint: Footprint,
+        l: usize,
+        inf: &mut Inference,
+    ) {
         let plan = &*self.plan;
         let window = program.timesteps - program.warmup;
-        let outputs = self.io[l].decode(window, |kind, core_idx, cx| self.probe(kind, l, core_idx, cx));
+        let (v, spike_count) = (&self.v, &self.spike_count);
+        self.io[l].decode_into(
+            window,
+            |kind, core_idx, cx| probe(plan, v, spike_count, kind, l, core_idx, cx),
+            &mut inf.outputs,
+        );
         let (n_cores, n_layers) = (tables.len(), self.n_layers);
         let steps = u64::from(program.timesteps);
-        let mut delivered: Vec<Vec<u32>> = (0..n_cores)
-            .map(|c| {
-                let base = l * plan.n_axons + plan.axon_base[c];
-                self.host_delivered[base..base + tables[c].rows.len()].to_vec()
-            })
-            .collect();
-        let mut counts = vec![Counts::default(); n_cores];
-        let mut layer_counts = vec![Counts::default(); n_cores * n_layers];
+        let Scratch { delivered, counts, layer_counts } = &mut self.scratch;
+        delivered.clear();
+        delivered.extend_from_slice(&self.host_delivered[l * plan.n_axons..(l + 1) * plan.n_axons]);
+        counts.clear();
+        counts.resize(n_cores, Counts::default());
+        layer_counts.clear();
+        layer_counts.resize(n_cores * n_layers, Counts::default());
         for (c, t) in tables.iter().enumerate() {
             let lc = l * n_cores + c;
             let core = &mut counts[c];
@@ -690,11 +730,12 @@ impl Fast {
                 let o = &mut k.overflows;
                 (o.q_wrap, o.u_wrap, o.u2_wrap, o.v_clip_max, o.v_clip_min) =
                     (tot.q_wrap, tot.u_wrap, tot.u2_wrap, tot.v_clip_max, tot.v_clip_min);
-                for cx in seg.start..seg.end {
-                    let n = self.spike_count[self.at(l, c, cx)];
+                let base = l * plan.stride + plan.core_off[c];
+                for (cx, &n) in spike_count[base + seg.start..base + seg.end].iter().enumerate() {
                     if n == 0 {
                         continue;
                     }
+                    let cx = seg.start + cx;
                     let (n, f) = (u64::from(n), &t.fanout[cx]);
                     k.spikes += n;
                     k.spike_msgs += n * u64::from(f.msgs);
@@ -702,7 +743,7 @@ impl Fast {
                     k.hops_ns += n * u64::from(f.hops_ns);
                     k.chip_crossings += n * u64::from(f.chip_crossings);
                     for d in t.outs_of(cx) {
-                        delivered[d.core as usize][d.axon as usize] += n as u32;
+                        delivered[plan.axon_base[d.core as usize] + d.axon as usize] += n as u32;
                     }
                 }
                 core.add(&k);
@@ -719,22 +760,26 @@ impl Fast {
                 layer.add(sat);
             }
         }
-        for ((core, t), d) in counts.iter_mut().zip(tables).zip(&delivered) {
+        for (c, (core, t)) in counts.iter_mut().zip(tables).enumerate() {
+            let d = &delivered[plan.axon_base[c]..plan.axon_base[c] + t.rows.len()];
             core.synops = t.rows.iter().zip(d).map(|(row, &n)| u64::from(n) * u64::from(row.len)).sum();
         }
-        let counters = assemble_counters(
+        assemble_counters_into(
             program,
             tables,
-            (0..n_cores).map(|c| (&counts[c], &layer_counts[c * n_layers..(c + 1) * n_layers], &delivered[c][..])),
+            (0..n_cores).map(|c| {
+                let d = &delivered[plan.axon_base[c]..plan.axon_base[c] + tables[c].rows.len()];
+                (&counts[c], &layer_counts[c * n_layers..(c + 1) * n_layers], d)
+            }),
             steps,
+            &mut inf.counters,
         );
-        Inference {
-            action: action(&program.head, &outputs),
-            outputs,
-            counters,
-            step_log: StepLog { n_cores, steps: self.log[l].clone(), truncated: false },
-            footprint,
-        }
+        inf.action = action(&program.head, &inf.outputs);
+        inf.step_log.n_cores = n_cores;
+        inf.step_log.steps.clear();
+        inf.step_log.steps.extend_from_slice(&self.log[l]);
+        inf.step_log.truncated = false;
+        inf.footprint = footprint;
     }
 
     /// `n` steps of lanes `0..k`, on the copy of the loop chosen at load.
@@ -1040,6 +1085,15 @@ fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], wor
     });
     *slot = acc;
     n
+}
+
+/// Stores `inf` as `out[i]` (`i` is at most `out.len()`).
+fn put(out: &mut Vec<Inference>, i: usize, inf: Inference) {
+    if i < out.len() {
+        out[i] = inf;
+    } else {
+        out.push(inf);
+    }
 }
 
 /// What output probe `kind` reads of lane `l`'s compartment `cx` of core `core_idx`.

@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use s2act_ir::program::{Decode, Head, InputEncoding, Program};
 
-use crate::counters::{Counters, StepLog};
+use crate::counters::{Counters, Counts, StepLog};
 use crate::energy::{EnergyModel, EnergyReport};
 use crate::error::SimError;
 use crate::lif::{self, BiasWrite};
@@ -61,6 +61,17 @@ pub struct Inference {
 }
 
 impl Inference {
+    /// A result with nothing in it yet, for a batch to fill in place.
+    pub(crate) fn empty(footprint: Footprint) -> Inference {
+        Inference {
+            outputs: Vec::new(),
+            action: Action::Discrete(0),
+            counters: Counters { steps: 0, total: Counts::default(), per_core: Vec::new(), per_layer: Vec::new() },
+            step_log: StepLog::default(),
+            footprint,
+        }
+    }
+
     /// Energy and chip time of this inference under `model`.
     pub fn energy(&self, model: &EnergyModel) -> EnergyReport {
         model.estimate(&self.counters.total, &self.step_log, self.footprint)
@@ -434,17 +445,22 @@ impl Io {
     /// its scale and the `window` steps.
     /// Probes with a host decoder give its outputs instead.
     pub(crate) fn decode(&self, window: u32, read: impl Fn(Probe, usize, usize) -> i64) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.outputs.len());
+        self.decode_into(window, read, &mut out);
+        out
+    }
+
+    /// [`Io::decode`] into `out` (cleared first).
+    pub(crate) fn decode_into(&self, window: u32, read: impl Fn(Probe, usize, usize) -> i64, out: &mut Vec<f64>) {
         let window = f64::from(window);
-        let values: Vec<f64> = self
-            .outputs
-            .iter()
-            .zip(&self.baseline)
-            .map(|(&(kind, scale, (core_idx, cx)), &base)| (read(kind, core_idx, cx) - base) as f64 / (scale * window))
-            .collect();
+        out.clear();
+        out.extend(self.outputs.iter().zip(&self.baseline).map(|(&(kind, scale, (core_idx, cx)), &base)| {
+            (read(kind, core_idx, cx) - base) as f64 / (scale * window)
+        }));
         if self.decoders.iter().all(|(_, d)| d.is_none()) {
-            return values;
+            return;
         }
-        let mut out = Vec::with_capacity(values.len());
+        let values = std::mem::take(out);
         let mut at = 0;
         for (n, decoder) in &self.decoders {
             let y = &values[at..at + n];
@@ -454,7 +470,6 @@ impl Io {
                 None => out.extend_from_slice(y),
             }
         }
-        out
     }
 }
 

@@ -795,21 +795,41 @@ pub(crate) fn assemble_counters<'a>(
     cores: impl Iterator<Item = (&'a Counts, &'a [Counts], &'a [u32])>,
     steps: u64,
 ) -> Counters {
-    let mut total = Counts::default();
-    let mut per_core = Vec::with_capacity(tables.len());
-    let mut per_layer: Vec<LayerCounts> =
-        program.layers.iter().map(|l| LayerCounts { layer: l.name.clone(), counts: Counts::default() }).collect();
+    let mut out = Counters { steps, total: Counts::default(), per_core: Vec::new(), per_layer: Vec::new() };
+    assemble_counters_into(program, tables, cores, steps, &mut out);
+    out
+}
+
+/// [`assemble_counters`] into `out`, reusing its vectors (and its layer names where they
+/// already match).
+pub(crate) fn assemble_counters_into<'a>(
+    program: &Program,
+    tables: &[CoreTables],
+    cores: impl Iterator<Item = (&'a Counts, &'a [Counts], &'a [u32])>,
+    steps: u64,
+    out: &mut Counters,
+) {
+    out.steps = steps;
+    out.total = Counts::default();
+    out.per_core.clear();
+    let named = out.per_layer.len() == program.layers.len()
+        && out.per_layer.iter().zip(&program.layers).all(|(l, p)| l.layer == p.name);
+    if !named {
+        out.per_layer.clear();
+        out.per_layer
+            .extend(program.layers.iter().map(|l| LayerCounts { layer: l.name.clone(), counts: Counts::default() }));
+    }
+    out.per_layer.iter_mut().for_each(|l| l.counts = Counts::default());
     for ((counts, layer_counts, delivered), t) in cores.zip(tables) {
-        total.add(counts);
-        per_core.push(CoreCounts { core: t.id, counts: *counts });
-        for (layer, c) in per_layer.iter_mut().zip(layer_counts) {
+        out.total.add(counts);
+        out.per_core.push(CoreCounts { core: t.id, counts: *counts });
+        for (layer, c) in out.per_layer.iter_mut().zip(layer_counts) {
             layer.counts.add(c);
         }
         for &(axon, layer, n) in &t.axon_layers {
-            per_layer[layer].counts.synops += u64::from(delivered[axon as usize]) * u64::from(n);
+            out.per_layer[layer].counts.synops += u64::from(delivered[axon as usize]) * u64::from(n);
         }
     }
-    Counters { steps, total, per_core, per_layer }
 }
 
 /// One worker of a threaded run: it owns the cores `range` (their state is `states`).

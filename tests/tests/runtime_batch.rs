@@ -41,6 +41,11 @@ fn check(program: &Program, obs: &[Vec<f32>], lanes: usize, expect_kernel: Optio
         batch.set_kernel(kernel).unwrap();
         let got = batch.infer_batch(obs).unwrap();
         assert_eq!(got.len(), obs.len());
+        // Into buffers that hold other results (these, reversed, plus one too many): every
+        // field is overwritten and the extra one dropped.
+        let mut reused: Vec<_> = got.iter().rev().cloned().chain(got.first().cloned()).collect();
+        batch.infer_batch_into(obs, &mut reused).unwrap();
+        assert!(reused == got, "{kernel}: infer_batch_into into used buffers differs from infer_batch");
         for (i, (b, r)) in got.iter().zip(&expected).enumerate() {
             assert_eq!(b.outputs, r.outputs, "{kernel}: observation {i}: outputs");
             assert_eq!(b.action, r.action, "{kernel}: observation {i}: action");
@@ -153,6 +158,10 @@ fn bad_input_is_an_error_naming_the_observation() {
     obs[5] = vec![0.0; 3];
     let err = batch.infer_batch(&obs).unwrap_err().to_string();
     assert!(err.contains("observation 5"), "{err}");
+    // Into a buffer: it keeps the group that ran before the bad one.
+    let mut out = Vec::new();
+    assert!(batch.infer_batch_into(&obs, &mut out).is_err());
+    assert_eq!(out.len(), 4, "the first group of four ran");
     let c = CompartmentRef { core: program.cores[0].id, compartment: 0 };
     assert!(batch.voltage(4, c).is_err(), "lane 4 of 4 does not exist");
 }
