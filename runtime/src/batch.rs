@@ -897,10 +897,10 @@ impl Fast {
                     let n = if p.sparse {
                         let mut n = 0;
                         let d = Delivery { q: 0, w: p.w, len: p.len, dest: p.dest, sparse: true };
-                        for_each_bit(words, p.src_start as usize, p.src_end as usize, |_| {
+                        for _ in bits(words, p.src_start as usize, p.src_end as usize) {
                             add_row(q, &plan.weights, &plan.targets, &d);
                             n += 1;
-                        });
+                        }
                         n
                     } else {
                         add_projection(q, p, &plan.proj_weights, words)
@@ -919,14 +919,14 @@ impl Fast {
                     }
                     None => {
                         let (mut spikes, mut msgs, mut worst) = (0u32, 0u32, None::<(u32, (u16, u16, u16))>);
-                        for_each_bit(words, 0, words.len() * 64, |cx| {
+                        for cx in bits(words, 0, words.len() * 64) {
                             let send = plan.send[off + cx];
                             spikes += 1;
                             msgs += send.msgs;
                             if send.msgs > 0 && worst.is_none_or(|(key, _)| send.key > key) {
                                 worst = Some((send.key, send.worst));
                             }
-                        });
+                        }
                         (r.spikes, r.msgs_out, r.worst_route) = (spikes, msgs, worst.map(|(_, route)| route));
                     }
                 }
@@ -1014,27 +1014,47 @@ fn project(outs: &[Vec<Delivery>], weights: &[i32], proj_weights: &mut Vec<i32>)
     out
 }
 
-/// Calls `f(i)` for every set bit `start + i` of `words`, `start + i < end`, in order.
+/// The set bits `start + i` of `words` with `start + i < end`, as `i`, in order.
+struct Bits<'a> {
+    words: &'a [u64],
+    start: usize,
+    /// The word being scanned, its remaining bits, and the last word's index.
+    w: usize,
+    m: u64,
+    last: usize,
+    /// Bits of the last word below `end`.
+    last_mask: u64,
+}
+
 #[inline(always)]
-fn for_each_bit(words: &[u64], start: usize, end: usize, mut f: impl FnMut(usize)) {
-    if start >= end {
-        return;
+fn bits(words: &[u64], start: usize, end: usize) -> Bits<'_> {
+    let (first, last) = (start / 64, end.saturating_sub(1) / 64);
+    let last_mask = if end.is_multiple_of(64) { u64::MAX } else { u64::MAX >> (64 - end % 64) };
+    let mut m = if start < end { words[first] & (u64::MAX << (start % 64)) } else { 0 };
+    if start < end && first == last {
+        m &= last_mask;
     }
-    let (first, last) = (start / 64, (end - 1) / 64);
-    for (w, &word) in words[first..=last].iter().enumerate() {
-        let w = first + w;
-        let mut m = word;
-        if w == first {
-            m &= u64::MAX << (start % 64);
+    Bits { words, start, w: first, m, last: if start < end { last } else { first }, last_mask }
+}
+
+impl Iterator for Bits<'_> {
+    type Item = usize;
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<usize> {
+        while self.m == 0 {
+            if self.w >= self.last {
+                return None;
+            }
+            self.w += 1;
+            self.m = self.words[self.w];
+            if self.w == self.last {
+                self.m &= self.last_mask;
+            }
         }
-        if w == last && !end.is_multiple_of(64) {
-            m &= u64::MAX >> (64 - end % 64);
-        }
-        while m != 0 {
-            let bit = 64 * w + m.trailing_zeros() as usize;
-            m &= m - 1;
-            f(bit - start);
-        }
+        let bit = 64 * self.w + self.m.trailing_zeros() as usize;
+        self.m &= self.m - 1;
+        Some(bit - self.start)
     }
 }
 
@@ -1076,13 +1096,13 @@ fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], wor
     let mut acc = *slot;
     let mut n = 0;
     let base = p.w as usize + col;
-    for_each_bit(words, p.src_start as usize, p.src_end as usize, |i| {
+    for i in bits(words, p.src_start as usize, p.src_end as usize) {
         let row: &[i32; W] = weights[base + i * width..base + i * width + W].try_into().expect("W weights");
         for j in 0..W {
             acc[j] = acc[j].wrapping_add(row[j]);
         }
         n += 1;
-    });
+    }
     *slot = acc;
     n
 }

@@ -236,3 +236,23 @@ fn segments_without_possible_overflows_get_the_unchecked_kernel() {
     let wide = BatchSimulator::new(&synth::build(&spec).unwrap(), 2).unwrap();
     assert_eq!((wide.kernel(), wide.unchecked_segments()), ("reference", (0, 0)));
 }
+
+#[test]
+fn the_golden_programs_match_the_reference() {
+    // Compiled programs with several layers on one core (an encoder, two hidden layers):
+    // segments that start inside a core and off the 8-compartment grid.
+    let dir = workspace_root().join("tests/cases/programs");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if !path.to_string_lossy().ends_with(".program.json") {
+            continue;
+        }
+        let program = Program::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let obs = observations(10, program.n_inputs(), 21, -1.0, 1.0);
+        let (spikes, _) = check(&program, &obs, 4, Some("vector"));
+        assert!(spikes > 0, "{}: no spikes", path.display());
+        n += 1;
+    }
+    assert!(n >= 4, "{n} golden programs found in {}", dir.display());
+}

@@ -127,6 +127,7 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
     // whose v clipped (the first four count equalities, subtracted from the total at the end).
     let (mut idle, mut q_same, mut u_same, mut u2_same, mut clip_max, mut clip_min) =
         (zero, zero, zero, zero, zero, zero);
+    let (mut word, mut word_at, mut shift) = (0u64, bit0 / 64, bit0 % 64);
     for at in (0..full).step_by(8) {
         let q_raw = if DU::INPUT {
             let x = load(s.q, at);
@@ -169,14 +170,19 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
             store(s.u, at, u1);
         }
         store_u(s.spike_count, at, _mm256_sub_epi32(load_u(s.spike_count, at), fire));
-        let bits = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u64;
-        if bits != 0 {
-            let b = bit0 + at;
-            words[b / 64] |= bits << (b % 64);
-            if b % 64 > 56 {
-                words[b / 64 + 1] |= bits >> (64 - b % 64);
-            }
+        // The flags gather in `word` (bit `shift` on) and go out a word at a time.
+        let bits = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u32 as u64;
+        word |= bits << shift;
+        shift += 8;
+        if shift >= 64 {
+            words[word_at] |= word;
+            word_at += 1;
+            shift -= 64;
+            word = if shift == 0 { 0 } else { bits >> (8 - shift) };
         }
+    }
+    if shift > 0 {
+        words[word_at] |= word;
     }
     let mut st = SegmentStats::default();
     st.active = full as u32 - hsum(idle);
