@@ -1096,12 +1096,29 @@ fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], wor
     let mut acc = *slot;
     let mut n = 0;
     let base = p.w as usize + col;
-    for i in bits(words, p.src_start as usize, p.src_end as usize) {
-        let row: &[i32; W] = weights[base + i * width..base + i * width + W].try_into().expect("W weights");
-        for j in 0..W {
-            acc[j] = acc[j].wrapping_add(row[j]);
+    let (start, end) = (p.src_start as usize, p.src_end as usize);
+    let rows = &weights[base..base + (end - start - 1) * width + W];
+    // The run's fire bits, word by word, masked to the run (a plain loop: the per-spike work
+    // is a few instructions, so the iteration's own overhead matters).
+    let (first, last) = (start / 64, (end - 1) / 64);
+    for w in first..=last {
+        let mut m = words[w];
+        if w == first {
+            m &= u64::MAX << (start % 64);
         }
-        n += 1;
+        if w == last && !end.is_multiple_of(64) {
+            m &= u64::MAX >> (64 - end % 64);
+        }
+        let from = (64 * w).wrapping_sub(start);
+        while m != 0 {
+            let i = from.wrapping_add(m.trailing_zeros() as usize);
+            m &= m - 1;
+            let row: &[i32; W] = rows[i * width..i * width + W].try_into().expect("W weights");
+            for j in 0..W {
+                acc[j] = acc[j].wrapping_add(row[j]);
+            }
+            n += 1;
+        }
     }
     *slot = acc;
     n

@@ -16,7 +16,7 @@ use std::arch::x86_64::{
     _mm256_andnot_si256, _mm256_blendv_epi8, _mm256_castsi256_ps, _mm256_cmpeq_epi32, _mm256_cmpgt_epi32,
     _mm256_extracti128_si256, _mm256_loadu_si256, _mm256_max_epi32, _mm256_min_epi32, _mm256_movemask_ps,
     _mm256_mullo_epi32, _mm256_or_si256, _mm256_set1_epi32, _mm256_setzero_si256, _mm256_slli_epi32, _mm256_srai_epi32,
-    _mm256_srli_epi32, _mm256_storeu_si256, _mm256_sub_epi32, _mm256_xor_si256,
+    _mm256_srli_epi32, _mm256_storeu_si256, _mm256_sub_epi32, _mm256_testz_si256, _mm256_xor_si256,
 };
 
 use super::{Consts, Decay, Kind, Params, Registers, kernel, pack_flags};
@@ -123,53 +123,68 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
     let one = _mm256_set1_epi32(1);
     let (vmin, vmax) = (_mm256_set1_epi32(k.vmin), _mm256_set1_epi32(k.vmax));
     let neg_vmin = k.vmin < 0;
-    // Per lane: compartments that were inactive, whose q, u and u + bias did not wrap, and
-    // whose v clipped (the first four count equalities, subtracted from the total at the end).
-    let (mut idle, mut q_same, mut u_same, mut u2_same, mut clip_max, mut clip_min) =
-        (zero, zero, zero, zero, zero, zero);
+    // Every array cut to the vector part once, so that the loop's index checks fold away.
+    let (r_u, r_v, vth, refract) = (&p.r_u[..full], &p.r_v[..full], &p.vth[..full], &p.refract[..full]);
+    let (bias, q, u) = (&s.bias[..full], &mut s.q[..full], &mut s.u[..full]);
+    let (v, refc, spike_count) = (&mut s.v[..full], &mut s.refc[..full], &mut s.spike_count[..full]);
+    // Per lane: compartments that were inactive (subtracted from the total at the end).
+    let mut idle = zero;
+    let mut st = SegmentStats::default();
     let (mut word, mut word_at, mut shift) = (0u64, bit0 / 64, bit0 % 64);
-    for at in (0..full).step_by(8) {
+    for c in 0..full / 8 {
+        let at = 8 * c;
         let q_raw = if DU::INPUT {
-            let x = load(s.q, at);
-            store(s.q, at, zero);
+            let x = load(q, at);
+            store(q, at, zero);
             x
         } else {
             zero
         };
         let q_in = if CHECKS { wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw) } else { q_raw };
-        let u0 = if DU::INPUT { load(s.u, at) } else { zero };
-        let u_sum = _mm256_add_epi32(decay(k.du, u0, p.r_u, at), q_in);
+        let u0 = if DU::INPUT { load(u, at) } else { zero };
+        let u_sum = _mm256_add_epi32(decay(k.du, u0, r_u, at), q_in);
         let u1 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u_sum) } else { u_sum };
-        let u2_sum = _mm256_add_epi32(u1, load(s.bias, at));
+        let u2_sum = _mm256_add_epi32(u1, load(bias, at));
         let u2 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum) } else { u2_sum };
-        let v0 = load(s.v, at);
-        let v_sum = _mm256_add_epi32(decay(k.dv, v0, p.r_v, at), u2);
+        let v0 = load(v, at);
+        let v_sum = _mm256_add_epi32(decay(k.dv, v0, r_v, at), u2);
         let v1 = if CHECKS {
-            q_same = _mm256_sub_epi32(q_same, _mm256_cmpeq_epi32(q_in, q_raw));
-            u_same = _mm256_sub_epi32(u_same, _mm256_cmpeq_epi32(u1, u_sum));
-            u2_same = _mm256_sub_epi32(u2_same, _mm256_cmpeq_epi32(u2, u2_sum));
-            clip_max = _mm256_sub_epi32(clip_max, _mm256_cmpgt_epi32(v_sum, vmax));
-            if neg_vmin {
-                clip_min = _mm256_sub_epi32(clip_min, _mm256_cmpgt_epi32(vmin, v_sum));
+            // Wraps and clips are rare: one test of their union per vector, and the counts
+            // only when there is one.
+            let wrapped = _mm256_or_si256(
+                _mm256_or_si256(_mm256_xor_si256(q_in, q_raw), _mm256_xor_si256(u1, u_sum)),
+                _mm256_xor_si256(u2, u2_sum),
+            );
+            let over = _mm256_cmpgt_epi32(v_sum, vmax);
+            let under = if neg_vmin { _mm256_cmpgt_epi32(vmin, v_sum) } else { zero };
+            let odd = _mm256_or_si256(wrapped, _mm256_or_si256(over, under));
+            if _mm256_testz_si256(odd, odd) == 0 {
+                let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(m)).count_ones();
+                let differ = |a: __m256i, b: __m256i| 8 - count(_mm256_cmpeq_epi32(a, b));
+                st.q_wrap += differ(q_in, q_raw);
+                st.u_wrap += differ(u1, u_sum);
+                st.u2_wrap += differ(u2, u2_sum);
+                st.v_clip_max += count(over);
+                st.v_clip_min += count(under);
             }
             _mm256_max_epi32(_mm256_min_epi32(v_sum, vmax), vmin)
         } else {
             _mm256_max_epi32(v_sum, vmin)
         };
-        let r0 = if REFRACT { load(s.refc, at) } else { zero };
+        let r0 = if REFRACT { load(refc, at) } else { zero };
         let any = _mm256_or_si256(_mm256_or_si256(_mm256_or_si256(q_raw, u0), _mm256_or_si256(v0, v1)), r0);
         idle = _mm256_sub_epi32(idle, _mm256_cmpeq_epi32(any, zero));
         let v2 = if REFRACT { _mm256_andnot_si256(_mm256_cmpgt_epi32(r0, zero), v1) } else { v1 };
-        let fire = _mm256_cmpgt_epi32(v2, load(p.vth, at));
-        store(s.v, at, _mm256_andnot_si256(fire, v2));
+        let fire = _mm256_cmpgt_epi32(v2, load(vth, at));
+        store(v, at, _mm256_andnot_si256(fire, v2));
         if REFRACT {
-            let next = _mm256_blendv_epi8(r0, load(p.refract, at), fire);
-            store(s.refc, at, _mm256_max_epi32(_mm256_sub_epi32(next, one), zero));
+            let next = _mm256_blendv_epi8(r0, load(refract, at), fire);
+            store(refc, at, _mm256_max_epi32(_mm256_sub_epi32(next, one), zero));
         }
         if DU::INPUT {
-            store(s.u, at, u1);
+            store(u, at, u1);
         }
-        store_u(s.spike_count, at, _mm256_sub_epi32(load_u(s.spike_count, at), fire));
+        store_u(spike_count, at, _mm256_sub_epi32(load_u(spike_count, at), fire));
         // The flags gather in `word` (bit `shift` on) and go out a word at a time.
         let bits = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u32 as u64;
         word |= bits << shift;
@@ -184,15 +199,7 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
     if shift > 0 {
         words[word_at] |= word;
     }
-    let mut st = SegmentStats::default();
     st.active = full as u32 - hsum(idle);
-    if CHECKS {
-        st.q_wrap = full as u32 - hsum(q_same);
-        st.u_wrap = full as u32 - hsum(u_same);
-        st.u2_wrap = full as u32 - hsum(u2_same);
-        st.v_clip_max = hsum(clip_max);
-        st.v_clip_min = hsum(clip_min);
-    }
     if full < n {
         let r = full..n;
         let tail = Params {
