@@ -614,9 +614,9 @@ impl BatchSimulator {
 /// The copies of the step loop: one source, compiled for these instruction sets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Isa {
-    /// AVX-512 (F, BW, VL, DQ): 16 compartments per vector.
+    /// AVX-512 (F, BW, VL, DQ, with POPCNT and BMI1/2): 16 compartments per vector.
     Avx512,
-    /// AVX2: 8 compartments per vector.
+    /// AVX2 (with POPCNT and BMI1/2): 8 compartments per vector.
     Avx2,
     /// The build's baseline target (SSE2 on x86-64).
     Portable,
@@ -637,10 +637,13 @@ impl Isa {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::is_x86_feature_detected as has;
-            if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq") && has!("avx2") {
+            // POPCNT and BMI1/2 come with every AVX2 CPU in practice; they are checked all the
+            // same, since the copies are compiled with them (spike counts, bit scans).
+            let scalar = has!("popcnt") && has!("bmi1") && has!("bmi2");
+            if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq") && has!("avx2") && scalar {
                 out.push(Isa::Avx512);
             }
-            if has!("avx2") {
+            if has!("avx2") && scalar {
                 out.push(Isa::Avx2);
             }
         }
@@ -792,20 +795,21 @@ impl Fast {
             Isa::Avx512 => unsafe { self.run_avx512(tables, k, n) },
             #[cfg(target_arch = "x86_64")]
             #[allow(unsafe_code)]
-            // SAFETY: `Isa::Avx2` is chosen only when this CPU has AVX2, all `run_avx2` enables.
+            // SAFETY: `Isa::Avx2` is chosen only when this CPU has AVX2, POPCNT, BMI1 and BMI2, all
+            // `run_avx2` enables.
             Isa::Avx2 => unsafe { self.run_avx2(tables, k, n) },
             _ => self.run_portable(tables, k, n),
         }
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq")]
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
     fn run_avx512(&mut self, tables: &[CoreTables], k: usize, n: u32) {
         self.run_with::<false>(tables, k, n);
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
     fn run_avx2(&mut self, tables: &[CoreTables], k: usize, n: u32) {
         self.run_with::<true>(tables, k, n);
     }
