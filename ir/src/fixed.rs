@@ -50,9 +50,11 @@ fn round_half_even_shift(b: i64, exp: u8) -> i64 {
     if exp == 0 {
         return b;
     }
+    // For a power of two, Euclidean division is an arithmetic shift and the remainder a mask
+    // (a division instruction here cost more than the rest of a host bias write).
     let divisor = 1i64 << exp;
-    let floor = b.div_euclid(divisor);
-    let rest = b.rem_euclid(divisor);
+    let floor = b >> exp;
+    let rest = b & (divisor - 1);
     let half = divisor / 2;
     if rest > half || (rest == half && floor % 2 != 0) { floor + 1 } else { floor }
 }
@@ -60,6 +62,21 @@ fn round_half_even_shift(b: i64, exp: u8) -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_shifted_rounding_equals_euclidean_division() {
+        let reference = |b: i64, exp: u8| {
+            let d = 1i64 << exp;
+            let (floor, rest) = (b.div_euclid(d), b.rem_euclid(d));
+            if rest > d / 2 || (rest == d / 2 && floor % 2 != 0) { floor + 1 } else { floor }
+        };
+        for exp in 1..=BIAS_EXP_MAX {
+            for b in (-70_000..70_000).chain([i64::from(i32::MIN), i64::from(i32::MAX), -(1 << 40) - 3, (1 << 40) + 5])
+            {
+                assert_eq!(round_half_even_shift(b, exp), reference(b, exp), "b {b} exp {exp}");
+            }
+        }
+    }
 
     #[test]
     fn bias_split_uses_the_smallest_exponent_and_rounds_half_to_even() {

@@ -542,8 +542,9 @@ impl BatchSimulator {
                     }
                 }
                 Engine::Fast(fast) => {
+                    let isa = fast.isa;
                     for (i, (io, o)) in fast.io.iter_mut().zip(group).enumerate() {
-                        io.plan(o.as_ref()).map_err(|e| fail(i, e, out))?;
+                        plan(isa, io, o.as_ref()).map_err(|e| fail(i, e, out))?;
                     }
                     fast.infer_group(&self.program, &self.tables, group.len());
                     for l in 0..group.len() {
@@ -1126,6 +1127,25 @@ fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], wor
     }
     *slot = acc;
     n
+}
+
+/// Plans one observation's input (`Io::plan`), compiled with AVX2 where the step loop runs
+/// on it: the host affine input's sums then go four at a time (the same operations in the
+/// same order, so the same biases).
+fn plan(isa: Isa, io: &mut Io, observation: &[f32]) -> Result<(), SimError> {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        // SAFETY: both ISAs are chosen only on CPUs with AVX2 (`Isa::available`).
+        Isa::Avx2 | Isa::Avx512 => unsafe { plan_avx2(io, observation) },
+        _ => io.plan(observation),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn plan_avx2(io: &mut Io, observation: &[f32]) -> Result<(), SimError> {
+    io.plan(observation)
 }
 
 /// Stores `inf` as `out[i]` (`i` is at most `out.len()`).

@@ -299,6 +299,7 @@ impl Io {
 
     /// Computes every bias write for `observation` into the scratch list, checking everything
     /// before anything is written.
+    #[inline(always)] // so that the batch's AVX2 wrapper compiles it with AVX2 (`batch::plan_avx2`)
     pub(crate) fn plan(&mut self, observation: &[f32]) -> Result<(), SimError> {
         if observation.len() != self.n_inputs {
             return Err(SimError::ObservationLength { expected: self.n_inputs, found: observation.len() });
