@@ -1106,8 +1106,8 @@ fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], wor
     // The run's fire bits, word by word, masked to the run (a plain loop: the per-spike work
     // is a few instructions, so the iteration's own overhead matters).
     let (first, last) = (start / 64, (end - 1) / 64);
-    for w in first..=last {
-        let mut m = words[w];
+    for (w, &word) in words.iter().enumerate().take(last + 1).skip(first) {
+        let mut m = word;
         if w == first {
             m &= u64::MAX << (start % 64);
         }
