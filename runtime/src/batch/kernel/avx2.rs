@@ -122,7 +122,7 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
     let zero = _mm256_setzero_si256();
     let one = _mm256_set1_epi32(1);
     let (vmin, vmax) = (_mm256_set1_epi32(k.vmin), _mm256_set1_epi32(k.vmax));
-    let neg_vmin = k.vmin < 0;
+    let count_min = _mm256_set1_epi32(-i32::from(k.vmin < 0));
     // Every array cut to the vector part once, so that the loop's index checks fold away.
     let (r_u, r_v, vth, refract) = (&p.r_u[..full], &p.r_v[..full], &p.vth[..full], &p.refract[..full]);
     let (bias, q, u) = (&s.bias[..full], &mut s.q[..full], &mut s.u[..full]);
@@ -156,7 +156,8 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
                 _mm256_xor_si256(u2, u2_sum),
             );
             let over = _mm256_cmpgt_epi32(v_sum, vmax);
-            let under = if neg_vmin { _mm256_cmpgt_epi32(vmin, v_sum) } else { zero };
+            // Clipping at vmin = 0 is rectification, not counted: `count_min` is 0 then.
+            let under = _mm256_and_si256(_mm256_cmpgt_epi32(vmin, v_sum), count_min);
             let odd = _mm256_or_si256(wrapped, _mm256_or_si256(over, under));
             if _mm256_testz_si256(odd, odd) == 0 {
                 let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(m)).count_ones();
