@@ -179,6 +179,16 @@ pub(crate) struct SegmentStats {
 }
 
 impl SegmentStats {
+    /// Adds `other`'s activity and overflow counts (a segment updated in two parts).
+    pub fn add_activity(&mut self, other: &SegmentStats) {
+        self.active += other.active;
+        self.q_wrap += other.q_wrap;
+        self.u_wrap += other.u_wrap;
+        self.u2_wrap += other.u2_wrap;
+        self.v_clip_max += other.v_clip_max;
+        self.v_clip_min += other.v_clip_min;
+    }
+
     /// Adds one spike of a compartment with fan-out `f`.
     #[inline(always)]
     pub fn record_spike(&mut self, f: &tables::Fanout) {

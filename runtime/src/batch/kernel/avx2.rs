@@ -23,39 +23,24 @@ use super::{Consts, Decay, Kind, Params, Registers, kernel, pack_flags};
 use crate::lif;
 use crate::sim::SegmentStats;
 
-/// Eight `i32` from `at`.
+/// Eight 32-bit values (`i32` or `u32`) from `at`.
 #[target_feature(enable = "avx2")]
 #[inline]
-fn load(x: &[i32], at: usize) -> __m256i {
-    let a: &[i32; 8] = x[at..at + 8].try_into().expect("eight values");
+fn load<T: Copy>(x: &[T], at: usize) -> __m256i {
+    const { assert!(size_of::<T>() == 4, "a vector holds eight 32-bit values") };
+    let a: &[T; 8] = x[at..at + 8].try_into().expect("eight values");
     // SAFETY: `a` is 32 readable bytes; `loadu` has no alignment requirement.
     unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
 }
 
-/// Stores eight `i32` from `at`.
+/// Stores eight 32-bit values from `at`.
 #[target_feature(enable = "avx2")]
 #[inline]
-fn store(x: &mut [i32], at: usize, v: __m256i) {
-    let a: &mut [i32; 8] = (&mut x[at..at + 8]).try_into().expect("eight values");
+fn store<T: Copy>(x: &mut [T], at: usize, v: __m256i) {
+    const { assert!(size_of::<T>() == 4, "a vector holds eight 32-bit values") };
+    let a: &mut [T; 8] = (&mut x[at..at + 8]).try_into().expect("eight values");
     // SAFETY: `a` is 32 writable bytes, borrowed exclusively; `storeu` has no alignment
     // requirement.
-    unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) }
-}
-
-/// Eight `u32` from `at`, as `i32` lanes.
-#[target_feature(enable = "avx2")]
-#[inline]
-fn load_u(x: &[u32], at: usize) -> __m256i {
-    let a: &[u32; 8] = x[at..at + 8].try_into().expect("eight values");
-    // SAFETY: as `load`.
-    unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
-}
-
-#[target_feature(enable = "avx2")]
-#[inline]
-fn store_u(x: &mut [u32], at: usize, v: __m256i) {
-    let a: &mut [u32; 8] = (&mut x[at..at + 8]).try_into().expect("eight values");
-    // SAFETY: as `store`.
     unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) }
 }
 
@@ -185,7 +170,7 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
         if DU::INPUT {
             store(u, at, u1);
         }
-        store_u(spike_count, at, _mm256_sub_epi32(load_u(spike_count, at), fire));
+        store(spike_count, at, _mm256_sub_epi32(load(spike_count, at), fire));
         // The flags gather in `word` (bit `shift` on) and go out a word at a time.
         let bits = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u32 as u64;
         word |= bits << shift;
@@ -219,12 +204,7 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
         };
         let t = kernel::<DU, DV, CHECKS, REFRACT>(k, tail, regs, &mut fired[..n - full]);
         pack_flags(fired, n - full, bit0 + full, words);
-        st.active += t.active;
-        st.q_wrap += t.q_wrap;
-        st.u_wrap += t.u_wrap;
-        st.u2_wrap += t.u2_wrap;
-        st.v_clip_max += t.v_clip_max;
-        st.v_clip_min += t.v_clip_min;
+        st.add_activity(&t);
     }
     st
 }
