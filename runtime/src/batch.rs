@@ -780,8 +780,12 @@ impl Fast {
         );
         inf.action = action(&program.head, &inf.outputs);
         inf.step_log.n_cores = n_cores;
-        inf.step_log.steps.clear();
-        inf.step_log.steps.extend_from_slice(&self.log[l]);
+        // The lane's log becomes the result's, and the result's old buffer the lane's next
+        // log (reserved here, so that the step loop does not allocate): no copy.
+        std::mem::swap(&mut inf.step_log.steps, &mut self.log[l]);
+        let log = &mut self.log[l];
+        log.clear();
+        log.reserve(inf.step_log.steps.len());
         inf.step_log.truncated = false;
         inf.footprint = footprint;
     }

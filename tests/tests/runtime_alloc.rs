@@ -1,6 +1,7 @@
-//! The simulator's step loop never allocates: a counting global allocator sees no
-//! allocation while programs step (spikes, deliveries, host spikes and the step log
-//! included). Kept in its own test binary so that no other test allocates meanwhile.
+//! The simulator's step loop never allocates, nor does a batch into used result buffers: a
+//! counting global allocator sees no allocation while programs step (spikes, deliveries,
+//! host spikes and the step log included) or while a second batch runs. Kept in its own test
+//! binary, as one test, so that nothing else allocates meanwhile.
 
 #![allow(unsafe_code)] // a counting allocator needs `unsafe impl GlobalAlloc`
 
@@ -38,7 +39,7 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 #[test]
-fn stepping_never_allocates() {
+fn stepping_and_batches_never_allocate() {
     let mut rate = RandomOptions::mlp(6, &[40, 30], 4);
     rate.rate_input = true;
     for opts in [RandomOptions::mlp(30, &[64, 64], 5), rate, RandomOptions::mlp(256, &[600, 300], 10)] {
@@ -57,5 +58,24 @@ fn stepping_never_allocates() {
         let after = ALLOCATIONS.load(Ordering::Relaxed);
         assert!(sim.counters().total.spikes > 0);
         assert_eq!(after - before, 0, "{} allocations while stepping {:?}", after - before, opts.hidden);
+    }
+    // In the same test (a second one would allocate meanwhile): once the results' vector has
+    // grown, `infer_batch_into` reuses every buffer: input planning, the step loop, the
+    // counters, the step logs (swapped, not copied) and the outputs. A group that does not
+    // fill the lanes is included (13 observations on 4 lanes).
+    let mut rate = RandomOptions::mlp(6, &[40, 30], 4);
+    rate.rate_input = true;
+    for opts in [RandomOptions::mlp(30, &[64, 64], 5), rate] {
+        let program = synth::build(&synth::random_network(8, &opts)).unwrap();
+        let mut batch = s2act_runtime::BatchSimulator::new(&program, 4).unwrap();
+        let observations: Vec<Vec<f32>> =
+            (0..13).map(|k| (0..opts.n_inputs).map(|i| ((i + k) % 5) as f32 / 4.0).collect()).collect();
+        let mut out = Vec::new();
+        batch.infer_batch_into(&observations, &mut out).unwrap();
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        batch.infer_batch_into(&observations, &mut out).unwrap();
+        let after = ALLOCATIONS.load(Ordering::Relaxed);
+        assert!(out.iter().all(|inf| inf.counters.total.spikes > 0));
+        assert_eq!(after - before, 0, "{} allocations in a second batch of {:?}", after - before, opts.hidden);
     }
 }
