@@ -197,8 +197,6 @@ impl Plan {
             }
         }
         targets.resize(weights.len(), 0);
-        // Deliveries per input axon in one step: one per route into it, plus one host spike.
-        let mut multiplicity: Vec<Vec<i64>> = tables.iter().map(|t| vec![1; t.rows.len()]).collect();
         let mut send = vec![Send::default(); stride];
         let (mut projections, mut proj_weights, mut uniform_send) = (Vec::new(), Vec::new(), Vec::new());
         for (c, t) in tables.iter().enumerate() {
@@ -207,13 +205,7 @@ impl Plan {
                     let pos = core_off[c] + cx;
                     let f = t.fanout[cx];
                     send[pos] = Send { msgs: f.msgs, key: tables::route_latency_key(f.worst), worst: f.worst };
-                    t.outs_of(cx)
-                        .iter()
-                        .map(|d| {
-                            multiplicity[d.core as usize][d.axon as usize] += 1;
-                            axon_row[axon_base[d.core as usize] + d.axon as usize]
-                        })
-                        .collect()
+                    t.outs_of(cx).iter().map(|d| axon_row[axon_base[d.core as usize] + d.axon as usize]).collect()
                 })
                 .collect();
             let first = send[core_off[c]];
@@ -221,11 +213,8 @@ impl Plan {
             uniform_send.push(send[core_off[c]..core_off[c] + t.n_cx()].iter().all(same).then_some(first));
             projections.push(project(&outs, &weights, &mut proj_weights));
         }
-        let shapes: Vec<Vec<Shape>> = tables
-            .iter()
-            .zip(&multiplicity)
-            .map(|(t, m)| t.segments.iter().map(|seg| Shape::of(t, seg, m)).collect())
-            .collect();
+        let shapes: Vec<Vec<Shape>> =
+            tables.iter().map(|t| t.segments.iter().map(|seg| Shape::of(t, seg)).collect()).collect();
         let mut seg_base = Vec::with_capacity(tables.len());
         let mut n_segs = 0;
         for s in &shapes {

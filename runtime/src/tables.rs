@@ -81,6 +81,10 @@ pub(crate) struct CoreTables {
     /// `(axon, layer, synapses)`: how many synapses of each input axon end in each layer, to
     /// attribute synaptic operations to layers after the fact.
     pub axon_layers: Vec<(u32, usize, u32)>,
+    /// Per compartment: the largest magnitude one step's synaptic input can have (every
+    /// synapse into it, times the deliveries its axon can get in one step: one per route
+    /// into it plus one host spike).
+    pub q_bound: Vec<i64>,
     /// Whether some compartment's input of one step can exceed `i32` (then `q` is kept in
     /// 64 bits so that every wrap of the 21-bit register is seen).
     pub wide_q: bool,
@@ -111,6 +115,7 @@ impl CoreTables {
             fanout: vec![Fanout::default(); n],
             segments: segments(cx_layer),
             axon_layers: Vec::new(),
+            q_bound: Vec::new(),
             wide_q: false,
         };
         for cx in &core.compartments {
@@ -163,6 +168,7 @@ impl CoreTables {
             self.axon_layers.extend(per_layer.into_iter().map(|(layer, n)| (axon_idx as u32, layer, n)));
         }
         self.wide_q = bound.iter().any(|&b| b > i64::from(i32::MAX));
+        self.q_bound = bound;
     }
 
     fn build_routes(&mut self, program: &Program, core: &Core) {

@@ -29,7 +29,7 @@ mod avx2;
 
 use crate::lif;
 use crate::sim::SegmentStats;
-use crate::tables::{CoreTables, Row, Segment};
+use crate::tables::{CoreTables, Segment};
 
 /// The per-compartment parameters of one segment.
 pub(super) struct Params<'a> {
@@ -64,28 +64,14 @@ pub(super) struct Shape {
 const HOST_BIAS_MAX: i64 = (lif::BIAS_MANT_MAX + 1) << lif::BIAS_EXP_MAX;
 
 impl Shape {
-    /// The shape of segment `seg` of core `t`, whose input axons can each be delivered at
-    /// most `multiplicity[axon]` times in one step.
-    pub fn of(t: &CoreTables, seg: &Segment, multiplicity: &[i64]) -> Shape {
+    /// The shape of segment `seg` of core `t` (its input bound is the tables' `q_bound`).
+    pub fn of(t: &CoreTables, seg: &Segment) -> Shape {
         let r = seg.start..seg.end;
         let input = !t.rows.is_empty();
         let du = if input { DecayKind::of(&t.r_u[r.clone()]) } else { DecayKind::NoInput };
         let dv = DecayKind::of(&t.r_v[r.clone()]);
         let refract = t.refract[r.clone()].iter().any(|&d| d > 1);
-        // The step's input bound per compartment of the segment.
-        let mut q_bound = vec![0i64; r.len()];
-        for (row, &mult) in t.rows.iter().zip(multiplicity) {
-            let (start, len) = (row.start as usize, row.len as usize);
-            for i in 0..len {
-                let target =
-                    if row.base == Row::SPARSE { usize::from(t.targets[start + i]) } else { row.base as usize + i };
-                if r.contains(&target) {
-                    let w = i64::from(t.weights[start + i]) << row.shift;
-                    q_bound[target - r.start] += mult * w.abs();
-                }
-            }
-        }
-        let q_max = q_bound.iter().copied().max().unwrap_or(0);
+        let q_max = t.q_bound[r.clone()].iter().copied().max().unwrap_or(0);
         let r_u_max = t.r_u[r.clone()].iter().copied().max().unwrap_or(0).clamp(0, 4095);
         let den = 4096 - i64::from(r_u_max);
         let u_max = (q_max * 4096 + den - 1) / den;
