@@ -49,9 +49,7 @@ use s2act_ir::program::{CompartmentRef, Program};
 use crate::counters::{CoreStep, Counts};
 use crate::error::SimError;
 use crate::infer::{Inference, Io, Probe, action};
-use crate::sim::{
-    Footprint, SegmentStats, Simulator, assemble_counters_into, count_bias_saturation, layer_spike_counts, locate,
-};
+use crate::sim::{Footprint, Simulator, assemble_counters_into, count_bias_saturation, layer_spike_counts, locate};
 use crate::tables::{self, CoreTables, Row};
 
 mod kernel;
@@ -283,28 +281,6 @@ struct CoreParams {
     refract: Vec<i32>,
 }
 
-/// One segment's activity and overflow counts summed over one lane's inference.
-#[derive(Clone, Copy, Debug, Default)]
-struct SegTotals {
-    active: u64,
-    q_wrap: u64,
-    u_wrap: u64,
-    u2_wrap: u64,
-    v_clip_max: u64,
-    v_clip_min: u64,
-}
-
-impl SegTotals {
-    fn add(&mut self, st: &SegmentStats) {
-        self.active += u64::from(st.active);
-        self.q_wrap += u64::from(st.q_wrap);
-        self.u_wrap += u64::from(st.u_wrap);
-        self.u2_wrap += u64::from(st.u2_wrap);
-        self.v_clip_max += u64::from(st.v_clip_max);
-        self.v_clip_min += u64::from(st.v_clip_min);
-    }
-}
-
 /// The state of every lane. Registers are lane-major: lane `l`'s position `p` is at
 /// `l * plan.stride + p`. Counts that follow from the spike counts (spikes, messages, hops,
 /// synaptic operations, deliveries per axon) are derived when a lane's result is assembled,
@@ -322,8 +298,9 @@ struct Fast {
     fired: Vec<u64>,
     /// Fire flags of one segment, one byte each (scratch; padded to whole `u64`s).
     flags: Vec<u8>,
-    /// Per lane, per segment (`l * plan.n_segs + seg_base[c] + s`).
-    totals: Vec<SegTotals>,
+    /// Per lane, per segment (`l * plan.n_segs + seg_base[c] + s`): the segment's activity
+    /// and overflow counts so far (the rest of its counts follow from the spike counts).
+    totals: Vec<Counts>,
     /// Per lane, per core: host spikes received.
     host_spikes: Vec<u64>,
     /// Per lane, per core, and per lane, core and layer: bias saturations of the writes.
@@ -372,7 +349,7 @@ impl Fast {
             spike_count: vec![0; lanes * stride],
             fired: vec![0; lanes * plan.words],
             flags: vec![0; max_seg.div_ceil(8) * 8],
-            totals: vec![SegTotals::default(); lanes * plan.n_segs],
+            totals: vec![Counts::default(); lanes * plan.n_segs],
             host_spikes: vec![0; lanes * n_cores],
             saturation: vec![Counts::default(); lanes * n_cores],
             saturation_layer: vec![Counts::default(); lanes * n_cores * n_layers],
@@ -410,7 +387,7 @@ impl Fast {
             self.bias[r.start + off..r.start + off + t.n_cx()].copy_from_slice(&t.bias);
         }
         self.fired[l * plan.words..(l + 1) * plan.words].fill(0);
-        self.totals[l * plan.n_segs..(l + 1) * plan.n_segs].fill(SegTotals::default());
+        self.totals[l * plan.n_segs..(l + 1) * plan.n_segs].fill(Counts::default());
         let n_cores = tables.len();
         self.host_spikes[l * n_cores..(l + 1) * n_cores].fill(0);
         self.saturation[l * n_cores..(l + 1) * n_cores].fill(Counts::default());
@@ -714,15 +691,7 @@ impl Fast {
             let lc = l * n_cores + c;
             let core = &mut counts[c];
             for (s, seg) in t.segments.iter().enumerate() {
-                let tot = self.totals[l * plan.n_segs + plan.seg_base[c] + s];
-                let mut k = Counts {
-                    cx_active: tot.active,
-                    cx_inactive: steps * (seg.end - seg.start) as u64 - tot.active,
-                    ..Counts::default()
-                };
-                let o = &mut k.overflows;
-                (o.q_wrap, o.u_wrap, o.u2_wrap, o.v_clip_max, o.v_clip_min) =
-                    (tot.q_wrap, tot.u_wrap, tot.u2_wrap, tot.v_clip_max, tot.v_clip_min);
+                let mut k = self.totals[l * plan.n_segs + plan.seg_base[c] + s];
                 let base = l * plan.stride + plan.core_off[c];
                 for (cx, &n) in spike_count[base + seg.start..base + seg.end].iter().enumerate() {
                     if n == 0 {
@@ -870,7 +839,7 @@ impl Fast {
                     };
                     let st = shape.update::<AVX2>(t.vmin, t.vmax, p, regs, &mut self.flags, words, seg.start);
                     active += st.active;
-                    self.totals[l * plan.n_segs + plan.seg_base[c] + s].add(&st);
+                    st.add_to(&mut self.totals[l * plan.n_segs + plan.seg_base[c] + s], seg.end - seg.start);
                 }
                 self.step[l * n_cores + c] =
                     CoreStep { cx_active: active, cx_inactive: t.n_cx() as u32 - active, ..CoreStep::default() };
