@@ -170,7 +170,7 @@ impl Plan {
         let mut stride = 0;
         for t in tables {
             core_off.push(stride);
-            stride += t.n_cx().div_ceil(ALIGN).max(1) * ALIGN;
+            stride += block(t);
         }
         let mut axon_base = Vec::with_capacity(tables.len());
         let mut n_axons = 0;
@@ -229,10 +229,9 @@ impl Plan {
             params: tables
                 .iter()
                 .map(|t| {
-                    let block = t.n_cx().div_ceil(ALIGN).max(1) * ALIGN;
                     let pad = |x: &[i32], fill: i32| {
                         let mut v = x.to_vec();
-                        v.resize(block, fill);
+                        v.resize(block(t), fill);
                         v
                     };
                     let refract: Vec<i32> = t.refract.iter().map(|&r| i32::from(r)).collect();
@@ -247,7 +246,7 @@ impl Plan {
             kernel_len: tables
                 .iter()
                 .map(|t| {
-                    let block = t.n_cx().div_ceil(ALIGN).max(1) * ALIGN;
+                    let block = block(t);
                     t.segments
                         .iter()
                         .map(|seg| {
@@ -270,6 +269,18 @@ impl Plan {
             axon_row,
         }
     }
+}
+
+impl Plan {
+    /// Lane `l`'s position of compartment `cx` of core `core_idx`.
+    fn at(&self, l: usize, core_idx: usize, cx: usize) -> usize {
+        l * self.stride + self.core_off[core_idx] + cx
+    }
+}
+
+/// The compartments core `t`'s block takes in a lane: its own, rounded up to `ALIGN`.
+fn block(t: &CoreTables) -> usize {
+    t.n_cx().div_ceil(ALIGN).max(1) * ALIGN
 }
 
 /// One core's per-compartment parameters, padded (see `Plan::params`).
@@ -339,7 +350,8 @@ impl Fast {
         let (stride, n_cores, n_layers) = (plan.stride, tables.len(), program.layers.len());
         let max_seg = plan.kernel_len.iter().flatten().flatten().copied().max().unwrap_or(0);
         let per_lane_log = program.timesteps as usize * n_cores;
-        let mut fast = Fast {
+        // Every lane is reset before its first inference (`infer_group`).
+        Fast {
             u: vec![0; lanes * stride],
             v: vec![0; lanes * stride],
             // Dense projections add whole chunks of 8 columns: room for the last one's padding.
@@ -363,16 +375,12 @@ impl Fast {
             isa: Isa::detect(),
             scratch: Scratch::default(),
             plan: Arc::new(plan),
-        };
-        for l in 0..lanes {
-            fast.reset_lane(tables, l);
         }
-        fast
     }
 
-    /// Lane `l`'s position `p`.
+    /// Lane `l`'s position of compartment `cx` of core `core_idx`.
     fn at(&self, l: usize, core_idx: usize, cx: usize) -> usize {
-        l * self.plan.stride + self.plan.core_off[core_idx] + cx
+        self.plan.at(l, core_idx, cx)
     }
 
     /// Zero state, the program's biases and zeroed counters for lane `l`.
@@ -1121,7 +1129,7 @@ fn put(out: &mut Vec<Inference>, i: usize, inf: Inference) {
 
 /// What output probe `kind` reads of lane `l`'s compartment `cx` of core `core_idx`.
 fn probe(plan: &Plan, v: &[i32], spike_count: &[u32], kind: Probe, l: usize, core_idx: usize, cx: usize) -> i64 {
-    let i = l * plan.stride + plan.core_off[core_idx] + cx;
+    let i = plan.at(l, core_idx, cx);
     match kind {
         Probe::Voltage => i64::from(v[i]),
         Probe::Spikes => i64::from(spike_count[i]),
