@@ -989,27 +989,35 @@ fn project(outs: &[Vec<Delivery>], weights: &[i32], proj_weights: &mut Vec<i32>)
     out
 }
 
+/// Word `w` of `words` with its bits outside `start..end` cleared (`start < end`).
+#[inline(always)]
+fn run_word(words: &[u64], w: usize, start: usize, end: usize) -> u64 {
+    let mut m = words[w];
+    if w == start / 64 {
+        m &= u64::MAX << (start % 64);
+    }
+    if w == (end - 1) / 64 && !end.is_multiple_of(64) {
+        m &= u64::MAX >> (64 - end % 64);
+    }
+    m
+}
+
 /// The set bits `start + i` of `words` with `start + i < end`, as `i`, in order.
 struct Bits<'a> {
     words: &'a [u64],
     start: usize,
+    end: usize,
     /// The word being scanned, its remaining bits, and the last word's index.
     w: usize,
     m: u64,
     last: usize,
-    /// Bits of the last word below `end`.
-    last_mask: u64,
 }
 
 #[inline(always)]
 fn bits(words: &[u64], start: usize, end: usize) -> Bits<'_> {
     let (first, last) = (start / 64, end.saturating_sub(1) / 64);
-    let last_mask = if end.is_multiple_of(64) { u64::MAX } else { u64::MAX >> (64 - end % 64) };
-    let mut m = if start < end { words[first] & (u64::MAX << (start % 64)) } else { 0 };
-    if start < end && first == last {
-        m &= last_mask;
-    }
-    Bits { words, start, w: first, m, last: if start < end { last } else { first }, last_mask }
+    let (m, last) = if start < end { (run_word(words, first, start, end), last) } else { (0, first) };
+    Bits { words, start, end, w: first, m, last }
 }
 
 impl Iterator for Bits<'_> {
@@ -1022,10 +1030,7 @@ impl Iterator for Bits<'_> {
                 return None;
             }
             self.w += 1;
-            self.m = self.words[self.w];
-            if self.w == self.last {
-                self.m &= self.last_mask;
-            }
+            self.m = run_word(self.words, self.w, self.start, self.end);
         }
         let bit = 64 * self.w + self.m.trailing_zeros() as usize;
         self.m &= self.m - 1;
@@ -1073,17 +1078,11 @@ fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], wor
     let base = p.w as usize + col;
     let (start, end) = (p.src_start as usize, p.src_end as usize);
     let rows = &weights[base..base + (end - start - 1) * width + W];
-    // The run's fire bits, word by word, masked to the run (a plain loop: the per-spike work
-    // is a few instructions, so the iteration's own overhead matters).
+    // The run's fire bits, word by word (a plain loop rather than `bits`: the per-spike work
+    // is a few instructions, so the iterator's own overhead showed, 1 % of all instructions).
     let (first, last) = (start / 64, (end - 1) / 64);
-    for (w, &word) in words.iter().enumerate().take(last + 1).skip(first) {
-        let mut m = word;
-        if w == first {
-            m &= u64::MAX << (start % 64);
-        }
-        if w == last && !end.is_multiple_of(64) {
-            m &= u64::MAX >> (64 - end % 64);
-        }
+    for w in first..=last {
+        let mut m = run_word(words, w, start, end);
         let from = (64 * w).wrapping_sub(start);
         while m != 0 {
             let i = from.wrapping_add(m.trailing_zeros() as usize);
