@@ -292,6 +292,13 @@ struct CoreParams {
     refract: Vec<i32>,
 }
 
+impl CoreParams {
+    /// The whole block's parameters as the kernel reads them.
+    fn all(&self) -> Params<'_> {
+        Params { r_u: &self.r_u, r_v: &self.r_v, vth: &self.vth, refract: &self.refract }
+    }
+}
+
 /// The state of every lane. Registers are lane-major: lane `l`'s position `p` is at
 /// `l * plan.stride + p`. Counts that follow from the spike counts (spikes, messages, hops,
 /// synaptic operations, deliveries per axon) are derived when a lane's result is assembled,
@@ -829,14 +836,8 @@ impl Fast {
                 let mut active = 0;
                 for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
                     let n = plan.kernel_len[c][s][usize::from(AVX2)];
-                    let (r, lr) = (seg.start..seg.start + n, base + seg.start..base + seg.start + n);
-                    let cp = &plan.params[c];
-                    let p = Params {
-                        r_u: &cp.r_u[r.clone()],
-                        r_v: &cp.r_v[r.clone()],
-                        vth: &cp.vth[r.clone()],
-                        refract: &cp.refract[r],
-                    };
+                    let lr = base + seg.start..base + seg.start + n;
+                    let p = plan.params[c].all().range(seg.start..seg.start + n);
                     let regs = Registers {
                         q: &mut self.q[lr.clone()],
                         u: &mut self.u[lr.clone()],

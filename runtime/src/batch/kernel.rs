@@ -49,6 +49,32 @@ pub(super) struct Registers<'a> {
     pub spike_count: &'a mut [u32],
 }
 
+impl<'a> Params<'a> {
+    /// Compartments `r` of these.
+    pub fn range(&self, r: std::ops::Range<usize>) -> Params<'a> {
+        Params {
+            r_u: &self.r_u[r.clone()],
+            r_v: &self.r_v[r.clone()],
+            vth: &self.vth[r.clone()],
+            refract: &self.refract[r],
+        }
+    }
+}
+
+impl Registers<'_> {
+    /// Compartments `r` of these.
+    pub fn range(&mut self, r: std::ops::Range<usize>) -> Registers<'_> {
+        Registers {
+            q: &mut self.q[r.clone()],
+            u: &mut self.u[r.clone()],
+            v: &mut self.v[r.clone()],
+            refc: &mut self.refc[r.clone()],
+            bias: &self.bias[r.clone()],
+            spike_count: &mut self.spike_count[r],
+        }
+    }
+}
+
 /// What the update of one segment needs to know beyond its parameters: the decays, whether
 /// checks can fire and whether compartments can be refractory.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -97,7 +97,7 @@ fn decay<D: Decay>(d: D, x: __m256i, r: &[i32], at: usize) -> __m256i {
 pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
     k: Consts<DU, DV>,
     p: Params<'_>,
-    s: Registers<'_>,
+    mut s: Registers<'_>,
     fired: &mut [u8],
     words: &mut [u64],
     bit0: usize,
@@ -187,22 +187,7 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
     }
     st.active = full as u32 - hsum(idle);
     if full < n {
-        let r = full..n;
-        let tail = Params {
-            r_u: &p.r_u[r.clone()],
-            r_v: &p.r_v[r.clone()],
-            vth: &p.vth[r.clone()],
-            refract: &p.refract[r.clone()],
-        };
-        let regs = Registers {
-            q: &mut s.q[r.clone()],
-            u: &mut s.u[r.clone()],
-            v: &mut s.v[r.clone()],
-            refc: &mut s.refc[r.clone()],
-            bias: &s.bias[r.clone()],
-            spike_count: &mut s.spike_count[r],
-        };
-        let t = kernel::<DU, DV, CHECKS, REFRACT>(k, tail, regs, &mut fired[..n - full]);
+        let t = kernel::<DU, DV, CHECKS, REFRACT>(k, p.range(full..n), s.range(full..n), &mut fired[..n - full]);
         pack_flags(fired, n - full, bit0 + full, words);
         st.add_activity(&t);
     }
