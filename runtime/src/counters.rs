@@ -109,7 +109,7 @@ pub struct LayerCounts {
 }
 
 /// The counts of a run (an inference, or everything since the last counter reset).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Counters {
     /// Time steps simulated.
     pub steps: u64,

@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use s2act_ir::program::{Decode, Head, InputEncoding, Program};
 
-use crate::counters::{Counters, Counts, StepLog};
+use crate::counters::{Counters, StepLog};
 use crate::energy::{EnergyModel, EnergyReport};
 use crate::error::SimError;
 use crate::lif::{self, BiasWrite};
@@ -66,7 +66,7 @@ impl Inference {
         Inference {
             outputs: Vec::new(),
             action: Action::Discrete(0),
-            counters: Counters { steps: 0, total: Counts::default(), per_core: Vec::new(), per_layer: Vec::new() },
+            counters: Counters::default(),
             step_log: StepLog::default(),
             footprint,
         }

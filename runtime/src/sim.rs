@@ -807,7 +807,7 @@ pub(crate) fn assemble_counters<'a>(
     cores: impl Iterator<Item = (&'a Counts, &'a [Counts], &'a [u32])>,
     steps: u64,
 ) -> Counters {
-    let mut out = Counters { steps, total: Counts::default(), per_core: Vec::new(), per_layer: Vec::new() };
+    let mut out = Counters::default();
     assemble_counters_into(program, tables, cores, steps, &mut out);
     out
 }
