@@ -54,7 +54,7 @@ use crate::tables::{self, CoreTables, Row};
 
 mod kernel;
 
-use kernel::{Params, Registers, Shape};
+use kernel::{Lanes, Params, Shape};
 
 /// A core's block in a lane starts at a multiple of this many compartments, so that its fire
 /// flags fill whole `u64` words and no two lanes share a cache line.
@@ -319,6 +319,8 @@ struct Fast {
     /// Per lane, per segment (`l * plan.n_segs + seg_base[c] + s`): the segment's activity
     /// and overflow counts so far (the rest of its counts follow from the spike counts).
     totals: Vec<Counts>,
+    /// Per lane: the active updates of the core being updated (scratch).
+    active: Vec<u32>,
     /// Per lane, per core: host spikes received.
     host_spikes: Vec<u64>,
     /// Per lane, per core, and per lane, core and layer: bias saturations of the writes.
@@ -369,6 +371,7 @@ impl Fast {
             fired: vec![0; lanes * plan.words],
             flags: vec![0; max_seg.div_ceil(8) * 8],
             totals: vec![Counts::default(); lanes * plan.n_segs],
+            active: vec![0; lanes],
             host_spikes: vec![0; lanes * n_cores],
             saturation: vec![Counts::default(); lanes * n_cores],
             saturation_layer: vec![Counts::default(); lanes * n_cores * n_layers],
@@ -707,6 +710,8 @@ impl Fast {
             let core = &mut counts[c];
             for (s, seg) in t.segments.iter().enumerate() {
                 let mut k = self.totals[l * plan.n_segs + plan.seg_base[c] + s];
+                // The kernel counts active updates only: the rest of the segment's were inactive.
+                k.cx_inactive = steps * (seg.end - seg.start) as u64 - k.cx_active;
                 let base = l * plan.stride + plan.core_off[c];
                 for (cx, &n) in spike_count[base + seg.start..base + seg.end].iter().enumerate() {
                     if n == 0 {
@@ -820,38 +825,46 @@ impl Fast {
         }
     }
 
-    /// The update phase of every core and lane `0..k`: each segment through its kernel, its
-    /// fire flags packed into bits, its counts into the lane's totals and step record.
+    /// The update phase of every core and lane `0..k`: each segment through its kernel, lane
+    /// by lane inside one dispatch, its fire flags packed into bits, its counts into the
+    /// lanes' totals and step records.
     #[inline(always)]
     fn update<const AVX2: bool>(&mut self, tables: &[CoreTables], k: usize) {
         let plan = &*self.plan;
         let n_cores = tables.len();
+        self.fired[..k * plan.words].fill(0);
         for (c, t) in tables.iter().enumerate() {
             let off = plan.core_off[c];
-            let (w0, w1) = (off / 64, (off + t.n_cx()).div_ceil(64));
-            for l in 0..k {
-                let base = l * plan.stride + off;
-                let words = &mut self.fired[l * plan.words + w0..l * plan.words + w1];
-                words.fill(0);
-                let mut active = 0;
-                for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
-                    let n = plan.kernel_len[c][s][usize::from(AVX2)];
-                    let lr = base + seg.start..base + seg.start + n;
-                    let p = plan.params[c].all().range(seg.start..seg.start + n);
-                    let regs = Registers {
-                        q: &mut self.q[lr.clone()],
-                        u: &mut self.u[lr.clone()],
-                        v: &mut self.v[lr.clone()],
-                        refc: &mut self.refc[lr.clone()],
-                        bias: &self.bias[lr.clone()],
-                        spike_count: &mut self.spike_count[lr],
-                    };
-                    let st = shape.update::<AVX2>(t.vmin, t.vmax, p, regs, &mut self.flags, words, seg.start);
-                    active += st.active;
-                    st.add_to(&mut self.totals[l * plan.n_segs + plan.seg_base[c] + s], seg.end - seg.start);
-                }
-                self.step[l * n_cores + c] =
-                    CoreStep { cx_active: active, cx_inactive: t.n_cx() as u32 - active, ..CoreStep::default() };
+            let active = &mut self.active[..k];
+            active.fill(0);
+            for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
+                let n = plan.kernel_len[c][s][usize::from(AVX2)];
+                let p = plan.params[c].all().range(seg.start..seg.start + n);
+                let mut lanes = Lanes {
+                    q: &mut self.q,
+                    u: &mut self.u,
+                    v: &mut self.v,
+                    refc: &mut self.refc,
+                    bias: &self.bias,
+                    spike_count: &mut self.spike_count,
+                    stride: plan.stride,
+                    at: off + seg.start,
+                    n,
+                    fired: &mut self.fired,
+                    word_stride: plan.words,
+                    w0: off / 64,
+                    w1: (off + t.n_cx()).div_ceil(64),
+                    bit0: seg.start,
+                    totals: &mut self.totals,
+                    tot_stride: plan.n_segs,
+                    tot_at: plan.seg_base[c] + s,
+                    active,
+                };
+                shape.update::<AVX2>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
+            }
+            let n_cx = t.n_cx() as u32;
+            for (l, &a) in self.active[..k].iter().enumerate() {
+                self.step[l * n_cores + c] = CoreStep { cx_active: a, cx_inactive: n_cx - a, ..CoreStep::default() };
             }
         }
     }

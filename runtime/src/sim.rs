@@ -15,7 +15,7 @@ use std::sync::{Arc, Barrier, RwLock};
 
 use s2act_ir::program::{CompartmentRef, Program};
 
-use crate::counters::{CoreCounts, CoreStep, Counters, Counts, LayerCounts, StepLog};
+use crate::counters::{CoreCounts, CoreStep, Counters, Counts, LayerCounts, Overflows, StepLog};
 use crate::error::SimError;
 use crate::lif::{self, Q_BITS, U_BITS};
 use crate::tables::{self, CoreTables, Row};
@@ -227,6 +227,16 @@ impl SegmentStats {
         }
     }
 
+    /// Adds the overflow counts into `o`.
+    #[inline(always)]
+    pub fn add_overflows_to(&self, o: &mut Overflows) {
+        o.q_wrap += u64::from(self.q_wrap);
+        o.u_wrap += u64::from(self.u_wrap);
+        o.u2_wrap += u64::from(self.u2_wrap);
+        o.v_clip_max += u64::from(self.v_clip_max);
+        o.v_clip_min += u64::from(self.v_clip_min);
+    }
+
     /// Adds these counts of a segment of `n_cx` compartments into `c` (its inactive updates
     /// are the rest of the segment).
     pub fn add_to(&self, c: &mut Counts, n_cx: usize) {
@@ -237,12 +247,7 @@ impl SegmentStats {
         c.hops_ew += u64::from(self.hops_ew);
         c.hops_ns += u64::from(self.hops_ns);
         c.chip_crossings += u64::from(self.chip_crossings);
-        let o = &mut c.overflows;
-        o.q_wrap += u64::from(self.q_wrap);
-        o.u_wrap += u64::from(self.u_wrap);
-        o.u2_wrap += u64::from(self.u2_wrap);
-        o.v_clip_max += u64::from(self.v_clip_max);
-        o.v_clip_min += u64::from(self.v_clip_min);
+        self.add_overflows_to(&mut c.overflows);
     }
 }
 

@@ -27,11 +27,13 @@
 #[cfg(target_arch = "x86_64")]
 mod avx2;
 
+use crate::counters::Counts;
 use crate::lif;
 use crate::sim::SegmentStats;
 use crate::tables::{CoreTables, Segment};
 
 /// The per-compartment parameters of one segment.
+#[derive(Clone, Copy)]
 pub(super) struct Params<'a> {
     pub r_u: &'a [i32],
     pub r_v: &'a [i32],
@@ -47,6 +49,62 @@ pub(super) struct Registers<'a> {
     pub refc: &'a mut [i32],
     pub bias: &'a [i32],
     pub spike_count: &'a mut [u32],
+}
+
+/// One segment's registers in every lane, and where each lane's fire flags and totals go:
+/// lane `l`'s registers are `l * stride + at..l * stride + at + n` of each array, its fire
+/// words `fired[l * word_stride + w0..l * word_stride + w1]` (the segment's core's words,
+/// into which it ORs its flags from bit `bit0`), its totals `totals[l * tot_stride + tot_at]`
+/// and its core's active count `active[l]`.
+pub(super) struct Lanes<'a> {
+    pub q: &'a mut [i32],
+    pub u: &'a mut [i32],
+    pub v: &'a mut [i32],
+    pub refc: &'a mut [i32],
+    pub bias: &'a [i32],
+    pub spike_count: &'a mut [u32],
+    pub stride: usize,
+    pub at: usize,
+    pub n: usize,
+    pub fired: &'a mut [u64],
+    pub word_stride: usize,
+    pub w0: usize,
+    pub w1: usize,
+    pub bit0: usize,
+    pub totals: &'a mut [Counts],
+    pub tot_stride: usize,
+    pub tot_at: usize,
+    pub active: &'a mut [u32],
+}
+
+impl Lanes<'_> {
+    /// Lane `l`'s registers and fire words.
+    #[inline(always)]
+    fn lane(&mut self, l: usize) -> (Registers<'_>, &mut [u64]) {
+        let r = l * self.stride + self.at..l * self.stride + self.at + self.n;
+        let regs = Registers {
+            q: &mut self.q[r.clone()],
+            u: &mut self.u[r.clone()],
+            v: &mut self.v[r.clone()],
+            refc: &mut self.refc[r.clone()],
+            bias: &self.bias[r.clone()],
+            spike_count: &mut self.spike_count[r],
+        };
+        let words = &mut self.fired[l * self.word_stride + self.w0..l * self.word_stride + self.w1];
+        (regs, words)
+    }
+
+    /// Adds lane `l`'s step counts to its totals: the activity, and the overflows, which are
+    /// rare, only when there are some (`cx_inactive` follows from `cx_active` at the end).
+    #[inline(always)]
+    fn record(&mut self, l: usize, st: &SegmentStats) {
+        let t = &mut self.totals[l * self.tot_stride + self.tot_at];
+        t.cx_active += u64::from(st.active);
+        if (st.q_wrap | st.u_wrap | st.u2_wrap | st.v_clip_max | st.v_clip_min) != 0 {
+            st.add_overflows_to(&mut t.overflows);
+        }
+        self.active[l] += st.active;
+    }
 }
 
 impl<'a> Params<'a> {
@@ -124,20 +182,19 @@ impl Shape {
         vmin: i32,
         vmax: i32,
         p: Params<'_>,
-        s: Registers<'_>,
+        s: &mut Lanes<'_>,
+        k: usize,
         fired: &mut [u8],
-        words: &mut [u64],
-        bit0: usize,
-    ) -> SegmentStats {
+    ) {
         use DecayKind as D;
         macro_rules! flags {
             ($du:expr, $dv:expr) => {{
-                let k = Consts { du: $du, dv: $dv, vmin, vmax };
+                let c = Consts { du: $du, dv: $dv, vmin, vmax };
                 match (self.checks, self.refract) {
-                    (true, true) => run::<_, _, true, true, AVX2>(k, p, s, fired, words, bit0),
-                    (true, false) => run::<_, _, true, false, AVX2>(k, p, s, fired, words, bit0),
-                    (false, true) => run::<_, _, false, true, AVX2>(k, p, s, fired, words, bit0),
-                    (false, false) => run::<_, _, false, false, AVX2>(k, p, s, fired, words, bit0),
+                    (true, true) => run::<_, _, true, true, AVX2>(c, p, s, k, fired),
+                    (true, false) => run::<_, _, true, false, AVX2>(c, p, s, k, fired),
+                    (false, true) => run::<_, _, false, true, AVX2>(c, p, s, k, fired),
+                    (false, false) => run::<_, _, false, false, AVX2>(c, p, s, k, fired),
                 }
             }};
         }
@@ -157,25 +214,48 @@ impl Shape {
     }
 }
 
-/// One segment on the intrinsics kernel (`AVX2`) or on the portable one.
+/// One segment of lanes `0..k` on the intrinsics kernel (`AVX2`) or on the portable one: the
+/// copy is chosen once per segment and step, and the lanes run inside it.
 #[inline(always)]
 fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2: bool>(
-    k: Consts<DU, DV>,
+    c: Consts<DU, DV>,
     p: Params<'_>,
-    s: Registers<'_>,
+    s: &mut Lanes<'_>,
+    k: usize,
+    fired: &mut [u8],
+) {
+    let bit0 = s.bit0;
+    for l in 0..k {
+        let (regs, words) = s.lane(l);
+        #[cfg(target_arch = "x86_64")]
+        let st = if AVX2 {
+            #[allow(unsafe_code)]
+            // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
+            // run only when `is_x86_feature_detected!` said the CPU has AVX2 (`Isa::available`).
+            unsafe {
+                avx2::kernel8::<DU, DV, CHECKS, REFRACT>(c, p, regs, fired, words, bit0)
+            }
+        } else {
+            portable::<DU, DV, CHECKS, REFRACT>(c, p, regs, fired, words, bit0)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let st = portable::<DU, DV, CHECKS, REFRACT>(c, p, regs, fired, words, bit0);
+        s.record(l, &st);
+    }
+}
+
+/// One segment of one lane on the portable kernel, its flags packed into `words`.
+#[inline(always)]
+fn portable<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
+    c: Consts<DU, DV>,
+    p: Params<'_>,
+    regs: Registers<'_>,
     fired: &mut [u8],
     words: &mut [u64],
     bit0: usize,
 ) -> SegmentStats {
-    #[cfg(target_arch = "x86_64")]
-    if AVX2 {
-        #[allow(unsafe_code)]
-        // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
-        // run only when `is_x86_feature_detected!` said the CPU has AVX2 (`Isa::available`).
-        return unsafe { avx2::kernel8::<DU, DV, CHECKS, REFRACT>(k, p, s, fired, words, bit0) };
-    }
-    let n = s.v.len();
-    let st = kernel::<DU, DV, CHECKS, REFRACT>(k, p, s, &mut fired[..n]);
+    let n = regs.v.len();
+    let st = kernel::<DU, DV, CHECKS, REFRACT>(c, p, regs, &mut fired[..n]);
     pack_flags(fired, n, bit0, words);
     st
 }
