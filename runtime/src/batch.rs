@@ -321,6 +321,8 @@ struct Fast {
     totals: Vec<Counts>,
     /// Per lane: the active updates of the core being updated (scratch).
     active: Vec<u32>,
+    /// Per lane: the rows the projection being delivered added (scratch).
+    added: Vec<u32>,
     /// Per lane, per core: host spikes received.
     host_spikes: Vec<u64>,
     /// Per lane, per core, and per lane, core and layer: bias saturations of the writes.
@@ -372,6 +374,7 @@ impl Fast {
             flags: vec![0; max_seg.div_ceil(8) * 8],
             totals: vec![Counts::default(); lanes * plan.n_segs],
             active: vec![0; lanes],
+            added: vec![0; lanes],
             host_spikes: vec![0; lanes * n_cores],
             saturation: vec![Counts::default(); lanes * n_cores],
             saturation_layer: vec![Counts::default(); lanes * n_cores * n_layers],
@@ -870,35 +873,41 @@ impl Fast {
     }
 
     /// The delivery phase: every fired compartment's rows added into its lane's `q`, source
-    /// core by source core, projection by projection, and each core's spikes, messages and
-    /// slowest route recorded.
+    /// core by source core, projection by projection (the lanes inside each), and each core's
+    /// spikes, messages and slowest route recorded.
     #[inline(always)]
     fn deliver(&mut self, n_cores: usize, k: usize) {
         let plan = &*self.plan;
         for c in 0..n_cores {
             let off = plan.core_off[c];
             let end = plan.core_off.get(c + 1).copied().unwrap_or(plan.stride);
-            for l in 0..k {
-                let words = &self.fired[l * plan.words + off / 64..l * plan.words + end / 64];
-                let q = &mut self.q[l * plan.stride..];
-                let step = &mut self.step[l * n_cores..(l + 1) * n_cores];
-                for p in &plan.projections[c] {
-                    let n = if p.sparse {
-                        let mut n = 0;
-                        let d = Delivery { q: 0, w: p.w, len: p.len, dest: p.dest, sparse: true };
+            let (w0, w1) = (off / 64, end / 64);
+            for p in &plan.projections[c] {
+                let added = &mut self.added[..k];
+                if p.sparse {
+                    let d = Delivery { q: 0, w: p.w, len: p.len, dest: p.dest, sparse: true };
+                    for (l, n) in added.iter_mut().enumerate() {
+                        let words = &self.fired[l * plan.words + w0..l * plan.words + w1];
+                        let q = &mut self.q[l * plan.stride..];
+                        *n = 0;
                         for _ in bits(words, p.src_start as usize, p.src_end as usize) {
                             add_row(q, &plan.weights, &plan.targets, &d);
-                            n += 1;
+                            *n += 1;
                         }
-                        n
-                    } else {
-                        add_projection(q, p, &plan.proj_weights, words)
-                    };
-                    let r = &mut step[p.dest as usize];
+                    }
+                } else {
+                    let words = Words { fired: &self.fired, stride: plan.words, w0, w1 };
+                    add_projection(&mut self.q, plan.stride, p, &plan.proj_weights, &words, added);
+                }
+                for (l, &n) in added.iter().enumerate() {
+                    let r = &mut self.step[l * n_cores + p.dest as usize];
                     r.synops += n * p.len;
                     r.msgs_in += n;
                 }
-                let r = &mut step[c];
+            }
+            for l in 0..k {
+                let words = &self.fired[l * plan.words + w0..l * plan.words + w1];
+                let r = &mut self.step[l * n_cores + c];
                 match plan.uniform_send[c] {
                     Some(send) => {
                         let spikes: u32 = words.iter().map(|w| w.count_ones()).sum();
@@ -1052,13 +1061,29 @@ impl Iterator for Bits<'_> {
     }
 }
 
-/// Adds the rows of projection `p` whose source fired (`words`, bits by compartment of the
-/// source core) into `q`, in chunks of at most 64 columns held in registers across the
-/// rows; returns how many rows were added.
+/// Every lane's fire words of one source core: lane `l`'s are
+/// `fired[l * stride + w0..l * stride + w1]`.
+struct Words<'a> {
+    fired: &'a [u64],
+    stride: usize,
+    w0: usize,
+    w1: usize,
+}
+
+impl Words<'_> {
+    #[inline(always)]
+    fn lane(&self, l: usize) -> &[u64] {
+        &self.fired[l * self.stride + self.w0..l * self.stride + self.w1]
+    }
+}
+
+/// Adds the rows of projection `p` whose source fired into `q` (lane `l`'s from
+/// `l * stride`), for every lane of `added`, in chunks of at most 64 columns held in
+/// registers across the rows; `added[l]` is how many rows lane `l` added.
 #[inline(always)]
-fn add_projection(q: &mut [i32], p: &Projection, weights: &[i32], words: &[u64]) -> u32 {
+fn add_projection(q: &mut [i32], stride: usize, p: &Projection, weights: &[i32], words: &Words, added: &mut [u32]) {
     let width = p.width as usize;
-    let (mut col, mut n) = (0, 0);
+    let mut col = 0;
     while col < width {
         let rest = width - col;
         let step = if rest >= 64 {
@@ -1070,46 +1095,66 @@ fn add_projection(q: &mut [i32], p: &Projection, weights: &[i32], words: &[u64])
         } else {
             8
         };
-        n = match step {
-            64 => add_chunk::<64>(q, p, weights, words, col),
-            32 => add_chunk::<32>(q, p, weights, words, col),
-            16 => add_chunk::<16>(q, p, weights, words, col),
-            _ => add_chunk::<8>(q, p, weights, words, col),
-        };
+        match step {
+            64 => add_chunk::<64>(q, stride, p, weights, words, col, added),
+            32 => add_chunk::<32>(q, stride, p, weights, words, col, added),
+            16 => add_chunk::<16>(q, stride, p, weights, words, col, added),
+            _ => add_chunk::<8>(q, stride, p, weights, words, col, added),
+        }
         col += step;
     }
-    n
 }
 
-/// Columns `col..col + W` of [`add_projection`].
+/// Columns `col..col + W` of [`add_projection`]. The run's rows are read as `W`-column
+/// chunks (`as_chunks`), so that each fired row costs one bounds check: row `i`'s chunk is
+/// `i * width / W` where `W` divides the width, and a slice of its own otherwise.
 #[inline(always)]
-fn add_chunk<const W: usize>(q: &mut [i32], p: &Projection, weights: &[i32], words: &[u64], col: usize) -> u32 {
+fn add_chunk<const W: usize>(
+    q: &mut [i32],
+    stride: usize,
+    p: &Projection,
+    weights: &[i32],
+    words: &Words,
+    col: usize,
+    added: &mut [u32],
+) {
     let width = p.width as usize;
-    let q0 = p.q as usize + col;
-    let slot: &mut [i32; W] = (&mut q[q0..q0 + W]).try_into().expect("W columns");
-    let mut acc = *slot;
-    let mut n = 0;
     let base = p.w as usize + col;
     let (start, end) = (p.src_start as usize, p.src_end as usize);
     let rows = &weights[base..base + (end - start - 1) * width + W];
-    // The run's fire bits, word by word (a plain loop rather than `bits`: the per-spike work
-    // is a few instructions, so the iterator's own overhead showed, 1 % of all instructions).
+    let (chunks, _) = rows.as_chunks::<W>();
+    let per_row = width / W;
+    let aligned = width.is_multiple_of(W);
     let (first, last) = (start / 64, (end - 1) / 64);
-    for w in first..=last {
-        let mut m = run_word(words, w, start, end);
-        let from = (64 * w).wrapping_sub(start);
-        while m != 0 {
-            let i = from.wrapping_add(m.trailing_zeros() as usize);
-            m &= m - 1;
-            let row: &[i32; W] = rows[i * width..i * width + W].try_into().expect("W weights");
-            for j in 0..W {
-                acc[j] = acc[j].wrapping_add(row[j]);
+    for (l, n) in added.iter_mut().enumerate() {
+        let q0 = l * stride + p.q as usize + col;
+        let slot: &mut [i32; W] = (&mut q[q0..q0 + W]).try_into().expect("W columns");
+        let mut acc = *slot;
+        let fired = words.lane(l);
+        // The run's fire bits, word by word (a plain loop rather than `bits`: the per-spike
+        // work is a few instructions, so the iterator's own overhead showed).
+        let mut count = 0;
+        for w in first..=last {
+            let mut m = run_word(fired, w, start, end);
+            count += m.count_ones();
+            let from = (64 * w).wrapping_sub(start);
+            while m != 0 {
+                let i = from.wrapping_add(m.trailing_zeros() as usize);
+                m &= m - 1;
+                let row: &[i32; W] = if aligned {
+                    &chunks[i * per_row]
+                } else {
+                    rows[i * width..i * width + W].try_into().expect("W weights")
+                };
+                for j in 0..W {
+                    acc[j] = acc[j].wrapping_add(row[j]);
+                }
             }
-            n += 1;
         }
+        *slot = acc;
+        // Every chunk of a projection adds the same rows: the count is the last chunk's.
+        *n = count;
     }
-    *slot = acc;
-    n
 }
 
 /// Plans one observation's input (`Io::plan`), compiled with AVX2 where the step loop runs
