@@ -80,7 +80,7 @@ pub(super) struct Lanes<'a> {
 impl Lanes<'_> {
     /// Lane `l`'s registers and fire words.
     #[inline(always)]
-    fn lane(&mut self, l: usize) -> (Registers<'_>, &mut [u64]) {
+    pub(super) fn lane(&mut self, l: usize) -> (Registers<'_>, &mut [u64]) {
         let r = l * self.stride + self.at..l * self.stride + self.at + self.n;
         let regs = Registers {
             q: &mut self.q[r.clone()],
@@ -97,7 +97,7 @@ impl Lanes<'_> {
     /// Adds lane `l`'s step counts to its totals: the activity, and the overflows, which are
     /// rare, only when there are some (`cx_inactive` follows from `cx_active` at the end).
     #[inline(always)]
-    fn record(&mut self, l: usize, st: &SegmentStats) {
+    pub(super) fn record(&mut self, l: usize, st: &SegmentStats) {
         let t = &mut self.totals[l * self.tot_stride + self.tot_at];
         t.cx_active += u64::from(st.active);
         if (st.q_wrap | st.u_wrap | st.u2_wrap | st.v_clip_max | st.v_clip_min) != 0 {
@@ -224,21 +224,19 @@ fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2
     k: usize,
     fired: &mut [u8],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        #[allow(unsafe_code)]
+        // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
+        // run only when `is_x86_feature_detected!` said the CPU has AVX2 (`Isa::available`).
+        unsafe {
+            avx2::lanes8::<DU, DV, CHECKS, REFRACT>(c, p, s, k, fired)
+        };
+        return;
+    }
     let bit0 = s.bit0;
     for l in 0..k {
         let (regs, words) = s.lane(l);
-        #[cfg(target_arch = "x86_64")]
-        let st = if AVX2 {
-            #[allow(unsafe_code)]
-            // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
-            // run only when `is_x86_feature_detected!` said the CPU has AVX2 (`Isa::available`).
-            unsafe {
-                avx2::kernel8::<DU, DV, CHECKS, REFRACT>(c, p, regs, fired, words, bit0)
-            }
-        } else {
-            portable::<DU, DV, CHECKS, REFRACT>(c, p, regs, fired, words, bit0)
-        };
-        #[cfg(not(target_arch = "x86_64"))]
         let st = portable::<DU, DV, CHECKS, REFRACT>(c, p, regs, fired, words, bit0);
         s.record(l, &st);
     }

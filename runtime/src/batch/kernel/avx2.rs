@@ -9,7 +9,7 @@
 //! per iteration in the checked copy. Only pointer loads and stores need `unsafe`; each is
 //! wrapped over a fixed-size array, whose reference proves the 32 bytes are there.
 
-#![allow(unsafe_code)] // unaligned vector loads and stores through `&[i32; 8]`
+#![allow(unsafe_code)] // unaligned vector loads and stores through pointers checked once per segment
 
 use std::arch::x86_64::{
     __m256i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32, _mm256_abs_epi32, _mm256_add_epi32, _mm256_and_si256,
@@ -19,30 +19,9 @@ use std::arch::x86_64::{
     _mm256_srli_epi32, _mm256_storeu_si256, _mm256_sub_epi32, _mm256_testz_si256, _mm256_xor_si256,
 };
 
-use super::{Consts, Decay, Kind, Params, Registers, kernel, pack_flags};
+use super::{Consts, Decay, Kind, Lanes, Params, kernel, pack_flags};
 use crate::lif;
 use crate::sim::SegmentStats;
-
-/// Eight 32-bit values (`i32` or `u32`) from `at`.
-#[target_feature(enable = "avx2")]
-#[inline]
-fn load<T: Copy>(x: &[T], at: usize) -> __m256i {
-    const { assert!(size_of::<T>() == 4, "a vector holds eight 32-bit values") };
-    let a: &[T; 8] = x[at..at + 8].try_into().expect("eight values");
-    // SAFETY: `a` is 32 readable bytes; `loadu` has no alignment requirement.
-    unsafe { _mm256_loadu_si256(a.as_ptr().cast()) }
-}
-
-/// Stores eight 32-bit values from `at`.
-#[target_feature(enable = "avx2")]
-#[inline]
-fn store<T: Copy>(x: &mut [T], at: usize, v: __m256i) {
-    const { assert!(size_of::<T>() == 4, "a vector holds eight 32-bit values") };
-    let a: &mut [T; 8] = (&mut x[at..at + 8]).try_into().expect("eight values");
-    // SAFETY: `a` is 32 writable bytes, borrowed exclusively; `storeu` has no alignment
-    // requirement.
-    unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), v) }
-}
 
 /// The sum of the eight lanes.
 #[target_feature(enable = "avx2")]
@@ -72,11 +51,14 @@ fn sdiv12(x: __m256i, r: __m256i) -> __m256i {
     _mm256_sub_epi32(_mm256_xor_si256(_mm256_add_epi32(hi, lo), sign), sign)
 }
 
-/// The decay `d` of `x` (compartments `at..at + 8`), reading the factors `r` only where `d`
-/// has no single one.
+/// The decay `d` of `x` (compartments `at..at + 8` of the factors `r`), reading the factors
+/// only where `d` has no single one.
+///
+/// # Safety
+/// Where `d` has no single factor, `r + at..r + at + 8` must be readable.
 #[target_feature(enable = "avx2")]
 #[inline]
-fn decay<D: Decay>(d: D, x: __m256i, r: &[i32], at: usize) -> __m256i {
+unsafe fn decay<D: Decay>(d: D, x: __m256i, r: *const i32, at: usize) -> __m256i {
     match D::KIND {
         Kind::Zero => _mm256_setzero_si256(),
         Kind::Keep => x,
@@ -84,55 +66,183 @@ fn decay<D: Decay>(d: D, x: __m256i, r: &[i32], at: usize) -> __m256i {
             x,
             match d.factor() {
                 Some(f) => _mm256_set1_epi32(f),
-                None => load(r, at),
+                // SAFETY: the caller's.
+                None => unsafe { ld(r, at) },
             },
         ),
     }
 }
 
-/// `super::kernel` on AVX2: eight compartments per vector, the remainder on the portable
-/// kernel; fire flags go to `words` from bit `bit0` (`fired` is scratch for the remainder).
+/// The arrays of one segment as the vector loop reads them: raw pointers, taken from slices
+/// whose lengths [`lanes8`] checked to hold every compartment the loop touches.
+#[derive(Clone, Copy)]
+struct Ptrs {
+    q: *mut i32,
+    u: *mut i32,
+    v: *mut i32,
+    refc: *mut i32,
+    bias: *const i32,
+    spike_count: *mut u32,
+    r_u: *const i32,
+    r_v: *const i32,
+    vth: *const i32,
+    refract: *const i32,
+}
+
+/// Eight values from `p + at`.
+///
+/// # Safety
+/// `p + at..p + at + 8` must be readable.
 #[target_feature(enable = "avx2")]
 #[inline]
-pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
-    k: Consts<DU, DV>,
+unsafe fn ld<T>(p: *const T, at: usize) -> __m256i {
+    // SAFETY: the caller's; `loadu` has no alignment requirement.
+    unsafe { _mm256_loadu_si256(p.add(at).cast()) }
+}
+
+/// Stores eight values at `p + at`.
+///
+/// # Safety
+/// `p + at..p + at + 8` must be writable and not borrowed elsewhere.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn st<T>(p: *mut T, at: usize, v: __m256i) {
+    // SAFETY: the caller's; `storeu` has no alignment requirement.
+    unsafe { _mm256_storeu_si256(p.add(at).cast(), v) }
+}
+
+/// `super::kernel` on AVX2 for one segment of lanes `0..k` (see [`Lanes`]): eight
+/// compartments per vector, the remainder (a segment that neither fills nor pads to a
+/// multiple of 8) on the portable kernel; `fired` is scratch for that remainder.
+///
+/// The lengths are checked once here, and the vector loop reads and writes through raw
+/// pointers: slicing each of the ten arrays per lane and segment cost more than the loop
+/// itself on a small core, and a function of its own keeps the loop's registers free of the
+/// step loop's.
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
+    c: Consts<DU, DV>,
     p: Params<'_>,
-    mut s: Registers<'_>,
+    s: &mut Lanes<'_>,
+    k: usize,
     fired: &mut [u8],
-    words: &mut [u64],
-    bit0: usize,
-) -> SegmentStats {
-    let n = s.v.len();
+) {
+    let (n, stride, bit0) = (s.n, s.stride, s.bit0);
     let full = n / 8 * 8;
+    if k == 0 {
+        return;
+    }
+    let end = (k - 1) * stride + s.at + n;
+    assert!(fired.len() >= full / 8, "room for the fire masks");
+    assert!(
+        [s.q.len(), s.u.len(), s.v.len(), s.refc.len(), s.bias.len(), s.spike_count.len()]
+            .iter()
+            .all(|&len| len >= end)
+            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= n),
+        "a segment's lanes reach past their arrays"
+    );
+    for l in 0..k {
+        let at = l * stride + s.at;
+        let ptrs = Ptrs {
+            q: s.q.as_mut_ptr(),
+            u: s.u.as_mut_ptr(),
+            v: s.v.as_mut_ptr(),
+            refc: s.refc.as_mut_ptr(),
+            bias: s.bias.as_ptr(),
+            spike_count: s.spike_count.as_mut_ptr(),
+            r_u: p.r_u.as_ptr(),
+            r_v: p.r_v.as_ptr(),
+            vth: p.vth.as_ptr(),
+            refract: p.refract.as_ptr(),
+        };
+        let words = &mut s.fired[l * s.word_stride + s.w0..l * s.word_stride + s.w1];
+        // A segment that starts on a byte of its core's fire words owns the bytes of its
+        // vector part (the words are zeroed before the update, and an earlier segment's bits
+        // lie below `bit0`): its masks go straight there. Otherwise they go to scratch and
+        // are shifted into place, a byte at a time (a wider read of bytes just written
+        // stalls on store forwarding). Either way each byte is written whole: the later
+        // segments of the core only OR into the words.
+        let direct = bit0.is_multiple_of(8);
+        assert!(!direct || bit0 / 8 + full / 8 <= words.len() * 8, "the fire words hold the segment");
+        let masks = if direct { words.as_mut_ptr().cast::<u8>().wrapping_add(bit0 / 8) } else { fired.as_mut_ptr() };
+        // SAFETY: `at + full ≤ end` for every lane, and every register array holds `end`
+        // (checked above); the parameters hold `n ≥ full`; the masks' `full / 8` bytes are in
+        // `words` (checked just above; x86-64 is little-endian, so byte `j` of the words is
+        // bits `8j..8j + 8`) or in `fired` (checked above). The arrays are distinct `Vec`s,
+        // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and
+        // `p` for this call.
+        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT>(c, ptrs, at, full, masks) };
+        if !direct {
+            or_masks(&fired[..full / 8], bit0, words);
+        }
+        if full < n {
+            let (mut regs, words) = s.lane(l);
+            let t = kernel::<DU, DV, CHECKS, REFRACT>(c, p.range(full..n), regs.range(full..n), &mut fired[..n - full]);
+            pack_flags(fired, n - full, bit0 + full, words);
+            stats.add_activity(&t);
+        }
+        s.record(l, &stats);
+    }
+}
+
+/// ORs fire masks (bit `i` of byte `j`: compartment `8j + i` of a segment) into `words`
+/// from bit `bit0`.
+#[inline]
+fn or_masks(masks: &[u8], bit0: usize, words: &mut [u64]) {
+    for (j, &m) in masks.iter().enumerate() {
+        if m != 0 {
+            let (bit, m) = (bit0 + 8 * j, u64::from(m));
+            words[bit / 64] |= m << (bit % 64);
+            if bit % 64 > 56 {
+                words[bit / 64 + 1] |= m >> (64 - bit % 64);
+            }
+        }
+    }
+}
+
+/// The vector part of one lane's segment: compartments `0..full` (a multiple of 8), at
+/// `at..at + full` of the registers and `0..full` of the parameters; the fire mask of
+/// compartments `8j..8j + 8` goes to `masks + j`.
+///
+/// # Safety
+/// Those ranges, and `masks..masks + full / 8`, must be in bounds of `ptrs`' arrays and of
+/// the masks' buffer, the mutable ones not borrowed elsewhere.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
+    k: Consts<DU, DV>,
+    p: Ptrs,
+    at: usize,
+    full: usize,
+    masks: *mut u8,
+) -> SegmentStats {
     let zero = _mm256_setzero_si256();
     let one = _mm256_set1_epi32(1);
     let (vmin, vmax) = (_mm256_set1_epi32(k.vmin), _mm256_set1_epi32(k.vmax));
     let count_min = _mm256_set1_epi32(-i32::from(k.vmin < 0));
-    // Every array cut to the vector part once, so that the loop's index checks fold away.
-    let (r_u, r_v, vth, refract) = (&p.r_u[..full], &p.r_v[..full], &p.vth[..full], &p.refract[..full]);
-    let (bias, q, u) = (&s.bias[..full], &mut s.q[..full], &mut s.u[..full]);
-    let (v, refc, spike_count) = (&mut s.v[..full], &mut s.refc[..full], &mut s.spike_count[..full]);
     // Per lane: compartments that were inactive (subtracted from the total at the end).
     let mut idle = zero;
-    let mut st = SegmentStats::default();
-    let (mut word, mut word_at, mut shift) = (0u64, bit0 / 64, bit0 % 64);
-    for c in 0..full / 8 {
-        let at = 8 * c;
+    let mut stats = SegmentStats::default();
+    for i in (0..full).step_by(8) {
+        let x = at + i;
+        // SAFETY (every `ld` and `st` below): `x..x + 8` of the registers and `i..i + 8`
+        // of the parameters are in bounds (the caller's contract).
         let q_raw = if DU::INPUT {
-            let x = load(q, at);
-            store(q, at, zero);
-            x
+            let q = unsafe { ld(p.q, x) };
+            unsafe { st(p.q, x, zero) };
+            q
         } else {
             zero
         };
         let q_in = if CHECKS { wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw) } else { q_raw };
-        let u0 = if DU::INPUT { load(u, at) } else { zero };
-        let u_sum = _mm256_add_epi32(decay(k.du, u0, r_u, at), q_in);
+        let u0 = if DU::INPUT { unsafe { ld(p.u, x) } } else { zero };
+        let u_sum = _mm256_add_epi32(unsafe { decay(k.du, u0, p.r_u, i) }, q_in);
         let u1 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u_sum) } else { u_sum };
-        let u2_sum = _mm256_add_epi32(u1, load(bias, at));
+        let u2_sum = _mm256_add_epi32(u1, unsafe { ld(p.bias, x) });
         let u2 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum) } else { u2_sum };
-        let v0 = load(v, at);
-        let v_sum = _mm256_add_epi32(decay(k.dv, v0, r_v, at), u2);
+        let v0 = unsafe { ld(p.v, x) };
+        let v_sum = _mm256_add_epi32(unsafe { decay(k.dv, v0, p.r_v, i) }, u2);
         let v1 = if CHECKS {
             // Wraps and clips are rare: one test of their union per vector, and the counts
             // only when there is one.
@@ -147,49 +257,33 @@ pub(in crate::batch) fn kernel8<DU: Decay, DV: Decay, const CHECKS: bool, const 
             if _mm256_testz_si256(odd, odd) == 0 {
                 let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(m)).count_ones();
                 let differ = |a: __m256i, b: __m256i| 8 - count(_mm256_cmpeq_epi32(a, b));
-                st.q_wrap += differ(q_in, q_raw);
-                st.u_wrap += differ(u1, u_sum);
-                st.u2_wrap += differ(u2, u2_sum);
-                st.v_clip_max += count(over);
-                st.v_clip_min += count(under);
+                stats.q_wrap += differ(q_in, q_raw);
+                stats.u_wrap += differ(u1, u_sum);
+                stats.u2_wrap += differ(u2, u2_sum);
+                stats.v_clip_max += count(over);
+                stats.v_clip_min += count(under);
             }
             _mm256_max_epi32(_mm256_min_epi32(v_sum, vmax), vmin)
         } else {
             _mm256_max_epi32(v_sum, vmin)
         };
-        let r0 = if REFRACT { load(refc, at) } else { zero };
+        let r0 = if REFRACT { unsafe { ld(p.refc, x) } } else { zero };
         let any = _mm256_or_si256(_mm256_or_si256(_mm256_or_si256(q_raw, u0), _mm256_or_si256(v0, v1)), r0);
         idle = _mm256_sub_epi32(idle, _mm256_cmpeq_epi32(any, zero));
         let v2 = if REFRACT { _mm256_andnot_si256(_mm256_cmpgt_epi32(r0, zero), v1) } else { v1 };
-        let fire = _mm256_cmpgt_epi32(v2, load(vth, at));
-        store(v, at, _mm256_andnot_si256(fire, v2));
+        let fire = _mm256_cmpgt_epi32(v2, unsafe { ld(p.vth, i) });
+        unsafe { st(p.v, x, _mm256_andnot_si256(fire, v2)) };
         if REFRACT {
-            let next = _mm256_blendv_epi8(r0, load(refract, at), fire);
-            store(refc, at, _mm256_max_epi32(_mm256_sub_epi32(next, one), zero));
+            let next = _mm256_blendv_epi8(r0, unsafe { ld(p.refract, i) }, fire);
+            unsafe { st(p.refc, x, _mm256_max_epi32(_mm256_sub_epi32(next, one), zero)) };
         }
         if DU::INPUT {
-            store(u, at, u1);
+            unsafe { st(p.u, x, u1) };
         }
-        store(spike_count, at, _mm256_sub_epi32(load(spike_count, at), fire));
-        // The flags gather in `word` (bit `shift` on) and go out a word at a time.
-        let bits = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u32 as u64;
-        word |= bits << shift;
-        shift += 8;
-        if shift >= 64 {
-            words[word_at] |= word;
-            word_at += 1;
-            shift -= 64;
-            word = if shift == 0 { 0 } else { bits >> (8 - shift) };
-        }
+        unsafe { st(p.spike_count, x, _mm256_sub_epi32(ld(p.spike_count, x), fire)) };
+        // SAFETY: `i / 8 < full / 8` (the caller's contract).
+        unsafe { *masks.add(i / 8) = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u8 };
     }
-    if shift > 0 {
-        words[word_at] |= word;
-    }
-    st.active = full as u32 - hsum(idle);
-    if full < n {
-        let t = kernel::<DU, DV, CHECKS, REFRACT>(k, p.range(full..n), s.range(full..n), &mut fired[..n - full]);
-        pack_flags(fired, n - full, bit0 + full, words);
-        st.add_activity(&t);
-    }
-    st
+    stats.active = full as u32 - hsum(idle);
+    stats
 }
