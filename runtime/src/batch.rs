@@ -866,8 +866,8 @@ impl Fast {
                 shape.update::<AVX2>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
             }
             let n_cx = t.n_cx() as u32;
-            for (l, &a) in self.active[..k].iter().enumerate() {
-                self.step[l * n_cores + c] = CoreStep { cx_active: a, cx_inactive: n_cx - a, ..CoreStep::default() };
+            for (steps, &a) in self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(&self.active[..k]) {
+                steps[c] = CoreStep { cx_active: a, cx_inactive: n_cx - a, ..CoreStep::default() };
             }
         }
     }
@@ -905,17 +905,20 @@ impl Fast {
                     r.msgs_in += n;
                 }
             }
-            for l in 0..k {
-                let words = &self.fired[l * plan.words + w0..l * plan.words + w1];
-                let r = &mut self.step[l * n_cores + c];
-                match plan.uniform_send[c] {
-                    Some(send) => {
-                        let spikes: u32 = words.iter().map(|w| w.count_ones()).sum();
+            let lanes = self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(self.fired.chunks_exact(plan.words));
+            match plan.uniform_send[c] {
+                Some(send) => {
+                    for (steps, fired) in lanes {
+                        let spikes: u32 = fired[w0..w1].iter().map(|w| w.count_ones()).sum();
+                        let r = &mut steps[c];
                         r.spikes = spikes;
                         r.msgs_out = spikes * send.msgs;
                         r.worst_route = (spikes > 0 && send.msgs > 0).then_some(send.worst);
                     }
-                    None => {
+                }
+                None => {
+                    for (steps, fired) in lanes {
+                        let words = &fired[w0..w1];
                         let (mut spikes, mut msgs, mut worst) = (0u32, 0u32, None::<(u32, (u16, u16, u16))>);
                         for cx in bits(words, 0, words.len() * 64) {
                             let send = plan.send[off + cx];
@@ -925,6 +928,7 @@ impl Fast {
                                 worst = Some((send.key, send.worst));
                             }
                         }
+                        let r = &mut steps[c];
                         (r.spikes, r.msgs_out, r.worst_route) = (spikes, msgs, worst.map(|(_, route)| route));
                     }
                 }

@@ -10,7 +10,7 @@ use s2act_compiler::quantize::{InputEncoding, QuantOptions};
 use s2act_compiler::{CompileOptions, LowerOptions, compile};
 use s2act_ir::program::{CompartmentRef, Program};
 use s2act_runtime::synth::{self, RandomOptions};
-use s2act_runtime::{BatchSimulator, SimError, Simulator};
+use s2act_runtime::{BatchSimulator, Overflows, SimError, Simulator};
 use s2act_tests::{random_rows, workspace_root};
 
 fn observations(n: usize, dim: usize, seed: u64, lo: f32, hi: f32) -> Vec<Vec<f32>> {
@@ -22,7 +22,7 @@ fn observations(n: usize, dim: usize, seed: u64, lo: f32, hi: f32) -> Vec<Vec<f3
 /// through the reference, and compares everything, including every compartment's registers
 /// and each layer's spike counts for the last group's lanes. Returns the spikes and overflow
 /// events the reference counted.
-fn check(program: &Program, obs: &[Vec<f32>], lanes: usize, expect_kernel: Option<&str>) -> (u64, u64) {
+fn check(program: &Program, obs: &[Vec<f32>], lanes: usize, expect_kernel: Option<&str>) -> (u64, Overflows) {
     let mut reference = Simulator::new(program).unwrap();
     let expected: Vec<_> = obs.iter().map(|o| reference.infer(o).unwrap()).collect();
     let mut last = Simulator::new(program).unwrap();
@@ -69,7 +69,16 @@ fn check(program: &Program, obs: &[Vec<f32>], lanes: usize, expect_kernel: Optio
         }
     }
     let spikes = expected.iter().map(|r| r.counters.total.spikes).sum();
-    let overflows = expected.iter().map(|r| r.counters.total.overflows.total()).sum();
+    let mut overflows = Overflows::default();
+    for r in &expected {
+        let o = &r.counters.total.overflows;
+        overflows.q_wrap += o.q_wrap;
+        overflows.u_wrap += o.u_wrap;
+        overflows.u2_wrap += o.u2_wrap;
+        overflows.v_clip_max += o.v_clip_max;
+        overflows.v_clip_min += o.v_clip_min;
+        overflows.bias_saturation += o.bias_saturation;
+    }
     (spikes, overflows)
 }
 
@@ -88,16 +97,29 @@ fn random_networks_match_the_reference_lane_for_lane() {
 
 #[test]
 fn stress_networks_with_wraps_and_clips_match_the_reference() {
-    let (mut spikes, mut overflows) = (0, 0);
+    let (mut spikes, mut overflows) = (0, Vec::new());
     for seed in 0..12u64 {
         let opts = RandomOptions { stress: true, ..RandomOptions::mlp(5, &[20, 12], 3) };
         let program = synth::build(&synth::random_network(seed, &opts)).unwrap();
         let obs = observations(9, program.n_inputs(), seed, -2.0, 2.0);
         let (s, o) = check(&program, &obs, 4, None);
         spikes += s;
-        overflows += o;
+        overflows.push(o);
     }
-    assert!(spikes > 0 && overflows > 0, "the stress programs should spike and overflow ({spikes}, {overflows})");
+    // Every kind of overflow, each on its own somewhere (the vector kernel tests all of them
+    // at once and takes the exact registers only when one happened).
+    let sum = |f: fn(&Overflows) -> u64| overflows.iter().map(f).sum::<u64>();
+    let kinds = [
+        ("q wraps", sum(|o| o.q_wrap)),
+        ("u wraps", sum(|o| o.u_wrap)),
+        ("u + bias wraps", sum(|o| o.u2_wrap)),
+        ("clips at vmax", sum(|o| o.v_clip_max)),
+        ("clips at vmin", sum(|o| o.v_clip_min)),
+    ];
+    assert!(spikes > 0, "the stress programs should spike");
+    for (kind, n) in kinds {
+        assert!(n > 0, "the stress programs should have {kind}");
+    }
 }
 
 #[test]

@@ -490,6 +490,90 @@ impl Decay for PerCx {
 mod tests {
     use super::*;
 
+    /// The AVX2 kernel against the portable one on random registers across their whole
+    /// ranges (inputs that wrap `q`, `u` and `u + bias` alone or together, voltages at both
+    /// clips, refractory counters): registers, fire flags and counts must agree.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_kernel_equals_the_portable_one_on_random_registers() {
+        use rand::{RngExt, SeedableRng};
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut odd = 0;
+        for trial in 0..3000 {
+            let n = 8 * rng.random_range(1..=3);
+            let reg = |rng: &mut rand_chacha::ChaCha8Rng, bits: u32| {
+                let wide: bool = rng.random_bool(0.3);
+                if wide {
+                    rng.random_range(-(1 << bits)..(1 << bits))
+                } else {
+                    rng.random_range(-(1 << (bits - 3))..(1 << (bits - 3)))
+                }
+            };
+            let vmin = if rng.random_bool(0.5) { 0 } else { rng.random_range(-(1 << 23) + 1..=0) };
+            let vmax = if rng.random_bool(0.5) { (1 << 23) - 1 } else { rng.random_range(1..(1 << 23)) };
+            let q: Vec<i32> =
+                (0..n).map(|_| if rng.random_bool(0.2) { rng.random() } else { reg(&mut rng, 22) }).collect();
+            let u: Vec<i32> = (0..n).map(|_| reg(&mut rng, 23)).collect();
+            let v: Vec<i32> = (0..n).map(|_| rng.random_range(vmin..=vmax)).collect();
+            let refc: Vec<i32> = (0..n).map(|_| rng.random_range(0..3)).collect();
+            let bias: Vec<i32> = (0..n).map(|_| reg(&mut rng, 23)).collect();
+            let r_u: Vec<i32> = (0..n).map(|_| rng.random_range(0..=4096)).collect();
+            let r_v: Vec<i32> = (0..n).map(|_| rng.random_range(0..=4096)).collect();
+            let vth: Vec<i32> = (0..n).map(|_| rng.random_range(0..(1 << 23))).collect();
+            let refract: Vec<i32> = (0..n).map(|_| rng.random_range(0..4)).collect();
+            let p = Params { r_u: &r_u, r_v: &r_v, vth: &vth, refract: &refract };
+            let c = Consts { du: PerCx, dv: PerCx, vmin, vmax };
+            // The portable kernel on one copy.
+            let (mut q1, mut u1, mut v1, mut refc1, mut sc1) =
+                (q.clone(), u.clone(), v.clone(), refc.clone(), vec![0u32; n]);
+            let mut fired1 = vec![0u8; n];
+            let regs =
+                Registers { q: &mut q1, u: &mut u1, v: &mut v1, refc: &mut refc1, bias: &bias, spike_count: &mut sc1 };
+            let st = kernel::<PerCx, PerCx, true, true>(c, p, regs, &mut fired1);
+            // The AVX2 one on another, as one lane of a segment.
+            let (mut q2, mut u2, mut v2, mut refc2, mut sc2) =
+                (q.clone(), u.clone(), v.clone(), refc.clone(), vec![0u32; n]);
+            let (mut words, mut totals, mut active, mut scratch) =
+                (vec![0u64; 1], vec![Counts::default()], vec![0u32], vec![0u8; n]);
+            let mut lanes = Lanes {
+                q: &mut q2,
+                u: &mut u2,
+                v: &mut v2,
+                refc: &mut refc2,
+                bias: &bias,
+                spike_count: &mut sc2,
+                stride: n,
+                at: 0,
+                n,
+                fired: &mut words,
+                word_stride: 1,
+                w0: 0,
+                w1: 1,
+                bit0: 0,
+                totals: &mut totals,
+                tot_stride: 1,
+                tot_at: 0,
+                active: &mut active,
+            };
+            #[allow(unsafe_code)]
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe {
+                avx2::lanes8::<PerCx, PerCx, true, true>(c, p, &mut lanes, 1, &mut scratch)
+            };
+            let flags: Vec<u8> = (0..n).map(|i| ((words[0] >> i) & 1) as u8).collect();
+            assert_eq!((q1, u1, v1, refc1, sc1, fired1), (q2, u2, v2, refc2, sc2, flags), "trial {trial}");
+            let mut o = crate::counters::Overflows::default();
+            st.add_overflows_to(&mut o);
+            assert_eq!(totals[0].overflows, o, "trial {trial}: overflow counts");
+            assert_eq!((totals[0].cx_active, active[0]), (u64::from(st.active), st.active), "trial {trial}: activity");
+            odd += usize::from(o.total() > 0);
+        }
+        assert!(odd > 300, "only {odd} trials overflowed");
+    }
+
     #[test]
     fn the_32_bit_decay_equals_the_64_bit_one_at_every_corner() {
         let xs = [0, 1, -1, 4095, -4095, 4096, -4096, 4097, (1 << 23) - 1, -(1 << 23), 12_800, -12_800, 777_777];

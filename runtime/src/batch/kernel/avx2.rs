@@ -221,6 +221,7 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
     let one = _mm256_set1_epi32(1);
     let (vmin, vmax) = (_mm256_set1_epi32(k.vmin), _mm256_set1_epi32(k.vmax));
     let count_min = _mm256_set1_epi32(-i32::from(k.vmin < 0));
+    let (q_half, u_half) = (_mm256_set1_epi32(1 << lif::Q_BITS), _mm256_set1_epi32(1 << lif::U_BITS));
     // Per lane: compartments that were inactive (subtracted from the total at the end).
     let mut idle = zero;
     let mut stats = SegmentStats::default();
@@ -235,26 +236,37 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
         } else {
             zero
         };
-        let q_in = if CHECKS { wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw) } else { q_raw };
         let u0 = if DU::INPUT { unsafe { ld(p.u, x) } } else { zero };
-        let u_sum = _mm256_add_epi32(unsafe { decay(k.du, u0, p.r_u, i) }, q_in);
-        let u1 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u_sum) } else { u_sum };
-        let u2_sum = _mm256_add_epi32(u1, unsafe { ld(p.bias, x) });
-        let u2 = if CHECKS { wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum) } else { u2_sum };
+        let du = unsafe { decay(k.du, u0, p.r_u, i) };
+        let bias = unsafe { ld(p.bias, x) };
         let v0 = unsafe { ld(p.v, x) };
-        let v_sum = _mm256_add_epi32(unsafe { decay(k.dv, v0, p.r_v, i) }, u2);
-        let v1 = if CHECKS {
-            // Wraps and clips are rare: one test of their union per vector, and the counts
-            // only when there is one.
-            let wrapped = _mm256_or_si256(
-                _mm256_or_si256(_mm256_xor_si256(q_in, q_raw), _mm256_xor_si256(u1, u_sum)),
-                _mm256_xor_si256(u2, u2_sum),
-            );
+        let dv = unsafe { decay(k.dv, v0, p.r_v, i) };
+        // The sums without wraps; with checks, one test per vector of whether any of them
+        // left its register's range (then the wrapped sums and the counts are taken again).
+        let u_sum = _mm256_add_epi32(du, q_raw);
+        let u2_sum = _mm256_add_epi32(u_sum, bias);
+        let v_sum = _mm256_add_epi32(dv, u2_sum);
+        let (u1, v1) = if CHECKS {
+            // `x` is in `bits` bits plus sign exactly when `x + 2^bits`, unsigned, is below
+            // `2^(bits + 1)`; the vmin test is 0 where clipping there is not counted.
+            let q_out = _mm256_srli_epi32::<{ lif::Q_BITS as i32 + 1 }>(_mm256_add_epi32(q_raw, q_half));
+            let u_out = _mm256_srli_epi32::<{ lif::U_BITS as i32 + 1 }>(_mm256_or_si256(
+                _mm256_add_epi32(u_sum, u_half),
+                _mm256_add_epi32(u2_sum, u_half),
+            ));
             let over = _mm256_cmpgt_epi32(v_sum, vmax);
-            // Clipping at vmin = 0 is rectification, not counted: `count_min` is 0 then.
             let under = _mm256_and_si256(_mm256_cmpgt_epi32(vmin, v_sum), count_min);
-            let odd = _mm256_or_si256(wrapped, _mm256_or_si256(over, under));
+            let odd = _mm256_or_si256(_mm256_or_si256(q_out, u_out), _mm256_or_si256(over, under));
             if _mm256_testz_si256(odd, odd) == 0 {
+                // Wraps and clips are rare: the exact registers and counts only here.
+                let q_in = wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw);
+                let u_sum = _mm256_add_epi32(du, q_in);
+                let u1 = wrap::<{ 31 - lif::U_BITS as i32 }>(u_sum);
+                let u2_sum = _mm256_add_epi32(u1, bias);
+                let u2 = wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum);
+                let v_sum = _mm256_add_epi32(dv, u2);
+                let over = _mm256_cmpgt_epi32(v_sum, vmax);
+                let under = _mm256_and_si256(_mm256_cmpgt_epi32(vmin, v_sum), count_min);
                 let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(m)).count_ones();
                 let differ = |a: __m256i, b: __m256i| 8 - count(_mm256_cmpeq_epi32(a, b));
                 stats.q_wrap += differ(q_in, q_raw);
@@ -262,10 +274,13 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
                 stats.u2_wrap += differ(u2, u2_sum);
                 stats.v_clip_max += count(over);
                 stats.v_clip_min += count(under);
+                (u1, _mm256_max_epi32(_mm256_min_epi32(v_sum, vmax), vmin))
+            } else {
+                // Nothing overflowed: the sums are the registers, and `v` is not above vmax.
+                (u_sum, _mm256_max_epi32(v_sum, vmin))
             }
-            _mm256_max_epi32(_mm256_min_epi32(v_sum, vmax), vmin)
         } else {
-            _mm256_max_epi32(v_sum, vmin)
+            (u_sum, _mm256_max_epi32(v_sum, vmin))
         };
         let r0 = if REFRACT { unsafe { ld(p.refc, x) } } else { zero };
         let any = _mm256_or_si256(_mm256_or_si256(_mm256_or_si256(q_raw, u0), _mm256_or_si256(v0, v1)), r0);
