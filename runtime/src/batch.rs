@@ -1145,7 +1145,10 @@ fn add_chunk<const W: usize>(
             while m != 0 {
                 let i = from.wrapping_add(m.trailing_zeros() as usize);
                 m &= m - 1;
-                let row: &[i32; W] = if aligned {
+                // (One chunk per row is the common case: no multiply then.)
+                let row: &[i32; W] = if per_row == 1 {
+                    &chunks[i]
+                } else if aligned {
                     &chunks[i * per_row]
                 } else {
                     rows[i * width..i * width + W].try_into().expect("W weights")

@@ -230,7 +230,12 @@ fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2
         // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
         // run only when `is_x86_feature_detected!` said the CPU has AVX2 (`Isa::available`).
         unsafe {
-            avx2::lanes8::<DU, DV, CHECKS, REFRACT>(c, p, s, k, fired)
+            // Without checks, vmin ≥ 0 (`Shape::of`).
+            if CHECKS && c.vmin < 0 {
+                avx2::lanes8::<DU, DV, CHECKS, REFRACT, true>(c, p, s, k, fired)
+            } else {
+                avx2::lanes8::<DU, DV, CHECKS, REFRACT, false>(c, p, s, k, fired)
+            }
         };
         return;
     }
@@ -561,7 +566,11 @@ mod tests {
             #[allow(unsafe_code)]
             // SAFETY: the CPU has AVX2 (checked above).
             unsafe {
-                avx2::lanes8::<PerCx, PerCx, true, true>(c, p, &mut lanes, 1, &mut scratch)
+                if vmin < 0 {
+                    avx2::lanes8::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1, &mut scratch)
+                } else {
+                    avx2::lanes8::<PerCx, PerCx, true, true, false>(c, p, &mut lanes, 1, &mut scratch)
+                }
             };
             let flags: Vec<u8> = (0..n).map(|i| ((words[0] >> i) & 1) as u8).collect();
             assert_eq!((q1, u1, v1, refc1, sc1, fired1), (q2, u2, v2, refc2, sc2, flags), "trial {trial}");

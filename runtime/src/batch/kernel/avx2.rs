@@ -51,25 +51,34 @@ fn sdiv12(x: __m256i, r: __m256i) -> __m256i {
     _mm256_sub_epi32(_mm256_xor_si256(_mm256_add_epi32(hi, lo), sign), sign)
 }
 
+/// `super::sdiv12` on every lane, for `0 ≤ x < 2^24`: no sign to take off and put back.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn sdiv12_pos(x: __m256i, r: __m256i) -> __m256i {
+    let hi = _mm256_mullo_epi32(_mm256_srli_epi32::<12>(x), r);
+    let lo = _mm256_srli_epi32::<12>(_mm256_mullo_epi32(_mm256_and_si256(x, _mm256_set1_epi32(4095)), r));
+    _mm256_add_epi32(hi, lo)
+}
+
 /// The decay `d` of `x` (compartments `at..at + 8` of the factors `r`), reading the factors
-/// only where `d` has no single one.
+/// only where `d` has no single one; `NEG` is false where `x` cannot be negative.
 ///
 /// # Safety
 /// Where `d` has no single factor, `r + at..r + at + 8` must be readable.
 #[target_feature(enable = "avx2")]
 #[inline]
-unsafe fn decay<D: Decay>(d: D, x: __m256i, r: *const i32, at: usize) -> __m256i {
+unsafe fn decay<D: Decay, const NEG: bool>(d: D, x: __m256i, r: *const i32, at: usize) -> __m256i {
     match D::KIND {
         Kind::Zero => _mm256_setzero_si256(),
         Kind::Keep => x,
-        Kind::Mul => sdiv12(
-            x,
-            match d.factor() {
+        Kind::Mul => {
+            let r = match d.factor() {
                 Some(f) => _mm256_set1_epi32(f),
                 // SAFETY: the caller's.
                 None => unsafe { ld(r, at) },
-            },
-        ),
+            };
+            if NEG { sdiv12(x, r) } else { sdiv12_pos(x, r) }
+        }
     }
 }
 
@@ -113,7 +122,9 @@ unsafe fn st<T>(p: *mut T, at: usize, v: __m256i) {
 
 /// `super::kernel` on AVX2 for one segment of lanes `0..k` (see [`Lanes`]): eight
 /// compartments per vector, the remainder (a segment that neither fills nor pads to a
-/// multiple of 8) on the portable kernel; `fired` is scratch for that remainder.
+/// multiple of 8) on the portable kernel; `fired` is scratch for that remainder. `NEG_V` is
+/// false where `vmin ≥ 0`: `v` is then never negative (it starts at 0, is clipped at vmin
+/// and reset to 0), and its decay skips the sign.
 ///
 /// The lengths are checked once here, and the vector loop reads and writes through raw
 /// pointers: slicing each of the ten arrays per lane and segment cost more than the loop
@@ -121,7 +132,7 @@ unsafe fn st<T>(p: *mut T, at: usize, v: __m256i) {
 /// step loop's.
 #[target_feature(enable = "avx2")]
 #[inline(never)]
-pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
+pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
     c: Consts<DU, DV>,
     p: Params<'_>,
     s: &mut Lanes<'_>,
@@ -172,7 +183,7 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
         // bits `8j..8j + 8`) or in `fired` (checked above). The arrays are distinct `Vec`s,
         // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and
         // `p` for this call.
-        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT>(c, ptrs, at, full, masks) };
+        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, masks) };
         if !direct {
             or_masks(&fired[..full / 8], bit0, words);
         }
@@ -210,7 +221,7 @@ fn or_masks(masks: &[u8], bit0: usize, words: &mut [u64]) {
 /// the masks' buffer, the mutable ones not borrowed elsewhere.
 #[target_feature(enable = "avx2")]
 #[inline]
-unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
+unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
     k: Consts<DU, DV>,
     p: Ptrs,
     at: usize,
@@ -220,7 +231,9 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
     let zero = _mm256_setzero_si256();
     let one = _mm256_set1_epi32(1);
     let (vmin, vmax) = (_mm256_set1_epi32(k.vmin), _mm256_set1_epi32(k.vmax));
-    let count_min = _mm256_set1_epi32(-i32::from(k.vmin < 0));
+    // Clips at vmin are counted only below a negative vmin (at vmin = 0 they are the
+    // rectification of spiking layers): compared against i32::MIN otherwise, never below.
+    let counted_min = _mm256_set1_epi32(if k.vmin < 0 { k.vmin } else { i32::MIN });
     let (q_half, u_half) = (_mm256_set1_epi32(1 << lif::Q_BITS), _mm256_set1_epi32(1 << lif::U_BITS));
     // Per lane: compartments that were inactive (subtracted from the total at the end).
     let mut idle = zero;
@@ -237,10 +250,15 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
             zero
         };
         let u0 = if DU::INPUT { unsafe { ld(p.u, x) } } else { zero };
-        let du = unsafe { decay(k.du, u0, p.r_u, i) };
+        let du = unsafe { decay::<DU, true>(k.du, u0, p.r_u, i) };
         let bias = unsafe { ld(p.bias, x) };
         let v0 = unsafe { ld(p.v, x) };
-        let dv = unsafe { decay(k.dv, v0, p.r_v, i) };
+        debug_assert!(
+            NEG_V || _mm256_movemask_ps(_mm256_castsi256_ps(v0)) == 0,
+            "a voltage below 0 where vmin ≥ 0 (compartments {x}..{})",
+            x + 8
+        );
+        let dv = unsafe { decay::<DV, NEG_V>(k.dv, v0, p.r_v, i) };
         // The sums without wraps; with checks, one test per vector of whether any of them
         // left its register's range (then the wrapped sums and the counts are taken again).
         let u_sum = _mm256_add_epi32(du, q_raw);
@@ -255,7 +273,7 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
                 _mm256_add_epi32(u2_sum, u_half),
             ));
             let over = _mm256_cmpgt_epi32(v_sum, vmax);
-            let under = _mm256_and_si256(_mm256_cmpgt_epi32(vmin, v_sum), count_min);
+            let under = _mm256_cmpgt_epi32(counted_min, v_sum);
             let odd = _mm256_or_si256(_mm256_or_si256(q_out, u_out), _mm256_or_si256(over, under));
             if _mm256_testz_si256(odd, odd) == 0 {
                 // Wraps and clips are rare: the exact registers and counts only here.
@@ -266,7 +284,7 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
                 let u2 = wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum);
                 let v_sum = _mm256_add_epi32(dv, u2);
                 let over = _mm256_cmpgt_epi32(v_sum, vmax);
-                let under = _mm256_and_si256(_mm256_cmpgt_epi32(vmin, v_sum), count_min);
+                let under = _mm256_cmpgt_epi32(counted_min, v_sum);
                 let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(m)).count_ones();
                 let differ = |a: __m256i, b: __m256i| 8 - count(_mm256_cmpeq_epi32(a, b));
                 stats.q_wrap += differ(q_in, q_raw);
