@@ -273,7 +273,8 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
                 _mm256_add_epi32(u2_sum, u_half),
             ));
             let over = _mm256_cmpgt_epi32(v_sum, vmax);
-            let under = _mm256_cmpgt_epi32(counted_min, v_sum);
+            // (Below a vmin ≥ 0 nothing is counted: `NEG_V` is false then.)
+            let under = if NEG_V { _mm256_cmpgt_epi32(counted_min, v_sum) } else { zero };
             let odd = _mm256_or_si256(_mm256_or_si256(q_out, u_out), _mm256_or_si256(over, under));
             if _mm256_testz_si256(odd, odd) == 0 {
                 // Wraps and clips are rare: the exact registers and counts only here.
@@ -284,7 +285,7 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
                 let u2 = wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum);
                 let v_sum = _mm256_add_epi32(dv, u2);
                 let over = _mm256_cmpgt_epi32(v_sum, vmax);
-                let under = _mm256_cmpgt_epi32(counted_min, v_sum);
+                let under = if NEG_V { _mm256_cmpgt_epi32(counted_min, v_sum) } else { zero };
                 let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(m)).count_ones();
                 let differ = |a: __m256i, b: __m256i| 8 - count(_mm256_cmpeq_epi32(a, b));
                 stats.q_wrap += differ(q_in, q_raw);
