@@ -153,8 +153,21 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
             && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= n),
         "a segment's lanes reach past their arrays"
     );
+    // A segment that starts on a byte of its core's fire words owns the bytes of its vector
+    // part (the words are zeroed before the update, and an earlier segment's bits lie below
+    // `bit0`): its masks go straight there. Otherwise they go to scratch and are shifted into
+    // place, a byte at a time (a wider read of bytes just written stalls on store
+    // forwarding). Either way each byte is written whole: the later segments of the core
+    // only OR into the words.
+    let direct = bit0.is_multiple_of(8);
+    let words_len = s.w1 - s.w0;
+    assert!(
+        (k - 1) * s.word_stride + s.w1 <= s.fired.len() && (!direct || bit0 / 8 + full / 8 <= words_len * 8),
+        "the fire words hold the segment"
+    );
     for l in 0..k {
-        let at = l * stride + s.at;
+        // Taken afresh for each lane: the remainder below reborrows the arrays as slices,
+        // which ends what pointers taken before it may do.
         let ptrs = Ptrs {
             q: s.q.as_mut_ptr(),
             u: s.u.as_mut_ptr(),
@@ -167,31 +180,27 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
             vth: p.vth.as_ptr(),
             refract: p.refract.as_ptr(),
         };
-        let words = &mut s.fired[l * s.word_stride + s.w0..l * s.word_stride + s.w1];
-        // A segment that starts on a byte of its core's fire words owns the bytes of its
-        // vector part (the words are zeroed before the update, and an earlier segment's bits
-        // lie below `bit0`): its masks go straight there. Otherwise they go to scratch and
-        // are shifted into place, a byte at a time (a wider read of bytes just written
-        // stalls on store forwarding). Either way each byte is written whole: the later
-        // segments of the core only OR into the words.
-        let direct = bit0.is_multiple_of(8);
-        assert!(!direct || bit0 / 8 + full / 8 <= words.len() * 8, "the fire words hold the segment");
-        let masks = if direct { words.as_mut_ptr().cast::<u8>().wrapping_add(bit0 / 8) } else { fired.as_mut_ptr() };
+        let at = l * stride + s.at;
+        let words = s.fired.as_mut_ptr().wrapping_add(s.w0 + l * s.word_stride);
+        let masks = if direct { words.cast::<u8>().wrapping_add(bit0 / 8) } else { fired.as_mut_ptr() };
         // SAFETY: `at + full ≤ end` for every lane, and every register array holds `end`
         // (checked above); the parameters hold `n ≥ full`; the masks' `full / 8` bytes are in
-        // `words` (checked just above; x86-64 is little-endian, so byte `j` of the words is
-        // bits `8j..8j + 8`) or in `fired` (checked above). The arrays are distinct `Vec`s,
-        // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and
-        // `p` for this call.
+        // the lane's fire words (checked above; x86-64 is little-endian, so byte `j` of the
+        // words is bits `8j..8j + 8`) or in `fired` (checked above). The arrays are distinct
+        // `Vec`s, borrowed exclusively (or shared, for `bias` and the parameters) through `s`
+        // and `p` for this call, and nothing else touches them while `vector` runs.
         let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, masks) };
-        if !direct {
-            or_masks(&fired[..full / 8], bit0, words);
-        }
-        if full < n {
+        if !direct || full < n {
             let (mut regs, words) = s.lane(l);
-            let t = kernel::<DU, DV, CHECKS, REFRACT>(c, p.range(full..n), regs.range(full..n), &mut fired[..n - full]);
-            pack_flags(fired, n - full, bit0 + full, words);
-            stats.add_activity(&t);
+            if !direct {
+                or_masks(&fired[..full / 8], bit0, words);
+            }
+            if full < n {
+                let t =
+                    kernel::<DU, DV, CHECKS, REFRACT>(c, p.range(full..n), regs.range(full..n), &mut fired[..n - full]);
+                pack_flags(fired, n - full, bit0 + full, words);
+                stats.add_activity(&t);
+            }
         }
         s.record(l, &stats);
     }
