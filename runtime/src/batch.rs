@@ -865,9 +865,21 @@ impl Fast {
                 };
                 shape.update::<AVX2>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
             }
-            let n_cx = t.n_cx() as u32;
-            for (steps, &a) in self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(&self.active[..k]) {
-                steps[c] = CoreStep { cx_active: a, cx_inactive: n_cx - a, ..CoreStep::default() };
+            // Each lane's record of the core; where every compartment's spike sends the same,
+            // its spikes, messages and slowest route too (the delivery phase records the
+            // other cores').
+            let (n_cx, send) = (t.n_cx() as u32, plan.uniform_send[c]);
+            let (w0, w1) = (off / 64, (off + t.n_cx()).div_ceil(64));
+            let lanes = self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(&self.active[..k]);
+            for ((steps, &a), fired) in lanes.zip(self.fired.chunks_exact(plan.words)) {
+                let mut r = CoreStep { cx_active: a, cx_inactive: n_cx - a, ..CoreStep::default() };
+                if let Some(send) = send {
+                    let spikes: u32 = fired[w0..w1].iter().map(|w| w.count_ones()).sum();
+                    r.spikes = spikes;
+                    r.msgs_out = spikes * send.msgs;
+                    r.worst_route = (spikes > 0 && send.msgs > 0).then_some(send.worst);
+                }
+                steps[c] = r;
             }
         }
     }
@@ -905,32 +917,23 @@ impl Fast {
                     r.msgs_in += n;
                 }
             }
-            let lanes = self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(self.fired.chunks_exact(plan.words));
-            match plan.uniform_send[c] {
-                Some(send) => {
-                    for (steps, fired) in lanes {
-                        let spikes: u32 = fired[w0..w1].iter().map(|w| w.count_ones()).sum();
-                        let r = &mut steps[c];
-                        r.spikes = spikes;
-                        r.msgs_out = spikes * send.msgs;
-                        r.worst_route = (spikes > 0 && send.msgs > 0).then_some(send.worst);
-                    }
-                }
-                None => {
-                    for (steps, fired) in lanes {
-                        let words = &fired[w0..w1];
-                        let (mut spikes, mut msgs, mut worst) = (0u32, 0u32, None::<(u32, (u16, u16, u16))>);
-                        for cx in bits(words, 0, words.len() * 64) {
-                            let send = plan.send[off + cx];
-                            spikes += 1;
-                            msgs += send.msgs;
-                            if send.msgs > 0 && worst.is_none_or(|(key, _)| send.key > key) {
-                                worst = Some((send.key, send.worst));
-                            }
+            // The spikes, messages and slowest route of a core whose compartments send
+            // differently (the update phase recorded the others').
+            if plan.uniform_send[c].is_none() {
+                let lanes = self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(self.fired.chunks_exact(plan.words));
+                for (steps, fired) in lanes {
+                    let words = &fired[w0..w1];
+                    let (mut spikes, mut msgs, mut worst) = (0u32, 0u32, None::<(u32, (u16, u16, u16))>);
+                    for cx in bits(words, 0, words.len() * 64) {
+                        let send = plan.send[off + cx];
+                        spikes += 1;
+                        msgs += send.msgs;
+                        if send.msgs > 0 && worst.is_none_or(|(key, _)| send.key > key) {
+                            worst = Some((send.key, send.worst));
                         }
-                        let r = &mut steps[c];
-                        (r.spikes, r.msgs_out, r.worst_route) = (spikes, msgs, worst.map(|(_, route)| route));
                     }
+                    let r = &mut steps[c];
+                    (r.spikes, r.msgs_out, r.worst_route) = (spikes, msgs, worst.map(|(_, route)| route));
                 }
             }
         }
