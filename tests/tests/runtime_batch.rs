@@ -240,6 +240,21 @@ fn a_network_split_over_several_cores_matches_the_reference() {
 }
 
 #[test]
+fn compartments_of_one_core_that_send_differently_match_the_reference() {
+    // Every third neuron of the first hidden layer loses its output axon: its core's spikes
+    // no longer all send the same, so the step records count messages spike by spike.
+    let mut program = synth::build(&synth::random_network(4, &RandomOptions::mlp(6, &[24, 16], 4))).unwrap();
+    let core = program.layers[0].parts[0].core;
+    let core = program.cores.iter_mut().find(|c| c.id == core).unwrap();
+    let before = core.output_axons.len();
+    core.output_axons.retain(|a| a.source % 3 != 0);
+    assert!(core.output_axons.len() < before);
+    program.validate().unwrap();
+    let obs = observations(9, program.n_inputs(), 4, 0.0, 1.0);
+    assert!(check(&program, &obs, 4, Some("vector")).0 > 0);
+}
+
+#[test]
 fn segments_without_possible_overflows_get_the_unchecked_kernel() {
     // The bench actor's host-driven first layer has no synaptic input: nothing can wrap.
     // Its second layer can (64 full inputs exceed q's 21 bits), its readout clips at a
