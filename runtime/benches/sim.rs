@@ -189,7 +189,7 @@ fn summary(nets: &[Net]) {
             Some(p) => emulator_steps_per_s(net, p, &root, if net.program.cores.len() > 3 { 64 } else { 2000 }),
             None => None,
         };
-        // Every lane count on the best kernel, then the other kernels at 8 lanes.
+        // Every lane count on the default kernel, then the other kernels at 8 lanes.
         let kernels = BatchSimulator::kernels();
         let runs = [1, 8, 64].map(|l| (l, kernels[0])).into_iter().chain(kernels[1..].iter().map(|&k| (8, k)));
         for (lanes, kernel) in runs {

@@ -30,8 +30,10 @@
 //! (`sim::update_range`, LOIHI.md §4.2) rewritten branch-free in 32-bit integers, in copies
 //! specialized at load by what each segment can do: no synaptic input, no possible wrap or
 //! clip, no refractory period. Weights are stored pre-shifted as `i32`. On x86-64 the step
-//! loop is compiled three times, for the baseline target, AVX2 and AVX-512, and the best copy
-//! the CPU runs is chosen at load ([`BatchSimulator::set_kernel`] picks another). A program
+//! loop is compiled three times, for the baseline target, AVX2 and AVX-512; the AVX2 copy runs
+//! a hand-written intrinsics kernel (`kernel/avx2.rs`) and is chosen at load wherever the CPU
+//! has AVX2 ([`BatchSimulator::set_kernel`] picks another: the AVX-512 copy runs the portable
+//! kernel vectorized 16 wide, which no machine here could measure). A program
 //! whose synaptic input could exceed 32 bits in one step (the reference then keeps `q` in 64
 //! bits) runs each lane on a reference [`Simulator`] instead, with the same results.
 //!
@@ -451,8 +453,9 @@ impl BatchSimulator {
         self.lanes
     }
 
-    /// How the lanes run: `"avx512"`, `"avx2"` or `"portable"` for the vectorized kernel (the
-    /// best copy this CPU runs), `"reference"` when the program needs 64-bit synaptic input.
+    /// How the lanes run: `"avx2"`, `"avx512"` or `"portable"` for the vectorized kernel
+    /// (`"avx2"` by default wherever the CPU has it), `"reference"` when the program needs
+    /// 64-bit synaptic input.
     pub fn kernel(&self) -> &'static str {
         match &self.engine {
             Engine::Fast(f) => f.isa.name(),
@@ -460,8 +463,8 @@ impl BatchSimulator {
         }
     }
 
-    /// Every vectorized kernel this CPU can run, best first (for tests and benchmarks that
-    /// compare them; the same source compiled for different instruction sets).
+    /// Every vectorized kernel this CPU can run, the default first (for tests and benchmarks
+    /// that compare them).
     pub fn kernels() -> Vec<&'static str> {
         Isa::available().into_iter().map(Isa::name).collect()
     }
@@ -619,7 +622,7 @@ impl Isa {
         }
     }
 
-    /// What this CPU runs, best first.
+    /// What this CPU runs, the default first.
     fn available() -> Vec<Isa> {
         let mut out = Vec::new();
         #[cfg(target_arch = "x86_64")]
@@ -628,11 +631,14 @@ impl Isa {
             // POPCNT and BMI1/2 come with every AVX2 CPU in practice; they are checked all the
             // same, since the copies are compiled with them (spike counts, bit scans).
             let scalar = has!("popcnt") && has!("bmi1") && has!("bmi2");
-            if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq") && has!("avx2") && scalar {
-                out.push(Isa::Avx512);
-            }
+            // AVX2 first, also where AVX-512 runs: its copy has the hand-written kernel,
+            // the one these tests and benches measured (the AVX-512 copy keeps the portable
+            // kernel, vectorized 16 wide by the compiler, and no machine here runs it).
             if has!("avx2") && scalar {
                 out.push(Isa::Avx2);
+            }
+            if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq") && has!("avx2") && scalar {
+                out.push(Isa::Avx512);
             }
         }
         out.push(Isa::Portable);
