@@ -138,7 +138,7 @@ struct Plan {
     seg_base: Vec<usize>,
     n_segs: usize,
     /// Per core: the compartment parameters as the kernel reads them, padded to the core's
-    /// block with inert compartments (no decay, a threshold nothing reaches).
+    /// block and 8 past it with inert compartments (no decay, a threshold nothing reaches).
     params: Vec<CoreParams>,
     /// Per core, per segment: how many compartments the kernel updates, for the portable
     /// kernel and for the AVX2 one. The last segment of a core runs on into the padding, up
@@ -231,9 +231,11 @@ impl Plan {
             params: tables
                 .iter()
                 .map(|t| {
+                    // Padded past the block too, for the AVX2 kernel's masked vector at the end
+                    // of a segment (whose lanes beyond it are thrown away).
                     let pad = |x: &[i32], fill: i32| {
                         let mut v = x.to_vec();
-                        v.resize(block(t), fill);
+                        v.resize(block(t) + 8, fill);
                         v
                     };
                     let refract: Vec<i32> = t.refract.iter().map(|&r| i32::from(r)).collect();
@@ -365,13 +367,15 @@ impl Fast {
         let per_lane_log = program.timesteps as usize * n_cores;
         // Every lane is reset before its first inference (`infer_group`).
         Fast {
-            u: vec![0; lanes * stride],
-            v: vec![0; lanes * stride],
-            // Dense projections add whole chunks of 8 columns: room for the last one's padding.
+            // Past the last lane, room for what runs on past a block: the last chunk of a
+            // dense projection (whole chunks of 8 columns), the AVX2 kernel's masked vector at
+            // a segment's end (which writes those registers back unchanged).
+            u: vec![0; lanes * stride + ALIGN],
+            v: vec![0; lanes * stride + ALIGN],
             q: vec![0; lanes * stride + ALIGN],
-            refc: vec![0; lanes * stride],
-            bias: vec![0; lanes * stride],
-            spike_count: vec![0; lanes * stride],
+            refc: vec![0; lanes * stride + ALIGN],
+            bias: vec![0; lanes * stride + ALIGN],
+            spike_count: vec![0; lanes * stride + ALIGN],
             fired: vec![0; lanes * plan.words],
             flags: vec![0; max_seg.div_ceil(8) * 8],
             totals: vec![Counts::default(); lanes * plan.n_segs],
@@ -848,7 +852,10 @@ impl Fast {
             active.fill(0);
             for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
                 let n = plan.kernel_len[c][s][usize::from(AVX2)];
-                let p = plan.params[c].all().range(seg.start..seg.start + n);
+                // From the segment's first compartment on (the kernel reads its `n`, the AVX2
+                // kernel's masked vector a few past).
+                let p = plan.params[c].all();
+                let p = p.range(seg.start..p.vth.len());
                 let mut lanes = Lanes {
                     q: &mut self.q,
                     u: &mut self.u,

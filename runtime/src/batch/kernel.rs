@@ -119,20 +119,6 @@ impl<'a> Params<'a> {
     }
 }
 
-impl Registers<'_> {
-    /// Compartments `r` of these.
-    pub fn range(&mut self, r: std::ops::Range<usize>) -> Registers<'_> {
-        Registers {
-            q: &mut self.q[r.clone()],
-            u: &mut self.u[r.clone()],
-            v: &mut self.v[r.clone()],
-            refc: &mut self.refc[r.clone()],
-            bias: &self.bias[r.clone()],
-            spike_count: &mut self.spike_count[r],
-        }
-    }
-}
-
 /// What the update of one segment needs to know beyond its parameters: the decays, whether
 /// checks can fire and whether compartments can be refractory.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -497,7 +483,10 @@ mod tests {
 
     /// The AVX2 kernel against the portable one on random registers across their whole
     /// ranges (inputs that wrap `q`, `u` and `u + bias` alone or together, voltages at both
-    /// clips, refractory counters): registers, fire flags and counts must agree.
+    /// clips, refractory counters), on segments of 1 to 24 compartments (a masked vector at
+    /// the end of those that do not fill their last one) that start anywhere in a byte of
+    /// their fire words: registers, fire flags and counts must agree, and the 8 compartments
+    /// past the segment must be left as they were.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_avx2_kernel_equals_the_portable_one_on_random_registers() {
@@ -506,9 +495,14 @@ mod tests {
             return;
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let mut odd = 0;
-        for trial in 0..3000 {
-            let n = 8 * rng.random_range(1..=3);
+        let (mut odd, mut tails) = (0, 0);
+        for trial in 0..4000 {
+            let n = rng.random_range(1..=24);
+            // Where the segment starts in its core's fire words (off a byte: the masks go
+            // through scratch).
+            let bit0 = rng.random_range(0..8);
+            // The segment, then 8 compartments of whatever follows it.
+            let m = n + 8;
             let reg = |rng: &mut rand_chacha::ChaCha8Rng, bits: u32| {
                 let wide: bool = rng.random_bool(0.3);
                 if wide {
@@ -520,29 +514,44 @@ mod tests {
             let vmin = if rng.random_bool(0.5) { 0 } else { rng.random_range(-(1 << 23) + 1..=0) };
             let vmax = if rng.random_bool(0.5) { (1 << 23) - 1 } else { rng.random_range(1..(1 << 23)) };
             let q: Vec<i32> =
-                (0..n).map(|_| if rng.random_bool(0.2) { rng.random() } else { reg(&mut rng, 22) }).collect();
-            let u: Vec<i32> = (0..n).map(|_| reg(&mut rng, 23)).collect();
-            let v: Vec<i32> = (0..n).map(|_| rng.random_range(vmin..=vmax)).collect();
-            let refc: Vec<i32> = (0..n).map(|_| rng.random_range(0..3)).collect();
-            let bias: Vec<i32> = (0..n).map(|_| reg(&mut rng, 23)).collect();
-            let r_u: Vec<i32> = (0..n).map(|_| rng.random_range(0..=4096)).collect();
-            let r_v: Vec<i32> = (0..n).map(|_| rng.random_range(0..=4096)).collect();
-            let vth: Vec<i32> = (0..n).map(|_| rng.random_range(0..(1 << 23))).collect();
-            let refract: Vec<i32> = (0..n).map(|_| rng.random_range(0..4)).collect();
+                (0..m).map(|_| if rng.random_bool(0.2) { rng.random() } else { reg(&mut rng, 22) }).collect();
+            let u: Vec<i32> = (0..m).map(|_| reg(&mut rng, 23)).collect();
+            let v: Vec<i32> = (0..m).map(|_| rng.random_range(vmin..=vmax)).collect();
+            let refc: Vec<i32> = (0..m).map(|_| rng.random_range(0..3)).collect();
+            let bias: Vec<i32> = (0..m).map(|_| reg(&mut rng, 23)).collect();
+            let sc: Vec<u32> = (0..m).map(|_| rng.random_range(0..100)).collect();
+            let r_u: Vec<i32> = (0..m).map(|_| rng.random_range(0..=4096)).collect();
+            let r_v: Vec<i32> = (0..m).map(|_| rng.random_range(0..=4096)).collect();
+            let vth: Vec<i32> = (0..m).map(|_| rng.random_range(0..(1 << 23))).collect();
+            let refract: Vec<i32> = (0..m).map(|_| rng.random_range(0..4)).collect();
+            // Some compartments at rest (all registers and the bias 0: inactive, if nothing
+            // arrives), in the segment and past it.
+            let (mut q, mut u, mut v, mut refc, mut bias) = (q, u, v, refc, bias);
+            for i in 0..m {
+                if rng.random_bool(0.3) {
+                    (q[i], u[i], v[i], refc[i], bias[i]) = (0, 0, 0, 0, 0);
+                }
+            }
             let p = Params { r_u: &r_u, r_v: &r_v, vth: &vth, refract: &refract };
             let c = Consts { du: PerCx, dv: PerCx, vmin, vmax };
-            // The portable kernel on one copy.
+            // The portable kernel on one copy of the segment.
             let (mut q1, mut u1, mut v1, mut refc1, mut sc1) =
-                (q.clone(), u.clone(), v.clone(), refc.clone(), vec![0u32; n]);
+                (q[..n].to_vec(), u[..n].to_vec(), v[..n].to_vec(), refc[..n].to_vec(), sc[..n].to_vec());
             let mut fired1 = vec![0u8; n];
-            let regs =
-                Registers { q: &mut q1, u: &mut u1, v: &mut v1, refc: &mut refc1, bias: &bias, spike_count: &mut sc1 };
+            let regs = Registers {
+                q: &mut q1,
+                u: &mut u1,
+                v: &mut v1,
+                refc: &mut refc1,
+                bias: &bias[..n],
+                spike_count: &mut sc1,
+            };
             let st = kernel::<PerCx, PerCx, true, true>(c, p, regs, &mut fired1);
-            // The AVX2 one on another, as one lane of a segment.
+            // The AVX2 one on the whole, as one lane of a segment.
             let (mut q2, mut u2, mut v2, mut refc2, mut sc2) =
-                (q.clone(), u.clone(), v.clone(), refc.clone(), vec![0u32; n]);
+                (q.clone(), u.clone(), v.clone(), refc.clone(), sc.clone());
             let (mut words, mut totals, mut active, mut scratch) =
-                (vec![0u64; 1], vec![Counts::default()], vec![0u32], vec![0u8; n]);
+                (vec![0u64; 1], vec![Counts::default()], vec![0u32], vec![0u8; 8]);
             let mut lanes = Lanes {
                 q: &mut q2,
                 u: &mut u2,
@@ -550,14 +559,14 @@ mod tests {
                 refc: &mut refc2,
                 bias: &bias,
                 spike_count: &mut sc2,
-                stride: n,
+                stride: m,
                 at: 0,
                 n,
                 fired: &mut words,
                 word_stride: 1,
                 w0: 0,
                 w1: 1,
-                bit0: 0,
+                bit0,
                 totals: &mut totals,
                 tot_stride: 1,
                 tot_at: 0,
@@ -572,15 +581,27 @@ mod tests {
                     avx2::lanes8::<PerCx, PerCx, true, true, false>(c, p, &mut lanes, 1, &mut scratch)
                 }
             };
-            let flags: Vec<u8> = (0..n).map(|i| ((words[0] >> i) & 1) as u8).collect();
-            assert_eq!((q1, u1, v1, refc1, sc1, fired1), (q2, u2, v2, refc2, sc2, flags), "trial {trial}");
+            let flags: Vec<u8> = (0..n).map(|i| ((words[0] >> (bit0 + i)) & 1) as u8).collect();
+            assert_eq!(words[0] & ((1 << bit0) - 1), 0, "trial {trial}: flags before the segment");
+            assert_eq!(words[0] >> (bit0 + n), 0, "trial {trial}: flags past the segment");
+            assert_eq!(
+                (&q1[..], &u1[..], &v1[..], &refc1[..], &sc1[..], &fired1[..]),
+                (&q2[..n], &u2[..n], &v2[..n], &refc2[..n], &sc2[..n], &flags[..]),
+                "trial {trial}"
+            );
+            assert_eq!(
+                (&q[n..], &u[n..], &v[n..], &refc[n..], &sc[n..]),
+                (&q2[n..], &u2[n..], &v2[n..], &refc2[n..], &sc2[n..]),
+                "trial {trial}: past the segment"
+            );
             let mut o = crate::counters::Overflows::default();
             st.add_overflows_to(&mut o);
             assert_eq!(totals[0].overflows, o, "trial {trial}: overflow counts");
             assert_eq!((totals[0].cx_active, active[0]), (u64::from(st.active), st.active), "trial {trial}: activity");
             odd += usize::from(o.total() > 0);
+            tails += usize::from(n % 8 != 0);
         }
-        assert!(odd > 300, "only {odd} trials overflowed");
+        assert!(odd > 300 && tails > 2000, "only {odd} trials overflowed, {tails} had a tail");
     }
 
     #[test]

@@ -15,11 +15,11 @@ use std::arch::x86_64::{
     __m256i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32, _mm256_abs_epi32, _mm256_add_epi32, _mm256_and_si256,
     _mm256_andnot_si256, _mm256_blendv_epi8, _mm256_castsi256_ps, _mm256_cmpeq_epi32, _mm256_cmpgt_epi32,
     _mm256_extracti128_si256, _mm256_loadu_si256, _mm256_max_epi32, _mm256_min_epi32, _mm256_movemask_ps,
-    _mm256_mullo_epi32, _mm256_or_si256, _mm256_set1_epi32, _mm256_setzero_si256, _mm256_slli_epi32, _mm256_srai_epi32,
-    _mm256_srli_epi32, _mm256_storeu_si256, _mm256_sub_epi32, _mm256_testz_si256, _mm256_xor_si256,
+    _mm256_mullo_epi32, _mm256_or_si256, _mm256_set1_epi32, _mm256_setr_epi32, _mm256_setzero_si256, _mm256_slli_epi32,
+    _mm256_srai_epi32, _mm256_srli_epi32, _mm256_storeu_si256, _mm256_sub_epi32, _mm256_testz_si256, _mm256_xor_si256,
 };
 
-use super::{Consts, Decay, Kind, Lanes, Params, kernel, pack_flags};
+use super::{Consts, Decay, Kind, Lanes, Params};
 use crate::lif;
 use crate::sim::SegmentStats;
 
@@ -121,8 +121,9 @@ unsafe fn st<T>(p: *mut T, at: usize, v: __m256i) {
 }
 
 /// `super::kernel` on AVX2 for one segment of lanes `0..k` (see [`Lanes`]): eight
-/// compartments per vector, the remainder (a segment that neither fills nor pads to a
-/// multiple of 8) on the portable kernel; `fired` is scratch for that remainder. `NEG_V` is
+/// compartments per vector, and the remainder (a segment that neither fills nor pads to a
+/// multiple of 8) as one more, masked; `fired` is scratch for the masks of a segment that
+/// starts inside a byte of its core's fire words. `NEG_V` is
 /// false where `vmin ≥ 0`: `v` is then never negative (it starts at 0, is clipped at vmin
 /// and reset to 0), and its decay skips the sign.
 ///
@@ -140,67 +141,66 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
     fired: &mut [u8],
 ) {
     let (n, stride, bit0) = (s.n, s.stride, s.bit0);
-    let full = n / 8 * 8;
+    let (full, tail) = (n / 8 * 8, n % 8);
     if k == 0 {
         return;
     }
-    let end = (k - 1) * stride + s.at + n;
-    assert!(fired.len() >= full / 8, "room for the fire masks");
+    // What the vectors touch: a tail's vector runs on past the segment, into the core's next
+    // compartments or the padding that every register and parameter array has for it.
+    let span = if tail > 0 { full + 8 } else { full };
+    let end = (k - 1) * stride + s.at + span;
+    let mask_bytes = span / 8;
+    assert!(fired.len() >= mask_bytes, "room for the fire masks");
     assert!(
         [s.q.len(), s.u.len(), s.v.len(), s.refc.len(), s.bias.len(), s.spike_count.len()]
             .iter()
             .all(|&len| len >= end)
-            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= n),
+            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= span),
         "a segment's lanes reach past their arrays"
     );
-    // A segment that starts on a byte of its core's fire words owns the bytes of its vector
-    // part (the words are zeroed before the update, and an earlier segment's bits lie below
-    // `bit0`): its masks go straight there. Otherwise they go to scratch and are shifted into
-    // place, a byte at a time (a wider read of bytes just written stalls on store
-    // forwarding). Either way each byte is written whole: the later segments of the core
-    // only OR into the words.
+    // A segment that starts on a byte of its core's fire words owns the bytes of its vectors
+    // (the words are zeroed before the update, an earlier segment's bits lie below `bit0`,
+    // and a later one ORs its own into a tail's byte): its masks go straight there.
+    // Otherwise they go to scratch and are shifted into place, a byte at a time (a wider read
+    // of bytes just written stalls on store forwarding).
     let direct = bit0.is_multiple_of(8);
     let words_len = s.w1 - s.w0;
     assert!(
-        (k - 1) * s.word_stride + s.w1 <= s.fired.len() && (!direct || bit0 / 8 + full / 8 <= words_len * 8),
+        (k - 1) * s.word_stride + s.w1 <= s.fired.len() && (!direct || bit0 / 8 + mask_bytes <= words_len * 8),
         "the fire words hold the segment"
     );
+    let ptrs = |s: &mut Lanes<'_>| Ptrs {
+        q: s.q.as_mut_ptr(),
+        u: s.u.as_mut_ptr(),
+        v: s.v.as_mut_ptr(),
+        refc: s.refc.as_mut_ptr(),
+        bias: s.bias.as_ptr(),
+        spike_count: s.spike_count.as_mut_ptr(),
+        r_u: p.r_u.as_ptr(),
+        r_v: p.r_v.as_ptr(),
+        vth: p.vth.as_ptr(),
+        refract: p.refract.as_ptr(),
+    };
     for l in 0..k {
-        // Taken afresh for each lane: the remainder below reborrows the arrays as slices,
-        // which ends what pointers taken before it may do.
-        let ptrs = Ptrs {
-            q: s.q.as_mut_ptr(),
-            u: s.u.as_mut_ptr(),
-            v: s.v.as_mut_ptr(),
-            refc: s.refc.as_mut_ptr(),
-            bias: s.bias.as_ptr(),
-            spike_count: s.spike_count.as_mut_ptr(),
-            r_u: p.r_u.as_ptr(),
-            r_v: p.r_v.as_ptr(),
-            vth: p.vth.as_ptr(),
-            refract: p.refract.as_ptr(),
-        };
         let at = l * stride + s.at;
         let words = s.fired.as_mut_ptr().wrapping_add(s.w0 + l * s.word_stride);
         let masks = if direct { words.cast::<u8>().wrapping_add(bit0 / 8) } else { fired.as_mut_ptr() };
-        // SAFETY: `at + full ≤ end` for every lane, and every register array holds `end`
-        // (checked above); the parameters hold `n ≥ full`; the masks' `full / 8` bytes are in
-        // the lane's fire words (checked above; x86-64 is little-endian, so byte `j` of the
-        // words is bits `8j..8j + 8`) or in `fired` (checked above). The arrays are distinct
-        // `Vec`s, borrowed exclusively (or shared, for `bias` and the parameters) through `s`
-        // and `p` for this call, and nothing else touches them while `vector` runs.
-        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, masks) };
-        if !direct || full < n {
-            let (mut regs, words) = s.lane(l);
-            if !direct {
-                or_masks(&fired[..full / 8], bit0, words);
-            }
-            if full < n {
-                let t =
-                    kernel::<DU, DV, CHECKS, REFRACT>(c, p.range(full..n), regs.range(full..n), &mut fired[..n - full]);
-                pack_flags(fired, n - full, bit0 + full, words);
-                stats.add_activity(&t);
-            }
+        // SAFETY: `at + span ≤ end` for every lane, and every register array holds `end`
+        // (checked above); the parameters hold `span`; the masks' `span / 8` bytes are in the
+        // lane's fire words (checked above; x86-64 is little-endian, so byte `j` of the words
+        // is bits `8j..8j + 8`) or in `fired` (checked above). The arrays are distinct `Vec`s,
+        // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and `p`
+        // for this call, and nothing else touches them while `vector` runs.
+        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs(s), at, full, masks) };
+        if tail > 0 {
+            // SAFETY: as for `vector`: the tail's vector is in the ranges checked above. (The
+            // pointers are taken again here, so that the loop's stay in registers.)
+            let t = unsafe { masked::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs(s), at + full, full, tail, masks) };
+            stats.add_activity(&t);
+        }
+        if !direct {
+            let lane = l * s.word_stride;
+            or_masks(&fired[..mask_bytes], bit0, &mut s.fired[lane + s.w0..lane + s.w1]);
         }
         s.record(l, &stats);
     }
@@ -237,96 +237,181 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
     full: usize,
     masks: *mut u8,
 ) -> SegmentStats {
-    let zero = _mm256_setzero_si256();
-    let one = _mm256_set1_epi32(1);
-    let (vmin, vmax) = (_mm256_set1_epi32(k.vmin), _mm256_set1_epi32(k.vmax));
-    // Clips at vmin are counted only below a negative vmin (at vmin = 0 they are the
-    // rectification of spiking layers): compared against i32::MIN otherwise, never below.
-    let counted_min = _mm256_set1_epi32(if k.vmin < 0 { k.vmin } else { i32::MIN });
-    let (q_half, u_half) = (_mm256_set1_epi32(1 << lif::Q_BITS), _mm256_set1_epi32(1 << lif::U_BITS));
+    let c = VConsts::new(&k);
     // Per lane: compartments that were inactive (subtracted from the total at the end).
-    let mut idle = zero;
+    let mut idle = _mm256_setzero_si256();
     let mut stats = SegmentStats::default();
     for i in (0..full).step_by(8) {
-        let x = at + i;
-        // SAFETY (every `ld` and `st` below): `x..x + 8` of the registers and `i..i + 8`
-        // of the parameters are in bounds (the caller's contract).
-        let q_raw = if DU::INPUT {
-            let q = unsafe { ld(p.q, x) };
-            unsafe { st(p.q, x, zero) };
-            q
-        } else {
-            zero
+        // SAFETY: `at + i + 8 ≤ at + full`, `i + 8 ≤ full`, `i / 8 < full / 8`.
+        unsafe {
+            step8::<DU, DV, CHECKS, REFRACT, NEG_V, false>(&k, c, p, at + i, i, c.all, &mut idle, &mut stats, masks)
         };
-        let u0 = if DU::INPUT { unsafe { ld(p.u, x) } } else { zero };
-        let du = unsafe { decay::<DU, true>(k.du, u0, p.r_u, i) };
-        let bias = unsafe { ld(p.bias, x) };
-        let v0 = unsafe { ld(p.v, x) };
-        debug_assert!(
-            NEG_V || _mm256_movemask_ps(_mm256_castsi256_ps(v0)) == 0,
-            "a voltage below 0 where vmin ≥ 0 (compartments {x}..{})",
-            x + 8
-        );
-        let dv = unsafe { decay::<DV, NEG_V>(k.dv, v0, p.r_v, i) };
-        // The sums without wraps; with checks, one test per vector of whether any of them
-        // left its register's range (then the wrapped sums and the counts are taken again).
-        let u_sum = _mm256_add_epi32(du, q_raw);
-        let u2_sum = _mm256_add_epi32(u_sum, bias);
-        let v_sum = _mm256_add_epi32(dv, u2_sum);
-        let (u1, v1) = if CHECKS {
-            // `x` is in `bits` bits plus sign exactly when `x + 2^bits`, unsigned, is below
-            // `2^(bits + 1)`; the vmin test is 0 where clipping there is not counted.
-            let q_out = _mm256_srli_epi32::<{ lif::Q_BITS as i32 + 1 }>(_mm256_add_epi32(q_raw, q_half));
-            let u_out = _mm256_srli_epi32::<{ lif::U_BITS as i32 + 1 }>(_mm256_or_si256(
-                _mm256_add_epi32(u_sum, u_half),
-                _mm256_add_epi32(u2_sum, u_half),
-            ));
-            let over = _mm256_cmpgt_epi32(v_sum, vmax);
-            // (Below a vmin ≥ 0 nothing is counted: `NEG_V` is false then.)
-            let under = if NEG_V { _mm256_cmpgt_epi32(counted_min, v_sum) } else { zero };
-            let odd = _mm256_or_si256(_mm256_or_si256(q_out, u_out), _mm256_or_si256(over, under));
-            if _mm256_testz_si256(odd, odd) == 0 {
-                // Wraps and clips are rare: the exact registers and counts only here.
-                let q_in = wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw);
-                let u_sum = _mm256_add_epi32(du, q_in);
-                let u1 = wrap::<{ 31 - lif::U_BITS as i32 }>(u_sum);
-                let u2_sum = _mm256_add_epi32(u1, bias);
-                let u2 = wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum);
-                let v_sum = _mm256_add_epi32(dv, u2);
-                let over = _mm256_cmpgt_epi32(v_sum, vmax);
-                let under = if NEG_V { _mm256_cmpgt_epi32(counted_min, v_sum) } else { zero };
-                let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(m)).count_ones();
-                let differ = |a: __m256i, b: __m256i| 8 - count(_mm256_cmpeq_epi32(a, b));
-                stats.q_wrap += differ(q_in, q_raw);
-                stats.u_wrap += differ(u1, u_sum);
-                stats.u2_wrap += differ(u2, u2_sum);
-                stats.v_clip_max += count(over);
-                stats.v_clip_min += count(under);
-                (u1, _mm256_max_epi32(_mm256_min_epi32(v_sum, vmax), vmin))
-            } else {
-                // Nothing overflowed: the sums are the registers, and `v` is not above vmax.
-                (u_sum, _mm256_max_epi32(v_sum, vmin))
-            }
-        } else {
-            (u_sum, _mm256_max_epi32(v_sum, vmin))
-        };
-        let r0 = if REFRACT { unsafe { ld(p.refc, x) } } else { zero };
-        let any = _mm256_or_si256(_mm256_or_si256(_mm256_or_si256(q_raw, u0), _mm256_or_si256(v0, v1)), r0);
-        idle = _mm256_sub_epi32(idle, _mm256_cmpeq_epi32(any, zero));
-        let v2 = if REFRACT { _mm256_andnot_si256(_mm256_cmpgt_epi32(r0, zero), v1) } else { v1 };
-        let fire = _mm256_cmpgt_epi32(v2, unsafe { ld(p.vth, i) });
-        unsafe { st(p.v, x, _mm256_andnot_si256(fire, v2)) };
-        if REFRACT {
-            let next = _mm256_blendv_epi8(r0, unsafe { ld(p.refract, i) }, fire);
-            unsafe { st(p.refc, x, _mm256_max_epi32(_mm256_sub_epi32(next, one), zero)) };
-        }
-        if DU::INPUT {
-            unsafe { st(p.u, x, u1) };
-        }
-        unsafe { st(p.spike_count, x, _mm256_sub_epi32(ld(p.spike_count, x), fire)) };
-        // SAFETY: `i / 8 < full / 8` (the caller's contract).
-        unsafe { *masks.add(i / 8) = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u8 };
     }
     stats.active = full as u32 - hsum(idle);
     stats
+}
+
+/// The masked vector at the end of a segment that does not fill its last one (see
+/// [`vector`]): compartments `x..x + tail` of the registers and `i..i + tail` of the
+/// parameters count, the vector's other lanes are computed and thrown away. A function of
+/// its own: inlined with the loop, it made the loop spill.
+///
+/// # Safety
+/// `x..x + 8` of the registers, `i..i + 8` of the parameters and `masks + i / 8` must be in
+/// bounds, the mutable ones not borrowed elsewhere.
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+unsafe fn masked<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
+    k: Consts<DU, DV>,
+    p: Ptrs,
+    x: usize,
+    i: usize,
+    tail: usize,
+    masks: *mut u8,
+) -> SegmentStats {
+    let c = VConsts::new(&k);
+    let m = _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    let (mut idle, mut stats) = (_mm256_setzero_si256(), SegmentStats::default());
+    // SAFETY: the caller's.
+    unsafe { step8::<DU, DV, CHECKS, REFRACT, NEG_V, true>(&k, c, p, x, i, m, &mut idle, &mut stats, masks) };
+    stats.active = tail as u32 - hsum(idle);
+    stats
+}
+
+/// The vectors [`vector`] keeps across its loop.
+#[derive(Clone, Copy)]
+struct VConsts {
+    zero: __m256i,
+    all: __m256i,
+    one: __m256i,
+    vmin: __m256i,
+    vmax: __m256i,
+    /// Clips at vmin are counted only below a negative vmin (at vmin = 0 they are the
+    /// rectification of spiking layers): compared against i32::MIN otherwise, never below.
+    counted_min: __m256i,
+    q_half: __m256i,
+    u_half: __m256i,
+}
+
+impl VConsts {
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn new<DU, DV>(k: &Consts<DU, DV>) -> VConsts {
+        VConsts {
+            zero: _mm256_setzero_si256(),
+            all: _mm256_set1_epi32(-1),
+            one: _mm256_set1_epi32(1),
+            vmin: _mm256_set1_epi32(k.vmin),
+            vmax: _mm256_set1_epi32(k.vmax),
+            counted_min: _mm256_set1_epi32(if k.vmin < 0 { k.vmin } else { i32::MIN }),
+            q_half: _mm256_set1_epi32(1 << lif::Q_BITS),
+            u_half: _mm256_set1_epi32(1 << lif::U_BITS),
+        }
+    }
+}
+
+/// Compartments `x..x + 8` of the registers and `i..i + 8` of the parameters: one vector of
+/// [`vector`]. With `TAIL`, only the lanes of `m` count: the others' registers are written
+/// back unchanged, and their flags and counts are masked off (`m` is all lanes otherwise,
+/// and unused).
+///
+/// # Safety
+/// Those ranges, and `masks + i / 8`, must be in bounds, the mutable ones not borrowed
+/// elsewhere.
+#[target_feature(enable = "avx2")]
+#[inline]
+#[allow(clippy::too_many_arguments)] // the loop's state, passed through
+unsafe fn step8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool, const TAIL: bool>(
+    k: &Consts<DU, DV>,
+    c: VConsts,
+    p: Ptrs,
+    x: usize,
+    i: usize,
+    m: __m256i,
+    idle: &mut __m256i,
+    stats: &mut SegmentStats,
+    masks: *mut u8,
+) {
+    let zero = c.zero;
+    // Lanes outside a tail keep `old`.
+    let keep = |old: __m256i, new: __m256i| if TAIL { _mm256_blendv_epi8(old, new, m) } else { new };
+    let within = |x: __m256i| if TAIL { _mm256_and_si256(x, m) } else { x };
+    // SAFETY (every `ld` and `st` below): `x..x + 8` of the registers and `i..i + 8` of the
+    // parameters are in bounds (the caller's contract).
+    let q_raw = if DU::INPUT {
+        let q = unsafe { ld(p.q, x) };
+        unsafe { st(p.q, x, keep(q, zero)) };
+        q
+    } else {
+        zero
+    };
+    let u0 = if DU::INPUT { unsafe { ld(p.u, x) } } else { zero };
+    let du = unsafe { decay::<DU, true>(k.du, u0, p.r_u, i) };
+    let bias = unsafe { ld(p.bias, x) };
+    let v0 = unsafe { ld(p.v, x) };
+    debug_assert!(
+        NEG_V || _mm256_movemask_ps(_mm256_castsi256_ps(within(v0))) == 0,
+        "a voltage below 0 where vmin ≥ 0 (compartments {x}..{})",
+        x + 8
+    );
+    let dv = unsafe { decay::<DV, NEG_V>(k.dv, v0, p.r_v, i) };
+    // The sums without wraps; with checks, one test per vector of whether any of them left
+    // its register's range (then the wrapped sums and the counts are taken again).
+    let u_sum = _mm256_add_epi32(du, q_raw);
+    let u2_sum = _mm256_add_epi32(u_sum, bias);
+    let v_sum = _mm256_add_epi32(dv, u2_sum);
+    let (u1, v1) = if CHECKS {
+        // `x` is in `bits` bits plus sign exactly when `x + 2^bits`, unsigned, is below
+        // `2^(bits + 1)`.
+        let q_out = _mm256_srli_epi32::<{ lif::Q_BITS as i32 + 1 }>(_mm256_add_epi32(q_raw, c.q_half));
+        let u_out = _mm256_srli_epi32::<{ lif::U_BITS as i32 + 1 }>(_mm256_or_si256(
+            _mm256_add_epi32(u_sum, c.u_half),
+            _mm256_add_epi32(u2_sum, c.u_half),
+        ));
+        let over = _mm256_cmpgt_epi32(v_sum, c.vmax);
+        // (Below a vmin ≥ 0 nothing is counted: `NEG_V` is false then.)
+        let under = if NEG_V { _mm256_cmpgt_epi32(c.counted_min, v_sum) } else { zero };
+        let odd = within(_mm256_or_si256(_mm256_or_si256(q_out, u_out), _mm256_or_si256(over, under)));
+        if _mm256_testz_si256(odd, odd) == 0 {
+            // Wraps and clips are rare: the exact registers and counts only here.
+            let q_in = wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw);
+            let u_sum = _mm256_add_epi32(du, q_in);
+            let u1 = wrap::<{ 31 - lif::U_BITS as i32 }>(u_sum);
+            let u2_sum = _mm256_add_epi32(u1, bias);
+            let u2 = wrap::<{ 31 - lif::U_BITS as i32 }>(u2_sum);
+            let v_sum = _mm256_add_epi32(dv, u2);
+            let over = _mm256_cmpgt_epi32(v_sum, c.vmax);
+            let under = if NEG_V { _mm256_cmpgt_epi32(c.counted_min, v_sum) } else { zero };
+            let count = |m: __m256i| _mm256_movemask_ps(_mm256_castsi256_ps(within(m))).count_ones();
+            let differ = |a: __m256i, b: __m256i| count(_mm256_andnot_si256(_mm256_cmpeq_epi32(a, b), c.all));
+            stats.q_wrap += differ(q_in, q_raw);
+            stats.u_wrap += differ(u1, u_sum);
+            stats.u2_wrap += differ(u2, u2_sum);
+            stats.v_clip_max += count(over);
+            stats.v_clip_min += count(under);
+            (u1, _mm256_max_epi32(_mm256_min_epi32(v_sum, c.vmax), c.vmin))
+        } else {
+            // Nothing overflowed: the sums are the registers, and `v` is not above vmax.
+            (u_sum, _mm256_max_epi32(v_sum, c.vmin))
+        }
+    } else {
+        (u_sum, _mm256_max_epi32(v_sum, c.vmin))
+    };
+    let r0 = if REFRACT { unsafe { ld(p.refc, x) } } else { zero };
+    let any = _mm256_or_si256(_mm256_or_si256(_mm256_or_si256(q_raw, u0), _mm256_or_si256(v0, v1)), r0);
+    *idle = _mm256_sub_epi32(*idle, within(_mm256_cmpeq_epi32(any, zero)));
+    let v2 = if REFRACT { _mm256_andnot_si256(_mm256_cmpgt_epi32(r0, zero), v1) } else { v1 };
+    let fire = within(_mm256_cmpgt_epi32(v2, unsafe { ld(p.vth, i) }));
+    unsafe { st(p.v, x, keep(v0, _mm256_andnot_si256(fire, v2))) };
+    if REFRACT {
+        let next = _mm256_blendv_epi8(r0, unsafe { ld(p.refract, i) }, fire);
+        unsafe { st(p.refc, x, keep(r0, _mm256_max_epi32(_mm256_sub_epi32(next, c.one), zero))) };
+    }
+    if DU::INPUT {
+        unsafe { st(p.u, x, keep(u0, u1)) };
+    }
+    // (`fire` is 0 outside a tail's lanes: their counts stay.)
+    unsafe { st(p.spike_count, x, _mm256_sub_epi32(ld(p.spike_count, x), fire)) };
+    // SAFETY: `masks + i / 8` is in bounds (the caller's contract).
+    unsafe { *masks.add(i / 8) = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u8 };
 }
