@@ -148,14 +148,18 @@ pub fn run(o: &Options) -> Result<Status> {
         }
         let mut batch = BatchSimulator::new(&program, usize::from(o.lanes))?;
         let mut results = Vec::with_capacity(observations.len());
+        // Each group into the same buffers, as the evaluation loops run it; the timed part
+        // is the simulation, and the report's copies of the results are made after it.
+        let mut inferences = Vec::new();
         for (g, group) in observations.chunks(usize::from(o.lanes)).enumerate() {
             let start = Instant::now();
-            let inferences =
-                batch.infer_batch(group).map_err(|e| crate::policy::batch_error(e, g * usize::from(o.lanes)))?;
+            batch
+                .infer_batch_into(group, &mut inferences)
+                .map_err(|e| crate::policy::batch_error(e, g * usize::from(o.lanes)))?;
             let wall = start.elapsed().as_secs_f64() / group.len() as f64;
-            results.extend(inferences.into_iter().map(|inference| {
+            results.extend(inferences.iter().map(|inference| {
                 let report = inference.energy(&model);
-                Outcome { inference, report, wall }
+                Outcome { inference: inference.clone(), report, wall }
             }));
         }
         let engine = Engine { lanes: o.lanes, kernel: batch.kernel() };
