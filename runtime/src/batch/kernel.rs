@@ -9,8 +9,9 @@
 //! **Specialization.** [`Shape::of`] works out at load, from the program alone, what a
 //! segment's registers can reach in any inference that starts from zero state:
 //!
-//! * a core without input axons never has synaptic input, so its `u` stays 0
-//!   ([`NoInput`]: `q` and `u` are not touched);
+//! * a segment that no synapse reaches (its core has no input axons, or every synapse's
+//!   target is elsewhere) never has synaptic input, so its `u` stays 0 ([`NoInput`]: `q`
+//!   and `u` are not touched);
 //! * the step's input is bounded by the summed magnitude of every synapse into the
 //!   compartment times the deliveries its axon can get in one step; `u` by that bound over
 //!   `1 − r_u / 4096` (the fixed point of the decay, by induction from 0); `u + bias` by
@@ -137,11 +138,13 @@ impl Shape {
     /// The shape of segment `seg` of core `t` (its input bound is the tables' `q_bound`).
     pub fn of(t: &CoreTables, seg: &Segment) -> Shape {
         let r = seg.start..seg.end;
-        let input = !t.rows.is_empty();
+        let q_max = t.q_bound[r.clone()].iter().copied().max().unwrap_or(0);
+        // No synapse of the core reaches the segment (the core has no input axons, or its
+        // synapses go elsewhere, as to a compiled actor's hidden layers beside its encoder).
+        let input = !t.rows.is_empty() && q_max > 0;
         let du = if input { DecayKind::of(&t.r_u[r.clone()]) } else { DecayKind::NoInput };
         let dv = DecayKind::of(&t.r_v[r.clone()]);
         let refract = t.refract[r.clone()].iter().any(|&d| d > 1);
-        let q_max = t.q_bound[r.clone()].iter().copied().max().unwrap_or(0);
         let r_u_max = t.r_u[r.clone()].iter().copied().max().unwrap_or(0).clamp(0, 4095);
         let den = 4096 - i64::from(r_u_max);
         let u_max = (q_max * 4096 + den - 1) / den;
