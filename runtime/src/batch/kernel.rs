@@ -127,6 +127,9 @@ pub(super) struct Shape {
     pub du: DecayKind,
     pub dv: DecayKind,
     pub checks: bool,
+    /// With checks: whether `q`, `u` or `u + bias` can wrap at all (otherwise only `v` can
+    /// clip, and the vector kernel tests only that).
+    pub wraps: bool,
     pub refract: bool,
 }
 
@@ -152,12 +155,9 @@ impl Shape {
         let vth_max = t.vth[r].iter().copied().max().unwrap_or(0).max(0);
         let q_limit = (1i64 << lif::Q_BITS) - 1;
         let u_limit = (1i64 << lif::U_BITS) - 1;
-        let checks = q_max > q_limit
-            || u_max > u_limit
-            || u_max + bias_max > u_limit
-            || i64::from(vth_max) + u_max + bias_max > i64::from(t.vmax)
-            || t.vmin < 0;
-        Shape { du, dv, checks, refract }
+        let wraps = q_max > q_limit || u_max > u_limit || u_max + bias_max > u_limit;
+        let checks = wraps || i64::from(vth_max) + u_max + bias_max > i64::from(t.vmax) || t.vmin < 0;
+        Shape { du, dv, checks, wraps, refract }
     }
 
     /// The update of one segment of one lane on the copy this shape selects.
@@ -178,7 +178,7 @@ impl Shape {
         use DecayKind as D;
         macro_rules! flags {
             ($du:expr, $dv:expr) => {{
-                let c = Consts { du: $du, dv: $dv, vmin, vmax };
+                let c = Consts { du: $du, dv: $dv, vmin, vmax, wraps: self.wraps };
                 match (self.checks, self.refract) {
                     (true, true) => run::<_, _, true, true, AVX2>(c, p, s, k, fired),
                     (true, false) => run::<_, _, true, false, AVX2>(c, p, s, k, fired),
@@ -298,6 +298,8 @@ pub(super) struct Consts<DU, DV> {
     dv: DV,
     vmin: i32,
     vmax: i32,
+    /// Whether `q`, `u` or `u + bias` can wrap (`Shape::wraps`).
+    wraps: bool,
 }
 
 /// LOIHI.md §4.2 over one segment of one lane. Adds each compartment's spike to its spike
@@ -536,7 +538,7 @@ mod tests {
                 }
             }
             let p = Params { r_u: &r_u, r_v: &r_v, vth: &vth, refract: &refract };
-            let c = Consts { du: PerCx, dv: PerCx, vmin, vmax };
+            let c = Consts { du: PerCx, dv: PerCx, vmin, vmax, wraps: true };
             // The portable kernel on one copy of the segment.
             let (mut q1, mut u1, mut v1, mut refc1, mut sc1) =
                 (q[..n].to_vec(), u[..n].to_vec(), v[..n].to_vec(), refc[..n].to_vec(), sc[..n].to_vec());

@@ -363,15 +363,30 @@ unsafe fn step8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, c
     let (u1, v1) = if CHECKS {
         // `x` is in `bits` bits plus sign exactly when `x + 2^bits`, unsigned, is below
         // `2^(bits + 1)`.
-        let q_out = _mm256_srli_epi32::<{ lif::Q_BITS as i32 + 1 }>(_mm256_add_epi32(q_raw, c.q_half));
-        let u_out = _mm256_srli_epi32::<{ lif::U_BITS as i32 + 1 }>(_mm256_or_si256(
-            _mm256_add_epi32(u_sum, c.u_half),
-            _mm256_add_epi32(u2_sum, c.u_half),
-        ));
         let over = _mm256_cmpgt_epi32(v_sum, c.vmax);
         // (Below a vmin ≥ 0 nothing is counted: `NEG_V` is false then.)
         let under = if NEG_V { _mm256_cmpgt_epi32(c.counted_min, v_sum) } else { zero };
-        let odd = within(_mm256_or_si256(_mm256_or_si256(q_out, u_out), _mm256_or_si256(over, under)));
+        let clips = _mm256_or_si256(over, under);
+        // Where the bounds rule wraps out, only the clips are tested (a branch on a value
+        // fixed for the segment).
+        let wrapped = || {
+            let q_out = _mm256_srli_epi32::<{ lif::Q_BITS as i32 + 1 }>(_mm256_add_epi32(q_raw, c.q_half));
+            let u_out = _mm256_srli_epi32::<{ lif::U_BITS as i32 + 1 }>(_mm256_or_si256(
+                _mm256_add_epi32(u_sum, c.u_half),
+                _mm256_add_epi32(u2_sum, c.u_half),
+            ));
+            within(_mm256_or_si256(q_out, u_out))
+        };
+        let odd = within(if k.wraps {
+            _mm256_or_si256(wrapped(), clips)
+        } else {
+            debug_assert!(
+                _mm256_testz_si256(wrapped(), wrapped()) == 1,
+                "a segment proved free of wraps wrapped (compartments {x}..{})",
+                x + 8
+            );
+            clips
+        });
         if _mm256_testz_si256(odd, odd) == 0 {
             // Wraps and clips are rare: the exact registers and counts only here.
             let q_in = wrap::<{ 31 - lif::Q_BITS as i32 }>(q_raw);
