@@ -164,6 +164,10 @@ struct Plan {
     n_axons: usize,
     /// Per axon of every core: its row.
     axon_row: Vec<Delivery>,
+    /// Per position: the axons (`axon_base[c] + axon`) its spikes are delivered to,
+    /// `out_axon[out_start[p]..out_start[p + 1]]`.
+    out_axon: Vec<u32>,
+    out_start: Vec<u32>,
 }
 
 impl Plan {
@@ -213,6 +217,15 @@ impl Plan {
             uniform_send.push(send[core_off[c]..core_off[c] + t.n_cx()].iter().all(same).then_some(first));
             projections.push(project(&outs, &weights, &mut proj_weights));
         }
+        let (mut out_axon, mut out_start) = (Vec::new(), Vec::with_capacity(stride + 1));
+        for (c, t) in tables.iter().enumerate() {
+            out_start.resize(core_off[c], out_axon.len() as u32);
+            for cx in 0..t.n_cx() {
+                out_start.push(out_axon.len() as u32);
+                out_axon.extend(t.outs_of(cx).iter().map(|d| (axon_base[d.core as usize] + d.axon as usize) as u32));
+            }
+        }
+        out_start.resize(stride + 1, out_axon.len() as u32);
         let shapes: Vec<Vec<Shape>> =
             tables.iter().map(|t| t.segments.iter().map(|seg| Shape::of(t, seg)).collect()).collect();
         let mut seg_base = Vec::with_capacity(tables.len());
@@ -271,6 +284,8 @@ impl Plan {
             axon_base,
             n_axons,
             axon_row,
+            out_axon,
+            out_start,
         }
     }
 }
@@ -725,21 +740,22 @@ impl Fast {
                 let mut k = self.totals[l * plan.n_segs + plan.seg_base[c] + s];
                 // The kernel counts active updates only: the rest of the segment's were inactive.
                 k.cx_inactive = steps * (seg.end - seg.start) as u64 - k.cx_active;
-                let base = l * plan.stride + plan.core_off[c];
-                for (cx, &n) in spike_count[base + seg.start..base + seg.end].iter().enumerate() {
+                let (base, pos) = (l * plan.stride + plan.core_off[c], plan.core_off[c] + seg.start);
+                let cxs = spike_count[base + seg.start..base + seg.end].iter().zip(&t.fanout[seg.start..seg.end]);
+                let outs = plan.out_start[pos..=pos + seg.end - seg.start].windows(2);
+                for ((&n, f), out) in cxs.zip(outs) {
                     if n == 0 {
                         continue;
                     }
-                    let cx = seg.start + cx;
-                    let (n, f) = (u64::from(n), &t.fanout[cx]);
+                    for &a in &plan.out_axon[out[0] as usize..out[1] as usize] {
+                        delivered[a as usize] += n;
+                    }
+                    let n = u64::from(n);
                     k.spikes += n;
                     k.spike_msgs += n * u64::from(f.msgs);
                     k.hops_ew += n * u64::from(f.hops_ew);
                     k.hops_ns += n * u64::from(f.hops_ns);
                     k.chip_crossings += n * u64::from(f.chip_crossings);
-                    for d in t.outs_of(cx) {
-                        delivered[plan.axon_base[d.core as usize] + d.axon as usize] += n as u32;
-                    }
                 }
                 core.add(&k);
                 if let Some(layer) = seg.layer {
