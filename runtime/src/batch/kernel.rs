@@ -221,9 +221,9 @@ fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2
         unsafe {
             // Without checks, vmin ≥ 0 (`Shape::of`).
             if CHECKS && c.vmin < 0 {
-                avx2::lanes8::<DU, DV, CHECKS, REFRACT, true>(c, p, s, k, fired)
+                avx2::lanes8::<DU, DV, CHECKS, REFRACT, true>(c, p, s, k)
             } else {
-                avx2::lanes8::<DU, DV, CHECKS, REFRACT, false>(c, p, s, k, fired)
+                avx2::lanes8::<DU, DV, CHECKS, REFRACT, false>(c, p, s, k)
             }
         };
         return;
@@ -489,8 +489,8 @@ mod tests {
     /// The AVX2 kernel against the portable one on random registers across their whole
     /// ranges (inputs that wrap `q`, `u` and `u + bias` alone or together, voltages at both
     /// clips, refractory counters), on segments of 1 to 24 compartments (a masked vector at
-    /// the end of those that do not fill their last one) that start anywhere in a byte of
-    /// their fire words: registers, fire flags and counts must agree, and the 8 compartments
+    /// the end of those that do not fill their last one) that start anywhere in their core's
+    /// first fire word: registers, fire flags and counts must agree, and the 8 compartments
     /// past the segment must be left as they were.
     #[cfg(target_arch = "x86_64")]
     #[test]
@@ -503,9 +503,9 @@ mod tests {
         let (mut odd, mut tails) = (0, 0);
         for trial in 0..4000 {
             let n = rng.random_range(1..=24);
-            // Where the segment starts in its core's fire words (off a byte: the masks go
-            // through scratch).
-            let bit0 = rng.random_range(0..8);
+            // Where the segment starts in its core's fire words (anywhere in the first word,
+            // so that its flags may run on into the second).
+            let bit0 = rng.random_range(0..64);
             // The segment, then 8 compartments of whatever follows it.
             let m = n + 8;
             let reg = |rng: &mut rand_chacha::ChaCha8Rng, bits: u32| {
@@ -555,8 +555,7 @@ mod tests {
             // The AVX2 one on the whole, as one lane of a segment.
             let (mut q2, mut u2, mut v2, mut refc2, mut sc2) =
                 (q.clone(), u.clone(), v.clone(), refc.clone(), sc.clone());
-            let (mut words, mut totals, mut active, mut scratch) =
-                (vec![0u64; 1], vec![Counts::default()], vec![0u32], vec![0u8; 8]);
+            let (mut words, mut totals, mut active) = (vec![0u64; 2], vec![Counts::default()], vec![0u32]);
             let mut lanes = Lanes {
                 q: &mut q2,
                 u: &mut u2,
@@ -570,7 +569,7 @@ mod tests {
                 fired: &mut words,
                 word_stride: 1,
                 w0: 0,
-                w1: 1,
+                w1: 2,
                 bit0,
                 totals: &mut totals,
                 tot_stride: 1,
@@ -581,14 +580,15 @@ mod tests {
             // SAFETY: the CPU has AVX2 (checked above).
             unsafe {
                 if vmin < 0 {
-                    avx2::lanes8::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1, &mut scratch)
+                    avx2::lanes8::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1)
                 } else {
-                    avx2::lanes8::<PerCx, PerCx, true, true, false>(c, p, &mut lanes, 1, &mut scratch)
+                    avx2::lanes8::<PerCx, PerCx, true, true, false>(c, p, &mut lanes, 1)
                 }
             };
-            let flags: Vec<u8> = (0..n).map(|i| ((words[0] >> (bit0 + i)) & 1) as u8).collect();
-            assert_eq!(words[0] & ((1 << bit0) - 1), 0, "trial {trial}: flags before the segment");
-            assert_eq!(words[0] >> (bit0 + n), 0, "trial {trial}: flags past the segment");
+            let bits = u128::from(words[0]) | (u128::from(words[1]) << 64);
+            let flags: Vec<u8> = (0..n).map(|i| ((bits >> (bit0 + i)) & 1) as u8).collect();
+            assert_eq!(bits & ((1 << bit0) - 1), 0, "trial {trial}: flags before the segment");
+            assert_eq!(bits >> (bit0 + n), 0, "trial {trial}: flags past the segment");
             assert_eq!(
                 (&q1[..], &u1[..], &v1[..], &refc1[..], &sc1[..], &fired1[..]),
                 (&q2[..n], &u2[..n], &v2[..n], &refc2[..n], &sc2[..n], &flags[..]),

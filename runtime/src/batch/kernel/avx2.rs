@@ -122,8 +122,7 @@ unsafe fn st<T>(p: *mut T, at: usize, v: __m256i) {
 
 /// `super::kernel` on AVX2 for one segment of lanes `0..k` (see [`Lanes`]): eight
 /// compartments per vector, and the remainder (a segment that neither fills nor pads to a
-/// multiple of 8) as one more, masked; `fired` is scratch for the masks of a segment that
-/// starts inside a byte of its core's fire words. `NEG_V` is
+/// multiple of 8) as one more, masked. `NEG_V` is
 /// false where `vmin ≥ 0`: `v` is then never negative (it starts at 0, is clipped at vmin
 /// and reset to 0), and its decay skips the sign.
 ///
@@ -138,7 +137,6 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
     p: Params<'_>,
     s: &mut Lanes<'_>,
     k: usize,
-    fired: &mut [u8],
 ) {
     let (n, stride, bit0) = (s.n, s.stride, s.bit0);
     let (full, tail) = (n / 8 * 8, n % 8);
@@ -149,25 +147,12 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
     // compartments or the padding that every register and parameter array has for it.
     let span = if tail > 0 { full + 8 } else { full };
     let end = (k - 1) * stride + s.at + span;
-    let mask_bytes = span / 8;
-    assert!(fired.len() >= mask_bytes, "room for the fire masks");
     assert!(
         [s.q.len(), s.u.len(), s.v.len(), s.refc.len(), s.bias.len(), s.spike_count.len()]
             .iter()
             .all(|&len| len >= end)
             && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= span),
         "a segment's lanes reach past their arrays"
-    );
-    // A segment that starts on a byte of its core's fire words owns the bytes of its vectors
-    // (the words are zeroed before the update, an earlier segment's bits lie below `bit0`,
-    // and a later one ORs its own into a tail's byte): its masks go straight there.
-    // Otherwise they go to scratch and are shifted into place, a byte at a time (a wider read
-    // of bytes just written stalls on store forwarding).
-    let direct = bit0.is_multiple_of(8);
-    let words_len = s.w1 - s.w0;
-    assert!(
-        (k - 1) * s.word_stride + s.w1 <= s.fired.len() && (!direct || bit0 / 8 + mask_bytes <= words_len * 8),
-        "the fire words hold the segment"
     );
     let ptrs = |s: &mut Lanes<'_>| Ptrs {
         q: s.q.as_mut_ptr(),
@@ -183,51 +168,43 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
     };
     for l in 0..k {
         let at = l * stride + s.at;
-        let words = s.fired.as_mut_ptr().wrapping_add(s.w0 + l * s.word_stride);
-        let masks = if direct { words.cast::<u8>().wrapping_add(bit0 / 8) } else { fired.as_mut_ptr() };
+        let ptrs = ptrs(s);
+        let lane = l * s.word_stride;
+        let words = &mut s.fired[lane + s.w0..lane + s.w1];
         // SAFETY: `at + span ≤ end` for every lane, and every register array holds `end`
-        // (checked above); the parameters hold `span`; the masks' `span / 8` bytes are in the
-        // lane's fire words (checked above; x86-64 is little-endian, so byte `j` of the words
-        // is bits `8j..8j + 8`) or in `fired` (checked above). The arrays are distinct `Vec`s,
+        // (checked above); the parameters hold `span`. The arrays are distinct `Vec`s,
         // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and `p`
         // for this call, and nothing else touches them while `vector` runs.
-        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs(s), at, full, masks) };
+        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, words, bit0) };
         if tail > 0 {
-            // SAFETY: as for `vector`: the tail's vector is in the ranges checked above. (The
-            // pointers are taken again here, so that the loop's stay in registers.)
-            let t = unsafe { masked::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs(s), at + full, full, tail, masks) };
+            // SAFETY: as for `vector`: the tail's vector is in the ranges checked above.
+            let (t, m) = unsafe { masked::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at + full, full, tail) };
+            or_bits(words, bit0 + full, u64::from(m));
             stats.add_activity(&t);
-        }
-        if !direct {
-            let lane = l * s.word_stride;
-            or_masks(&fired[..mask_bytes], bit0, &mut s.fired[lane + s.w0..lane + s.w1]);
         }
         s.record(l, &stats);
     }
 }
 
-/// ORs fire masks (bit `i` of byte `j`: compartment `8j + i` of a segment) into `words`
-/// from bit `bit0`.
-#[inline]
-fn or_masks(masks: &[u8], bit0: usize, words: &mut [u64]) {
-    for (j, &m) in masks.iter().enumerate() {
-        if m != 0 {
-            let (bit, m) = (bit0 + 8 * j, u64::from(m));
-            words[bit / 64] |= m << (bit % 64);
-            if bit % 64 > 56 {
-                words[bit / 64 + 1] |= m >> (64 - bit % 64);
-            }
-        }
+/// ORs `bits` into `words` from bit `at` on (bit `i` of `bits` to bit `at + i`). Whole
+/// words only: a wider read of narrower stores just made stalls on store forwarding, and
+/// the words are read back soon, by the step record and the delivery.
+#[inline(always)]
+fn or_bits(words: &mut [u64], at: usize, bits: u64) {
+    let (w, r) = (at / 64, at % 64);
+    words[w] |= bits << r;
+    if r > 0 && bits >> (64 - r) != 0 {
+        words[w + 1] |= bits >> (64 - r);
     }
 }
 
 /// The vector part of one lane's segment: compartments `0..full` (a multiple of 8), at
-/// `at..at + full` of the registers and `0..full` of the parameters; the fire mask of
-/// compartments `8j..8j + 8` goes to `masks + j`.
+/// `at..at + full` of the registers and `0..full` of the parameters; the fire flags go to
+/// `words` from bit `bit0`, gathered 64 at a time.
 ///
 /// # Safety
-/// Those ranges, and `masks..masks + full / 8`, must be in bounds of `ptrs`' arrays and of
-/// the masks' buffer, the mutable ones not borrowed elsewhere.
+/// Those ranges must be in bounds of `ptrs`' arrays, the mutable ones not borrowed
+/// elsewhere.
 #[target_feature(enable = "avx2")]
 #[inline]
 unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
@@ -235,17 +212,28 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
     p: Ptrs,
     at: usize,
     full: usize,
-    masks: *mut u8,
+    words: &mut [u64],
+    bit0: usize,
 ) -> SegmentStats {
     let c = VConsts::new(&k);
     // Per lane: compartments that were inactive (subtracted from the total at the end).
     let mut idle = _mm256_setzero_si256();
     let mut stats = SegmentStats::default();
+    let (mut acc, mut shift) = (0u64, 0);
     for i in (0..full).step_by(8) {
-        // SAFETY: `at + i + 8 ≤ at + full`, `i + 8 ≤ full`, `i / 8 < full / 8`.
-        unsafe {
-            step8::<DU, DV, CHECKS, REFRACT, NEG_V, false>(&k, c, p, at + i, i, c.all, &mut idle, &mut stats, masks)
+        // SAFETY: `at + i + 8 ≤ at + full`, `i + 8 ≤ full`.
+        let m = unsafe {
+            step8::<DU, DV, CHECKS, REFRACT, NEG_V, false>(&k, c, p, at + i, i, c.all, &mut idle, &mut stats)
         };
+        acc |= u64::from(m) << shift;
+        shift += 8;
+        if shift == 64 {
+            or_bits(words, bit0 + i + 8 - 64, acc);
+            (acc, shift) = (0, 0);
+        }
+    }
+    if shift > 0 {
+        or_bits(words, bit0 + full - shift, acc);
     }
     stats.active = full as u32 - hsum(idle);
     stats
@@ -253,12 +241,13 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
 
 /// The masked vector at the end of a segment that does not fill its last one (see
 /// [`vector`]): compartments `x..x + tail` of the registers and `i..i + tail` of the
-/// parameters count, the vector's other lanes are computed and thrown away. A function of
-/// its own: inlined with the loop, it made the loop spill.
+/// parameters count, the vector's other lanes are computed and thrown away; returns its
+/// counts and fire mask. A function of its own: inlined with the loop, it made the loop
+/// spill.
 ///
 /// # Safety
-/// `x..x + 8` of the registers, `i..i + 8` of the parameters and `masks + i / 8` must be in
-/// bounds, the mutable ones not borrowed elsewhere.
+/// `x..x + 8` of the registers and `i..i + 8` of the parameters must be in bounds, the
+/// mutable ones not borrowed elsewhere.
 #[target_feature(enable = "avx2")]
 #[inline(never)]
 unsafe fn masked<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
@@ -267,15 +256,14 @@ unsafe fn masked<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
     x: usize,
     i: usize,
     tail: usize,
-    masks: *mut u8,
-) -> SegmentStats {
+) -> (SegmentStats, u8) {
     let c = VConsts::new(&k);
     let m = _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
     let (mut idle, mut stats) = (_mm256_setzero_si256(), SegmentStats::default());
     // SAFETY: the caller's.
-    unsafe { step8::<DU, DV, CHECKS, REFRACT, NEG_V, true>(&k, c, p, x, i, m, &mut idle, &mut stats, masks) };
+    let fired = unsafe { step8::<DU, DV, CHECKS, REFRACT, NEG_V, true>(&k, c, p, x, i, m, &mut idle, &mut stats) };
     stats.active = tail as u32 - hsum(idle);
-    stats
+    (stats, fired)
 }
 
 /// The vectors [`vector`] keeps across its loop.
@@ -311,13 +299,12 @@ impl VConsts {
 }
 
 /// Compartments `x..x + 8` of the registers and `i..i + 8` of the parameters: one vector of
-/// [`vector`]. With `TAIL`, only the lanes of `m` count: the others' registers are written
+/// [`vector`]; returns its fire mask. With `TAIL`, only the lanes of `m` count: the others' registers are written
 /// back unchanged, and their flags and counts are masked off (`m` is all lanes otherwise,
 /// and unused).
 ///
 /// # Safety
-/// Those ranges, and `masks + i / 8`, must be in bounds, the mutable ones not borrowed
-/// elsewhere.
+/// Those ranges must be in bounds, the mutable ones not borrowed elsewhere.
 #[target_feature(enable = "avx2")]
 #[inline]
 #[allow(clippy::too_many_arguments)] // the loop's state, passed through
@@ -330,8 +317,7 @@ unsafe fn step8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, c
     m: __m256i,
     idle: &mut __m256i,
     stats: &mut SegmentStats,
-    masks: *mut u8,
-) {
+) -> u8 {
     let zero = c.zero;
     // Lanes outside a tail keep `old`.
     let keep = |old: __m256i, new: __m256i| if TAIL { _mm256_blendv_epi8(old, new, m) } else { new };
@@ -427,6 +413,5 @@ unsafe fn step8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, c
     }
     // (`fire` is 0 outside a tail's lanes: their counts stay.)
     unsafe { st(p.spike_count, x, _mm256_sub_epi32(ld(p.spike_count, x), fire)) };
-    // SAFETY: `masks + i / 8` is in bounds (the caller's contract).
-    unsafe { *masks.add(i / 8) = _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u8 };
+    _mm256_movemask_ps(_mm256_castsi256_ps(fire)) as u8
 }
