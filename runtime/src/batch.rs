@@ -40,7 +40,8 @@
 //! **Scope.** Every inference starts from zero state (the default of [`SimOptions`]); state
 //! carried from one inference to the next stays with [`Simulator`]. Results, counters and
 //! step logs equal the reference's; the tests in `tests/tests/runtime_batch.rs` check that on
-//! random, stress, rate-input, host-spike, compiled, sparse-row and multi-core programs.
+//! random, stress, rate-input, host-spike, compiled, sparse-row and multi-core programs, and
+//! on cores whose compartments send differently.
 //!
 //! [`SimOptions`]: crate::SimOptions
 
@@ -56,7 +57,7 @@ use crate::tables::{self, CoreTables, Row};
 
 mod kernel;
 
-use kernel::{Lanes, Params, Shape};
+use kernel::{Lanes, Params, Registers, Shape};
 
 /// A core's block in a lane starts at a multiple of this many compartments, so that its fire
 /// flags fill whole `u64` words and no two lanes share a cache line.
@@ -873,12 +874,14 @@ impl Fast {
                 let p = plan.params[c].all();
                 let p = p.range(seg.start..p.vth.len());
                 let mut lanes = Lanes {
-                    q: &mut self.q,
-                    u: &mut self.u,
-                    v: &mut self.v,
-                    refc: &mut self.refc,
-                    bias: &self.bias,
-                    spike_count: &mut self.spike_count,
+                    regs: Registers {
+                        q: &mut self.q,
+                        u: &mut self.u,
+                        v: &mut self.v,
+                        refc: &mut self.refc,
+                        bias: &self.bias,
+                        spike_count: &mut self.spike_count,
+                    },
                     stride: plan.stride,
                     at: off + seg.start,
                     n,

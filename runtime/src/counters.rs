@@ -28,7 +28,8 @@ impl Overflows {
         self.q_wrap + self.u_wrap + self.u2_wrap + self.v_clip_max + self.v_clip_min + self.bias_saturation
     }
 
-    fn add(&mut self, o: &Overflows) {
+    /// Adds `o`'s events into these.
+    pub fn add(&mut self, o: &Overflows) {
         self.q_wrap += o.q_wrap;
         self.u_wrap += o.u_wrap;
         self.u2_wrap += o.u2_wrap;

@@ -71,13 +71,7 @@ fn check(program: &Program, obs: &[Vec<f32>], lanes: usize, expect_kernel: Optio
     let spikes = expected.iter().map(|r| r.counters.total.spikes).sum();
     let mut overflows = Overflows::default();
     for r in &expected {
-        let o = &r.counters.total.overflows;
-        overflows.q_wrap += o.q_wrap;
-        overflows.u_wrap += o.u_wrap;
-        overflows.u2_wrap += o.u2_wrap;
-        overflows.v_clip_max += o.v_clip_max;
-        overflows.v_clip_min += o.v_clip_min;
-        overflows.bias_saturation += o.bias_saturation;
+        overflows.add(&r.counters.total.overflows);
     }
     (spikes, overflows)
 }

@@ -58,12 +58,8 @@ pub(super) struct Registers<'a> {
 /// into which it ORs its flags from bit `bit0`), its totals `totals[l * tot_stride + tot_at]`
 /// and its core's active count `active[l]`.
 pub(super) struct Lanes<'a> {
-    pub q: &'a mut [i32],
-    pub u: &'a mut [i32],
-    pub v: &'a mut [i32],
-    pub refc: &'a mut [i32],
-    pub bias: &'a [i32],
-    pub spike_count: &'a mut [u32],
+    /// Every lane's registers: the whole arrays.
+    pub regs: Registers<'a>,
     pub stride: usize,
     pub at: usize,
     pub n: usize,
@@ -83,13 +79,14 @@ impl Lanes<'_> {
     #[inline(always)]
     pub(super) fn lane(&mut self, l: usize) -> (Registers<'_>, &mut [u64]) {
         let r = l * self.stride + self.at..l * self.stride + self.at + self.n;
+        let all = &mut self.regs;
         let regs = Registers {
-            q: &mut self.q[r.clone()],
-            u: &mut self.u[r.clone()],
-            v: &mut self.v[r.clone()],
-            refc: &mut self.refc[r.clone()],
-            bias: &self.bias[r.clone()],
-            spike_count: &mut self.spike_count[r],
+            q: &mut all.q[r.clone()],
+            u: &mut all.u[r.clone()],
+            v: &mut all.v[r.clone()],
+            refc: &mut all.refc[r.clone()],
+            bias: &all.bias[r.clone()],
+            spike_count: &mut all.spike_count[r],
         };
         let words = &mut self.fired[l * self.word_stride + self.w0..l * self.word_stride + self.w1];
         (regs, words)
@@ -557,12 +554,14 @@ mod tests {
                 (q.clone(), u.clone(), v.clone(), refc.clone(), sc.clone());
             let (mut words, mut totals, mut active) = (vec![0u64; 2], vec![Counts::default()], vec![0u32]);
             let mut lanes = Lanes {
-                q: &mut q2,
-                u: &mut u2,
-                v: &mut v2,
-                refc: &mut refc2,
-                bias: &bias,
-                spike_count: &mut sc2,
+                regs: Registers {
+                    q: &mut q2,
+                    u: &mut u2,
+                    v: &mut v2,
+                    refc: &mut refc2,
+                    bias: &bias,
+                    spike_count: &mut sc2,
+                },
                 stride: m,
                 at: 0,
                 n,

@@ -148,19 +148,26 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
     let span = if tail > 0 { full + 8 } else { full };
     let end = (k - 1) * stride + s.at + span;
     assert!(
-        [s.q.len(), s.u.len(), s.v.len(), s.refc.len(), s.bias.len(), s.spike_count.len()]
-            .iter()
-            .all(|&len| len >= end)
+        [
+            s.regs.q.len(),
+            s.regs.u.len(),
+            s.regs.v.len(),
+            s.regs.refc.len(),
+            s.regs.bias.len(),
+            s.regs.spike_count.len()
+        ]
+        .iter()
+        .all(|&len| len >= end)
             && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= span),
         "a segment's lanes reach past their arrays"
     );
     let ptrs = |s: &mut Lanes<'_>| Ptrs {
-        q: s.q.as_mut_ptr(),
-        u: s.u.as_mut_ptr(),
-        v: s.v.as_mut_ptr(),
-        refc: s.refc.as_mut_ptr(),
-        bias: s.bias.as_ptr(),
-        spike_count: s.spike_count.as_mut_ptr(),
+        q: s.regs.q.as_mut_ptr(),
+        u: s.regs.u.as_mut_ptr(),
+        v: s.regs.v.as_mut_ptr(),
+        refc: s.regs.refc.as_mut_ptr(),
+        bias: s.regs.bias.as_ptr(),
+        spike_count: s.regs.spike_count.as_mut_ptr(),
         r_u: p.r_u.as_ptr(),
         r_v: p.r_v.as_ptr(),
         vth: p.vth.as_ptr(),
