@@ -1180,8 +1180,9 @@ fn add_chunk<const W: usize>(
             while m != 0 {
                 let i = from.wrapping_add(m.trailing_zeros() as usize);
                 m &= m - 1;
-                // (One chunk per row is the common case: no multiply then.)
-                let row: &[i32; W] = if per_row == 1 {
+                // (A row of exactly one chunk is the common case: no multiply then. A row
+                // wider than one chunk but narrower than two is not aligned to the chunks.)
+                let row: &[i32; W] = if width == W {
                     &chunks[i]
                 } else if aligned {
                     &chunks[i * per_row]

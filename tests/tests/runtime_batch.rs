@@ -287,3 +287,13 @@ fn the_golden_programs_match_the_reference() {
     }
     assert!(n >= 4, "{n} golden programs found in {}", dir.display());
 }
+
+#[test]
+fn many_lanes_and_rows_between_chunk_widths_match_the_reference() {
+    // 64 lanes, then a group that fills only some of them (70 observations); and rows 24
+    // wide, delivered as a 16-column chunk and an 8-column one: a row of more than one chunk
+    // but less than two, whose chunks do not line up with the rows' stride.
+    let program = synth::build(&synth::random_network(3, &RandomOptions::mlp(21, &[24, 24], 5))).unwrap();
+    let obs = observations(70, program.n_inputs(), 3, 0.0, 1.0);
+    assert!(check(&program, &obs, 64, Some("vector")).0 > 0);
+}
