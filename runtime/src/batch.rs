@@ -865,6 +865,8 @@ impl Fast {
         self.fired[..k * plan.words].fill(0);
         for (c, t) in tables.iter().enumerate() {
             let off = plan.core_off[c];
+            // The core's fire words in a lane.
+            let (w0, w1) = (off / 64, (off + t.n_cx()).div_ceil(64));
             let active = &mut self.active[..k];
             active.fill(0);
             for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
@@ -887,8 +889,8 @@ impl Fast {
                     n,
                     fired: &mut self.fired,
                     word_stride: plan.words,
-                    w0: off / 64,
-                    w1: (off + t.n_cx()).div_ceil(64),
+                    w0,
+                    w1,
                     bit0: seg.start,
                     totals: &mut self.totals,
                     tot_stride: plan.n_segs,
@@ -901,7 +903,6 @@ impl Fast {
             // its spikes, messages and slowest route too (the delivery phase records the
             // other cores').
             let (n_cx, send) = (t.n_cx() as u32, plan.uniform_send[c]);
-            let (w0, w1) = (off / 64, (off + t.n_cx()).div_ceil(64));
             let lanes = self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(&self.active[..k]);
             for ((steps, &a), fired) in lanes.zip(self.fired.chunks_exact(plan.words)) {
                 let mut r = CoreStep { cx_active: a, cx_inactive: n_cx - a, ..CoreStep::default() };
@@ -928,19 +929,18 @@ impl Fast {
             let (w0, w1) = (off / 64, end / 64);
             for p in &plan.projections[c] {
                 let added = &mut self.added[..k];
+                let words = Words { fired: &self.fired, stride: plan.words, w0, w1 };
                 if p.sparse {
                     let d = Delivery { q: 0, w: p.w, len: p.len, dest: p.dest, sparse: true };
                     for (l, n) in added.iter_mut().enumerate() {
-                        let words = &self.fired[l * plan.words + w0..l * plan.words + w1];
                         let q = &mut self.q[l * plan.stride..];
                         *n = 0;
-                        for _ in bits(words, p.src_start as usize, p.src_end as usize) {
+                        for _ in bits(words.lane(l), p.src_start as usize, p.src_end as usize) {
                             add_row(q, &plan.weights, &plan.targets, &d);
                             *n += 1;
                         }
                     }
                 } else {
-                    let words = Words { fired: &self.fired, stride: plan.words, w0, w1 };
                     add_projection(&mut self.q, plan.stride, p, &plan.proj_weights, &words, added);
                 }
                 for (l, &n) in added.iter().enumerate() {

@@ -239,7 +239,7 @@ impl SegmentStats {
 
     /// Adds these counts of a segment of `n_cx` compartments into `c` (its inactive updates
     /// are the rest of the segment).
-    pub fn add_to(&self, c: &mut Counts, n_cx: usize) {
+    fn add_to(&self, c: &mut Counts, n_cx: usize) {
         c.cx_active += u64::from(self.active);
         c.cx_inactive += n_cx as u64 - u64::from(self.active);
         c.spikes += u64::from(self.spikes);

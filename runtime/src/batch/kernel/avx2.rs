@@ -122,9 +122,9 @@ unsafe fn st<T>(p: *mut T, at: usize, v: __m256i) {
 
 /// `super::kernel` on AVX2 for one segment of lanes `0..k` (see [`Lanes`]): eight
 /// compartments per vector, and the remainder (a segment that neither fills nor pads to a
-/// multiple of 8) as one more, masked. `NEG_V` is
-/// false where `vmin ≥ 0`: `v` is then never negative (it starts at 0, is clipped at vmin
-/// and reset to 0), and its decay skips the sign.
+/// multiple of 8) as one more, masked. `NEG_V` is false where `vmin ≥ 0`: `v` is then never
+/// negative (it starts at 0, is clipped at vmin and reset to 0), and its decay skips the
+/// sign.
 ///
 /// The lengths are checked once here, and the vector loop reads and writes through raw
 /// pointers: slicing each of the ten arrays per lane and segment cost more than the loop
@@ -306,9 +306,9 @@ impl VConsts {
 }
 
 /// Compartments `x..x + 8` of the registers and `i..i + 8` of the parameters: one vector of
-/// [`vector`]; returns its fire mask. With `TAIL`, only the lanes of `m` count: the others' registers are written
-/// back unchanged, and their flags and counts are masked off (`m` is all lanes otherwise,
-/// and unused).
+/// [`vector`]; returns its fire mask. With `TAIL`, only the lanes of `m` count: the others'
+/// registers are written back unchanged, and their flags and counts are masked off (`m` is
+/// all lanes otherwise, and unused).
 ///
 /// # Safety
 /// Those ranges must be in bounds, the mutable ones not borrowed elsewhere.
