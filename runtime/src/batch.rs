@@ -21,8 +21,10 @@
 //! or a part of one). A projection's rows are stored one after another, padded with zeros
 //! to a multiple of 8, and delivered in chunks of up to 64 columns that stay in registers
 //! while every fired row of the run is added: one load-add per 8 synapses, instead of a
-//! load, add and store plus the row's bookkeeping per spike. Sparse rows are scattered one
-//! by one. The counts that follow from the spike counts (spikes, messages, hops, synaptic
+//! load, add and store plus the row's bookkeeping per spike. Where the rows share one weight
+//! exponent and no column can sum past 16 bits even if every row fires (the actors' layers
+//! of 64: 8-bit mantissas), the rows are stored as mantissas and summed in `i16`, 16 per
+//! vector, then shifted once into `q`. Sparse rows are scattered one by one. The counts that follow from the spike counts (spikes, messages, hops, synaptic
 //! operations, deliveries per axon) are derived when a lane's result is assembled; per step
 //! only the step record is kept.
 //!
@@ -94,6 +96,8 @@ struct Delivery {
     len: u32,
     dest: u32,
     sparse: bool,
+    /// The row's weights are its mantissas shifted left by this much.
+    shift: u32,
 }
 
 /// The deliveries of a run of consecutive compartments `src` of one core whose `j`-th route
@@ -102,6 +106,12 @@ struct Delivery {
 /// `width` (a multiple of 8), so that delivery adds them into that span in register-sized
 /// chunks. A sparse row is a projection of one compartment (`sparse`; `w` then indexes
 /// `Plan::weights` and `Plan::targets`).
+///
+/// A projection is `narrow` when its rows share one shift and no column's mantissas can sum
+/// beyond `i16` even if every row fires: its rows are then stored as mantissas in
+/// `Plan::proj_mantissas`, summed in 16 bits and shifted once into `q` (the same wrapped
+/// sum: shifting is a ring homomorphism mod 2^32). That halves what delivery reads, and a
+/// dense delivery's reads are most of its time.
 #[derive(Clone, Copy, Debug)]
 struct Projection {
     src_start: u32,
@@ -112,6 +122,8 @@ struct Projection {
     width: u32,
     w: u32,
     sparse: bool,
+    narrow: bool,
+    shift: u32,
 }
 
 /// What one spike of a compartment adds to its core's step record: its messages and its
@@ -154,8 +166,10 @@ struct Plan {
     targets: Vec<u32>,
     /// Per core: its compartments' deliveries, grouped into projections.
     projections: Vec<Vec<Projection>>,
-    /// The dense projections' rows, each padded with zeros to its projection's width.
+    /// The dense projections' rows, each padded with zeros to its projection's width: the
+    /// weights of the wide ones, the mantissas of the narrow ones.
     proj_weights: Vec<i32>,
+    proj_mantissas: Vec<i16>,
     /// Per position.
     send: Vec<Send>,
     /// Per core: what every compartment's spike sends, if all send the same.
@@ -198,12 +212,20 @@ impl Plan {
                         .extend(t.targets[start..start + len].iter().map(|&x| (core_off[c] + usize::from(x)) as u32));
                 }
                 let q = if sparse { 0 } else { (core_off[c] + row.base as usize) as u32 };
-                axon_row.push(Delivery { q, w: first + row.start, len: row.len, dest: c as u32, sparse });
+                axon_row.push(Delivery {
+                    q,
+                    w: first + row.start,
+                    len: row.len,
+                    dest: c as u32,
+                    sparse,
+                    shift: row.shift,
+                });
             }
         }
         targets.resize(weights.len(), 0);
         let mut send = vec![Send::default(); stride];
-        let (mut projections, mut proj_weights, mut uniform_send) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut projections, mut uniform_send) = (Vec::new(), Vec::new());
+        let (mut proj_weights, mut proj_mantissas) = (Vec::new(), Vec::new());
         for (c, t) in tables.iter().enumerate() {
             let outs: Vec<Vec<Delivery>> = (0..t.n_cx())
                 .map(|cx| {
@@ -216,7 +238,7 @@ impl Plan {
             let first = send[core_off[c]];
             let same = |s: &Send| (s.msgs, s.worst) == (first.msgs, first.worst);
             uniform_send.push(send[core_off[c]..core_off[c] + t.n_cx()].iter().all(same).then_some(first));
-            projections.push(project(&outs, &weights, &mut proj_weights));
+            projections.push(project(&outs, &weights, &mut proj_weights, &mut proj_mantissas));
         }
         let (mut out_axon, mut out_start) = (Vec::new(), Vec::with_capacity(stride + 1));
         for (c, t) in tables.iter().enumerate() {
@@ -280,6 +302,7 @@ impl Plan {
             targets,
             projections,
             proj_weights,
+            proj_mantissas,
             send,
             uniform_send,
             axon_base,
@@ -513,6 +536,20 @@ impl BatchSimulator {
             Engine::Fast(f) => {
                 let shapes = f.plan.shapes.iter().flatten();
                 (shapes.clone().filter(|s| !s.checks).count(), shapes.count())
+            }
+            Engine::Reference(_) => (0, 0),
+        }
+    }
+
+    /// How many of the program's dense projections (runs of compartments whose rows go to
+    /// the same span of one core) are delivered in 16-bit sums, out of how many (both 0 on
+    /// reference lanes). A projection is when its rows share one weight exponent and no
+    /// column's mantissas can sum beyond `i16` (the [module documentation](self)).
+    pub fn narrow_projections(&self) -> (usize, usize) {
+        match &self.engine {
+            Engine::Fast(f) => {
+                let dense = f.plan.projections.iter().flatten().filter(|p| !p.sparse);
+                (dense.clone().filter(|p| p.narrow).count(), dense.count())
             }
             Engine::Reference(_) => (0, 0),
         }
@@ -931,7 +968,7 @@ impl Fast {
                 let added = &mut self.added[..k];
                 let words = Words { fired: &self.fired, stride: plan.words, w0, w1 };
                 if p.sparse {
-                    let d = Delivery { q: 0, w: p.w, len: p.len, dest: p.dest, sparse: true };
+                    let d = Delivery { q: 0, w: p.w, len: p.len, dest: p.dest, sparse: true, shift: 0 };
                     for (l, n) in added.iter_mut().enumerate() {
                         let q = &mut self.q[l * plan.stride..];
                         *n = 0;
@@ -941,7 +978,11 @@ impl Fast {
                         }
                     }
                 } else {
-                    add_projection(&mut self.q, plan.stride, p, &plan.proj_weights, &words, added);
+                    if p.narrow {
+                        add_projection(&mut self.q, plan.stride, p, &plan.proj_mantissas, &words, added);
+                    } else {
+                        add_projection(&mut self.q, plan.stride, p, &plan.proj_weights, &words, added);
+                    }
                 }
                 for (l, &n) in added.iter().enumerate() {
                     let r = &mut self.step[l * n_cores + p.dest as usize];
@@ -995,8 +1036,13 @@ impl Fast {
 }
 
 /// Groups one core's deliveries (`outs[cx]`, per compartment) into projections, appending
-/// the dense ones' padded rows to `proj_weights`.
-fn project(outs: &[Vec<Delivery>], weights: &[i32], proj_weights: &mut Vec<i32>) -> Vec<Projection> {
+/// the dense ones' padded rows to `proj_weights` (wide) or `proj_mantissas` (narrow).
+fn project(
+    outs: &[Vec<Delivery>],
+    weights: &[i32],
+    proj_weights: &mut Vec<i32>,
+    proj_mantissas: &mut Vec<i16>,
+) -> Vec<Projection> {
     let mut out: Vec<Projection> = Vec::new();
     let most = outs.iter().map(Vec::len).max().unwrap_or(0);
     for j in 0..most {
@@ -1004,11 +1050,29 @@ fn project(outs: &[Vec<Delivery>], weights: &[i32], proj_weights: &mut Vec<i32>)
         let mut close = |p: Projection, out: &mut Vec<Projection>| {
             let mut p = p;
             if !p.sparse {
-                p.w = proj_weights.len() as u32;
-                for cx in p.src_start..p.src_end {
-                    let d = outs[cx as usize][j];
-                    proj_weights.extend_from_slice(&weights[d.w as usize..(d.w + d.len) as usize]);
-                    proj_weights.resize(proj_weights.len() + (p.width - p.len) as usize, 0);
+                let rows = || (p.src_start..p.src_end).map(|cx| outs[cx as usize][j]);
+                let row = |d: Delivery| &weights[d.w as usize..(d.w + d.len) as usize];
+                // Narrow: one shift, and every column's largest possible sum within `i16`
+                // (the weights are exact multiples of 2^shift).
+                let mut sums = vec![0i64; p.len as usize];
+                for d in rows() {
+                    for (sum, &x) in sums.iter_mut().zip(row(d)) {
+                        *sum += i64::from(x >> p.shift).abs();
+                    }
+                }
+                p.narrow = rows().all(|d| d.shift == p.shift) && sums.iter().all(|&s| s <= i64::from(i16::MAX));
+                if p.narrow {
+                    p.w = proj_mantissas.len() as u32;
+                    for d in rows() {
+                        proj_mantissas.extend(row(d).iter().map(|&x| (x >> p.shift) as i16));
+                        proj_mantissas.resize(proj_mantissas.len() + (p.width - p.len) as usize, 0);
+                    }
+                } else {
+                    p.w = proj_weights.len() as u32;
+                    for d in rows() {
+                        proj_weights.extend_from_slice(row(d));
+                        proj_weights.resize(proj_weights.len() + (p.width - p.len) as usize, 0);
+                    }
                 }
             }
             out.push(p);
@@ -1042,6 +1106,8 @@ fn project(outs: &[Vec<Delivery>], weights: &[i32], proj_weights: &mut Vec<i32>)
                 width,
                 w: d.w,
                 sparse: d.sparse,
+                narrow: false,
+                shift: d.shift,
             });
         }
         if let Some(p) = open.take() {
@@ -1120,7 +1186,14 @@ impl Words<'_> {
 /// `l * stride`), for every lane of `added`, in chunks of at most 64 columns held in
 /// registers across the rows; `added[l]` is how many rows lane `l` added.
 #[inline(always)]
-fn add_projection(q: &mut [i32], stride: usize, p: &Projection, weights: &[i32], words: &Words, added: &mut [u32]) {
+fn add_projection<T: Sum>(
+    q: &mut [i32],
+    stride: usize,
+    p: &Projection,
+    weights: &[T],
+    words: &Words,
+    added: &mut [u32],
+) {
     let width = p.width as usize;
     let mut col = 0;
     while col < width {
@@ -1135,10 +1208,10 @@ fn add_projection(q: &mut [i32], stride: usize, p: &Projection, weights: &[i32],
             8
         };
         match step {
-            64 => add_chunk::<64>(q, stride, p, weights, words, col, added),
-            32 => add_chunk::<32>(q, stride, p, weights, words, col, added),
-            16 => add_chunk::<16>(q, stride, p, weights, words, col, added),
-            _ => add_chunk::<8>(q, stride, p, weights, words, col, added),
+            64 => add_chunk::<T, 64>(q, stride, p, weights, words, col, added),
+            32 => add_chunk::<T, 32>(q, stride, p, weights, words, col, added),
+            16 => add_chunk::<T, 16>(q, stride, p, weights, words, col, added),
+            _ => add_chunk::<T, 8>(q, stride, p, weights, words, col, added),
         }
         col += step;
     }
@@ -1148,11 +1221,11 @@ fn add_projection(q: &mut [i32], stride: usize, p: &Projection, weights: &[i32],
 /// chunks (`as_chunks`), so that each fired row costs one bounds check: row `i`'s chunk is
 /// `i * width / W` where `W` divides the width, and a slice of its own otherwise.
 #[inline(always)]
-fn add_chunk<const W: usize>(
+fn add_chunk<T: Sum, const W: usize>(
     q: &mut [i32],
     stride: usize,
     p: &Projection,
-    weights: &[i32],
+    weights: &[T],
     words: &Words,
     col: usize,
     added: &mut [u32],
@@ -1168,7 +1241,7 @@ fn add_chunk<const W: usize>(
     for (l, n) in added.iter_mut().enumerate() {
         let q0 = l * stride + p.q as usize + col;
         let slot: &mut [i32; W] = (&mut q[q0..q0 + W]).try_into().expect("W columns");
-        let mut acc = *slot;
+        let mut acc = [T::default(); W];
         let fired = words.lane(l);
         // The run's fire bits, word by word (a plain loop rather than `bits`: the per-spike
         // work is a few instructions, so the iterator's own overhead showed).
@@ -1182,7 +1255,7 @@ fn add_chunk<const W: usize>(
                 m &= m - 1;
                 // (A row of exactly one chunk is the common case: no multiply then. A row
                 // wider than one chunk but narrower than two is not aligned to the chunks.)
-                let row: &[i32; W] = if width == W {
+                let row: &[T; W] = if width == W {
                     &chunks[i]
                 } else if aligned {
                     &chunks[i * per_row]
@@ -1190,13 +1263,49 @@ fn add_chunk<const W: usize>(
                     rows[i * width..i * width + W].try_into().expect("W weights")
                 };
                 for j in 0..W {
-                    acc[j] = acc[j].wrapping_add(row[j]);
+                    acc[j] = acc[j].add(row[j]);
                 }
             }
         }
-        *slot = acc;
+        for j in 0..W {
+            slot[j] = slot[j].wrapping_add(acc[j].widen(p.shift));
+        }
         // Every chunk of a projection adds the same rows: the count is the last chunk's.
         *n = count;
+    }
+}
+
+/// What a dense projection's chunk sums in registers: the weights (`i32`, wrapping) or, for
+/// a narrow projection, the mantissas (`i16`, whose sums cannot overflow there).
+trait Sum: Copy + Default {
+    fn add(self, other: Self) -> Self;
+    /// The sum as it adds into `q`: a narrow projection's shifted by its `shift`, a wide
+    /// one's as it is (its sums are of weights, shifted already).
+    fn widen(self, shift: u32) -> i32;
+}
+
+impl Sum for i32 {
+    #[inline(always)]
+    fn add(self, other: i32) -> i32 {
+        self.wrapping_add(other)
+    }
+
+    #[inline(always)]
+    fn widen(self, _: u32) -> i32 {
+        self
+    }
+}
+
+impl Sum for i16 {
+    #[inline(always)]
+    fn add(self, other: i16) -> i16 {
+        // (Cannot wrap: a projection is narrow only if no column's sum can leave `i16`.)
+        self.wrapping_add(other)
+    }
+
+    #[inline(always)]
+    fn widen(self, shift: u32) -> i32 {
+        i32::from(self) << shift
     }
 }
 

@@ -229,6 +229,10 @@ fn a_network_split_over_several_cores_matches_the_reference() {
     let opts = RandomOptions { timesteps: 12, ..RandomOptions::mlp(40, &[700, 600], 5) };
     let program = synth::build(&synth::random_network(9, &opts)).unwrap();
     assert!(program.cores.len() >= 4, "{} cores: the split is not exercised", program.cores.len());
+    // 700 rows of 8-bit mantissas can sum past 16 bits: the second layer's projections are
+    // summed in 32 bits, the readout's (600 rows, split) too or in 16.
+    let (narrow, dense) = BatchSimulator::new(&program, 1).unwrap().narrow_projections();
+    assert!(narrow < dense, "{narrow} of {dense} projections narrow: the 32-bit sums are not exercised");
     let obs = observations(5, program.n_inputs(), 9, 0.0, 1.0);
     assert!(check(&program, &obs, 3, Some("vector")).0 > 0);
 }
@@ -266,6 +270,17 @@ fn segments_without_possible_overflows_get_the_unchecked_kernel() {
     spec.layers[1].wgt_mant.iter_mut().for_each(|m| *m = if *m < 0 { -254 } else { 254 });
     let wide = BatchSimulator::new(&synth::build(&spec).unwrap(), 2).unwrap();
     assert_eq!((wide.kernel(), wide.unchecked_segments()), ("reference", (0, 0)));
+}
+
+#[test]
+fn projections_of_few_8_bit_rows_sum_in_16_bits() {
+    // The bench actor's two projections (64 rows into the second layer, 64 into the
+    // readout) and the compiled actor's cannot leave `i16`; the split network's 700-row
+    // ones can (`a_network_split_over_several_cores_matches_the_reference` runs them).
+    let program = synth::build(&synth::random_network(30, &RandomOptions::mlp(30, &[64, 64], 5))).unwrap();
+    assert_eq!(BatchSimulator::new(&program, 2).unwrap().narrow_projections(), (2, 2));
+    let (narrow, dense) = BatchSimulator::new(&compiled(InputEncoding::Bias), 2).unwrap().narrow_projections();
+    assert!(narrow == dense && dense > 0, "{narrow} of {dense} of the compiled actor's projections narrow");
 }
 
 #[test]
