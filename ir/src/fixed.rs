@@ -34,29 +34,37 @@ impl BiasWrite {
 /// (LOIHI.md §4.4): the smallest `exp` with `|b| ≤ 4095 · 2^exp`, then `mant = b / 2^exp`
 /// rounded half to even (numpy's `round`). Beyond `exp = 7` the mantissa saturates at ±4095
 /// and the write is flagged.
+///
+/// Branch-free but for the saturation: the host writes one bias per input neuron per
+/// inference, and a search over the exponents, or a branch on the rounding, mispredicted on
+/// every other write (the magnitudes are the observation's).
+#[inline(always)] // into the host's loop over its writes, and its AVX2 copy
 pub fn bias_to_manexp(b: i64) -> BiasWrite {
     let magnitude = b.unsigned_abs();
-    for exp in 0..=BIAS_EXP_MAX {
-        if magnitude <= (BIAS_MANT_MAX as u64) << exp {
-            return BiasWrite { mant: round_half_even_shift(b, exp) as i32, exp, saturated: false };
-        }
+    // With `L` significant bits, `|b| < 2^L`, so `exp = L − 12` fits unless `|b|` is above
+    // `4095 · 2^exp = 2^L − 2^exp`; then one more does.
+    let low = (u64::BITS - magnitude.leading_zeros()).saturating_sub(12);
+    let exp = low + u32::from(magnitude > (BIAS_MANT_MAX as u64) << low.min(63));
+    if exp > u32::from(BIAS_EXP_MAX) {
+        let mant = if b < 0 { -BIAS_MANT_MAX } else { BIAS_MANT_MAX };
+        return BiasWrite { mant: mant as i32, exp: BIAS_EXP_MAX, saturated: true };
     }
-    let mant = if b < 0 { -BIAS_MANT_MAX } else { BIAS_MANT_MAX };
-    BiasWrite { mant: mant as i32, exp: BIAS_EXP_MAX, saturated: true }
+    let exp = exp as u8;
+    BiasWrite { mant: round_half_even_shift(b, exp) as i32, exp, saturated: false }
 }
 
-/// `b / 2^exp` rounded to the nearest integer, ties to even.
+/// `b / 2^exp` rounded to the nearest integer, ties to even (`exp ≤ 62`).
+#[inline(always)]
 fn round_half_even_shift(b: i64, exp: u8) -> i64 {
-    if exp == 0 {
-        return b;
-    }
     // For a power of two, Euclidean division is an arithmetic shift and the remainder a mask
-    // (a division instruction here cost more than the rest of a host bias write).
+    // (a division instruction here cost more than the rest of a host bias write). At exp 0
+    // the remainder is 0 and nothing rounds.
     let divisor = 1i64 << exp;
     let floor = b >> exp;
     let rest = b & (divisor - 1);
-    let half = divisor / 2;
-    if rest > half || (rest == half && floor % 2 != 0) { floor + 1 } else { floor }
+    let half = divisor >> 1;
+    let up = (rest > half) | ((exp > 0) & (rest == half) & (floor & 1 != 0));
+    floor + i64::from(up)
 }
 
 #[cfg(test)]
@@ -75,6 +83,31 @@ mod tests {
             {
                 assert_eq!(round_half_even_shift(b, exp), reference(b, exp), "b {b} exp {exp}");
             }
+        }
+    }
+
+    #[test]
+    fn the_branch_free_split_equals_the_search_over_exponents() {
+        let reference = |b: i64| {
+            let magnitude = b.unsigned_abs();
+            for exp in 0..=BIAS_EXP_MAX {
+                if magnitude <= (BIAS_MANT_MAX as u64) << exp {
+                    let d = 1i64 << exp;
+                    let (floor, rest) = (b.div_euclid(d), b.rem_euclid(d));
+                    let up = exp > 0 && (rest > d / 2 || (rest == d / 2 && floor % 2 != 0));
+                    return BiasWrite { mant: (floor + i64::from(up)) as i32, exp, saturated: false };
+                }
+            }
+            let mant = if b < 0 { -BIAS_MANT_MAX } else { BIAS_MANT_MAX };
+            BiasWrite { mant: mant as i32, exp: BIAS_EXP_MAX, saturated: true }
+        };
+        let edges = (0..=BIAS_EXP_MAX).flat_map(|e| {
+            let bound = BIAS_MANT_MAX << e;
+            [bound - 1, bound, bound + 1]
+        });
+        for b in (-600_000..600_000).chain(edges.clone()).chain(edges.map(|b| -b)).chain([i64::MIN, i64::MAX, 1 << 40])
+        {
+            assert_eq!(bias_to_manexp(b), reference(b), "b {b}");
         }
     }
 

@@ -349,10 +349,26 @@ impl Io {
                     let n = targets.len();
                     self.affine.clear();
                     self.affine.resize(n, -0.0);
-                    for (k, &xk) in x.iter().enumerate() {
-                        let xk = f64::from(xk);
-                        for (acc, &w) in self.affine.iter_mut().zip(&weight[k * n..(k + 1) * n]) {
-                            *acc += w * xk;
+                    // Sixteen targets at a time, so that their sums stay in registers over
+                    // the inputs (each target's own adds keep their order).
+                    const B: usize = 16;
+                    for (i0, sums) in (0..n).step_by(B).zip(self.affine.chunks_mut(B)) {
+                        if let Ok(sums) = <&mut [f64; B]>::try_from(&mut *sums) {
+                            let mut acc = *sums;
+                            for (k, &xk) in x.iter().enumerate() {
+                                let w: &[f64; B] = weight[k * n + i0..k * n + i0 + B].try_into().expect("B weights");
+                                for j in 0..B {
+                                    acc[j] += w[j] * f64::from(xk);
+                                }
+                            }
+                            *sums = acc;
+                        } else {
+                            for (k, &xk) in x.iter().enumerate() {
+                                let w = &weight[k * n + i0..k * n + i0 + sums.len()];
+                                for (acc, &w) in sums.iter_mut().zip(w) {
+                                    *acc += w * f64::from(xk);
+                                }
+                            }
                         }
                     }
                     for (i, &slot) in targets.iter().enumerate() {
@@ -367,13 +383,23 @@ impl Io {
 }
 
 /// `round(value)` (ties away from zero), split into mantissa and exponent (LOIHI.md §4.4).
+#[inline(always)] // into `Io::plan`, and so into its AVX2 copy
 fn host_bias(port: &str, target: usize, value: f64) -> Result<BiasWrite, SimError> {
     if !value.is_finite() {
         return Err(SimError::NonFiniteBias { port: port.into(), target, value });
     }
     // Beyond ±2^62 the write saturates anyway; clamping first keeps the cast exact.
-    let rounded = value.round().clamp(-(2f64.powi(62)), 2f64.powi(62)) as i64;
+    let rounded = round_half_away(value).clamp(-(2f64.powi(62)), 2f64.powi(62)) as i64;
     Ok(lif::bias_to_manexp(rounded))
+}
+
+/// `x.round()` without the call into libm that it compiles to on x86-64 (no instruction rounds
+/// ties away from zero): `x − trunc(x)` is exact for every finite `x`, and where `|x| ≥ 2^52`
+/// it is 0.
+#[inline(always)]
+fn round_half_away(x: f64) -> f64 {
+    let t = x.trunc();
+    if (x - t).abs() >= 0.5 { t + 1f64.copysign(x) } else { t }
 }
 
 impl Io {
@@ -700,4 +726,20 @@ pub fn action(head: &Head, outputs: &[f64]) -> Action {
 /// Index of the largest value, the lowest index on ties (0 for an empty slice).
 fn argmax(values: &[f64]) -> u32 {
     s2act_ir::program::argmax(values) as u32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_half_away;
+
+    #[test]
+    fn rounding_without_libm_equals_f64_round() {
+        let edges =
+            [0.5, 1.5, 2.5, 0.499_999_999_999_999_94, 4_503_599_627_370_495.5, 2f64.powi(52), 2f64.powi(60) + 4096.0];
+        let steps = (-200_000..200_000).map(|i| f64::from(i) * 0.25 + 1e-3 * f64::from(i % 7));
+        for x in steps.chain(edges).chain(edges.map(|x| -x)).chain([0.0, -0.0, f64::MAX, f64::MIN, 1e-300]) {
+            let (ours, std) = (round_half_away(x), x.round());
+            assert!(ours == std && ours.is_sign_negative() == std.is_sign_negative(), "{x}: {ours} against {std}");
+        }
+    }
 }
