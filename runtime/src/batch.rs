@@ -362,8 +362,9 @@ struct Fast {
     /// Per lane, per segment (`l * plan.n_segs + seg_base[c] + s`): the segment's activity
     /// and overflow counts so far (the rest of its counts follow from the spike counts).
     totals: Vec<Counts>,
-    /// Per lane: the active updates of the core being updated (scratch).
+    /// Per lane: the active updates and the spikes of the core being updated (scratch).
     active: Vec<u32>,
+    spikes: Vec<u32>,
     /// Per lane: the rows the projection being delivered added (scratch).
     added: Vec<u32>,
     /// Per lane, per core: host spikes received.
@@ -377,10 +378,13 @@ struct Fast {
     /// Per lane, per axon of every core (`l * plan.n_axons + axon_base[c] + axon`).
     host_flag: Vec<bool>,
     host_delivered: Vec<u32>,
-    /// Per lane, per core: the running step's record.
-    step: Vec<CoreStep>,
-    /// Per lane: the step log, step-major.
+    /// Per lane: the step log, step-major, sized for the whole inference; the running step's
+    /// records are written in place.
     log: Vec<Vec<CoreStep>>,
+    /// Records per inference (steps times cores).
+    log_len: usize,
+    /// The running step of the inference (its records are `log[l][t * n_cores..]`).
+    t: usize,
     /// Per lane: input ports, host spike encoder, output probes.
     io: Vec<Io>,
     /// Which copy of the step loop runs (the best this CPU has, chosen at load).
@@ -419,6 +423,7 @@ impl Fast {
             flags: vec![0; max_seg.div_ceil(8) * 8],
             totals: vec![Counts::default(); lanes * plan.n_segs],
             active: vec![0; lanes],
+            spikes: vec![0; lanes],
             added: vec![0; lanes],
             host_spikes: vec![0; lanes * n_cores],
             saturation: vec![Counts::default(); lanes * n_cores],
@@ -427,8 +432,9 @@ impl Fast {
             host: (0..lanes).map(|_| Vec::with_capacity(plan.n_axons)).collect(),
             host_flag: vec![false; lanes * plan.n_axons],
             host_delivered: vec![0; lanes * plan.n_axons],
-            step: vec![CoreStep::default(); lanes * n_cores],
-            log: (0..lanes).map(|_| Vec::with_capacity(per_lane_log)).collect(),
+            log: (0..lanes).map(|_| vec![CoreStep::default(); per_lane_log]).collect(),
+            log_len: per_lane_log,
+            t: 0,
             io: vec![template.io.clone(); lanes],
             isa: Isa::detect(),
             scratch: Scratch::default(),
@@ -464,7 +470,9 @@ impl Fast {
         }
         self.host[l].clear();
         self.host_delivered[l * plan.n_axons..(l + 1) * plan.n_axons].fill(0);
-        self.log[l].clear();
+        // The log keeps its length (`finish`): the update phase of each step writes every
+        // core's record whole.
+        debug_assert_eq!(self.log[l].len(), self.log_len);
     }
 }
 
@@ -730,6 +738,7 @@ impl Fast {
             }
         }
         let (t_total, warmup) = (program.timesteps, program.warmup);
+        self.t = 0;
         self.run(tables, k, warmup);
         self.snapshot(k);
         self.run(tables, k, t_total - warmup);
@@ -781,10 +790,8 @@ impl Fast {
                 let (base, pos) = (l * plan.stride + plan.core_off[c], plan.core_off[c] + seg.start);
                 let cxs = spike_count[base + seg.start..base + seg.end].iter().zip(&t.fanout[seg.start..seg.end]);
                 let outs = plan.out_start[pos..=pos + seg.end - seg.start].windows(2);
+                // (No branch on `n == 0`: it mispredicted, and adding 0 costs less.)
                 for ((&n, f), out) in cxs.zip(outs) {
-                    if n == 0 {
-                        continue;
-                    }
                     for &a in &plan.out_axon[out[0] as usize..out[1] as usize] {
                         delivered[a as usize] += n;
                     }
@@ -826,11 +833,15 @@ impl Fast {
         inf.action = action(&program.head, &inf.outputs);
         inf.step_log.n_cores = n_cores;
         // The lane's log becomes the result's, and the result's old buffer the lane's next
-        // log (reserved here, so that the step loop does not allocate): no copy.
+        // log (sized here, so that the step loop does not allocate): no copy. A buffer that
+        // held this program's log keeps its stale records, which the next inference
+        // overwrites whole.
         std::mem::swap(&mut inf.step_log.steps, &mut self.log[l]);
         let log = &mut self.log[l];
-        log.clear();
-        log.reserve(inf.step_log.steps.len());
+        if log.len() != self.log_len {
+            log.clear();
+            log.resize(self.log_len, CoreStep::default());
+        }
         inf.step_log.truncated = false;
         inf.footprint = footprint;
     }
@@ -904,8 +915,9 @@ impl Fast {
             let off = plan.core_off[c];
             // The core's fire words in a lane.
             let (w0, w1) = (off / 64, (off + t.n_cx()).div_ceil(64));
-            let active = &mut self.active[..k];
+            let (active, spikes) = (&mut self.active[..k], &mut self.spikes[..k]);
             active.fill(0);
+            spikes.fill(0);
             for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
                 let n = plan.kernel_len[c][s][usize::from(AVX2)];
                 // From the segment's first compartment on (the kernel reads its `n`, the AVX2
@@ -933,23 +945,30 @@ impl Fast {
                     tot_stride: plan.n_segs,
                     tot_at: plan.seg_base[c] + s,
                     active,
+                    spikes,
                 };
                 shape.update::<AVX2>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
             }
-            // Each lane's record of the core; where every compartment's spike sends the same,
-            // its spikes, messages and slowest route too (the delivery phase records the
-            // other cores').
-            let (n_cx, send) = (t.n_cx() as u32, plan.uniform_send[c]);
-            let lanes = self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(&self.active[..k]);
-            for ((steps, &a), fired) in lanes.zip(self.fired.chunks_exact(plan.words)) {
-                let mut r = CoreStep { cx_active: a, cx_inactive: n_cx - a, ..CoreStep::default() };
-                if let Some(send) = send {
-                    let spikes: u32 = fired[w0..w1].iter().map(|w| w.count_ones()).sum();
-                    r.spikes = spikes;
-                    r.msgs_out = spikes * send.msgs;
-                    r.worst_route = (spikes > 0 && send.msgs > 0).then_some(send.worst);
-                }
-                steps[c] = r;
+            // Each lane's record of the core, with its spikes (counted by the kernel); where
+            // every compartment's spike sends the same, its messages and slowest route too
+            // (the delivery phase records the other cores').
+            let n_cx = t.n_cx() as u32;
+            let (msgs, routes) = match plan.uniform_send[c] {
+                Some(send) => (send.msgs, [None, (send.msgs > 0).then_some(send.worst)]),
+                None => (0, [None, None]),
+            };
+            let at = self.t * n_cores + c;
+            let lanes = self.log[..k].iter_mut().zip(&self.active[..k]).zip(&self.spikes[..k]);
+            for ((log, &a), &spikes) in lanes {
+                log[at] = CoreStep {
+                    synops: 0,
+                    cx_active: a,
+                    cx_inactive: n_cx - a,
+                    spikes,
+                    msgs_out: spikes * msgs,
+                    msgs_in: 0,
+                    worst_route: routes[usize::from(spikes > 0)],
+                };
             }
         }
     }
@@ -984,8 +1003,9 @@ impl Fast {
                         add_projection(&mut self.q, plan.stride, p, &plan.proj_weights, &words, added);
                     }
                 }
-                for (l, &n) in added.iter().enumerate() {
-                    let r = &mut self.step[l * n_cores + p.dest as usize];
+                let at = self.t * n_cores + p.dest as usize;
+                for (log, &n) in self.log.iter_mut().zip(added.iter()) {
+                    let r = &mut log[at];
                     r.synops += n * p.len;
                     r.msgs_in += n;
                 }
@@ -993,8 +1013,8 @@ impl Fast {
             // The spikes, messages and slowest route of a core whose compartments send
             // differently (the update phase recorded the others').
             if plan.uniform_send[c].is_none() {
-                let lanes = self.step[..k * n_cores].chunks_exact_mut(n_cores).zip(self.fired.chunks_exact(plan.words));
-                for (steps, fired) in lanes {
+                let at = self.t * n_cores + c;
+                for (log, fired) in self.log[..k].iter_mut().zip(self.fired.chunks_exact(plan.words)) {
                     let words = &fired[w0..w1];
                     let (mut spikes, mut msgs, mut worst) = (0u32, 0u32, None::<(u32, (u16, u16, u16))>);
                     for cx in bits(words, 0, words.len() * 64) {
@@ -1005,7 +1025,7 @@ impl Fast {
                             worst = Some((send.key, send.worst));
                         }
                     }
-                    let r = &mut steps[c];
+                    let r = &mut log[at];
                     (r.spikes, r.msgs_out, r.worst_route) = (spikes, msgs, worst.map(|(_, route)| route));
                 }
             }
@@ -1025,13 +1045,13 @@ impl Fast {
                 self.host_spikes[l * n_cores + c as usize] += 1;
                 let d = &plan.axon_row[a - l * plan.n_axons];
                 add_row(q, &plan.weights, &plan.targets, d);
-                let r = &mut self.step[l * n_cores + c as usize];
+                let r = &mut self.log[l][self.t * n_cores + c as usize];
                 r.synops += d.len;
                 r.msgs_in += 1;
             }
             self.host[l].clear();
-            self.log[l].extend_from_slice(&self.step[l * n_cores..(l + 1) * n_cores]);
         }
+        self.t += 1;
     }
 }
 

@@ -165,7 +165,9 @@ impl CoreState {
 #[derive(Default)]
 pub(crate) struct SegmentStats {
     pub active: u32,
-    spikes: u32,
+    /// Spikes fired (the batched kernels count them from their fire masks; the reference,
+    /// spike by spike in `record_spike`).
+    pub spikes: u32,
     msgs: u32,
     hops_ew: u32,
     hops_ns: u32,

@@ -56,7 +56,7 @@ pub(super) struct Registers<'a> {
 /// lane `l`'s registers are `l * stride + at..l * stride + at + n` of each array, its fire
 /// words `fired[l * word_stride + w0..l * word_stride + w1]` (the segment's core's words,
 /// into which it ORs its flags from bit `bit0`), its totals `totals[l * tot_stride + tot_at]`
-/// and its core's active count `active[l]`.
+/// and its core's active updates and spikes, `active[l]` and `spikes[l]`.
 pub(super) struct Lanes<'a> {
     /// Every lane's registers: the whole arrays.
     pub regs: Registers<'a>,
@@ -72,6 +72,7 @@ pub(super) struct Lanes<'a> {
     pub tot_stride: usize,
     pub tot_at: usize,
     pub active: &'a mut [u32],
+    pub spikes: &'a mut [u32],
 }
 
 impl Lanes<'_> {
@@ -102,6 +103,7 @@ impl Lanes<'_> {
             st.add_overflows_to(&mut t.overflows);
         }
         self.active[l] += st.active;
+        self.spikes[l] += st.spikes;
     }
 }
 
@@ -214,7 +216,8 @@ fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2
     if AVX2 {
         #[allow(unsafe_code)]
         // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
-        // run only when `is_x86_feature_detected!` said the CPU has AVX2 (`Isa::available`).
+        // run only when `is_x86_feature_detected!` said the CPU has AVX2, POPCNT and BMI1
+        // (`Isa::available`), all `lanes8` enables.
         unsafe {
             // Without checks, vmin ≥ 0 (`Shape::of`).
             if CHECKS && c.vmin < 0 {
@@ -244,7 +247,8 @@ fn portable<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool>(
     bit0: usize,
 ) -> SegmentStats {
     let n = regs.v.len();
-    let st = kernel::<DU, DV, CHECKS, REFRACT>(c, p, regs, &mut fired[..n]);
+    let mut st = kernel::<DU, DV, CHECKS, REFRACT>(c, p, regs, &mut fired[..n]);
+    st.spikes = fired[..n].iter().map(|&f| u32::from(f)).sum();
     pack_flags(fired, n, bit0, words);
     st
 }
@@ -493,7 +497,8 @@ mod tests {
     #[test]
     fn the_avx2_kernel_equals_the_portable_one_on_random_registers() {
         use rand::{RngExt, SeedableRng};
-        if !std::arch::is_x86_feature_detected!("avx2") {
+        use std::arch::is_x86_feature_detected as has;
+        if !(has!("avx2") && has!("popcnt") && has!("bmi1")) {
             return;
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -552,7 +557,8 @@ mod tests {
             // The AVX2 one on the whole, as one lane of a segment.
             let (mut q2, mut u2, mut v2, mut refc2, mut sc2) =
                 (q.clone(), u.clone(), v.clone(), refc.clone(), sc.clone());
-            let (mut words, mut totals, mut active) = (vec![0u64; 2], vec![Counts::default()], vec![0u32]);
+            let (mut words, mut totals, mut active, mut spikes) =
+                (vec![0u64; 2], vec![Counts::default()], vec![0u32], vec![0u32]);
             let mut lanes = Lanes {
                 regs: Registers {
                     q: &mut q2,
@@ -574,9 +580,10 @@ mod tests {
                 tot_stride: 1,
                 tot_at: 0,
                 active: &mut active,
+                spikes: &mut spikes,
             };
             #[allow(unsafe_code)]
-            // SAFETY: the CPU has AVX2 (checked above).
+            // SAFETY: the CPU has AVX2, POPCNT and BMI1 (checked above).
             unsafe {
                 if vmin < 0 {
                     avx2::lanes8::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1)
@@ -602,6 +609,8 @@ mod tests {
             st.add_overflows_to(&mut o);
             assert_eq!(totals[0].overflows, o, "trial {trial}: overflow counts");
             assert_eq!((totals[0].cx_active, active[0]), (u64::from(st.active), st.active), "trial {trial}: activity");
+            let fired_n = fired1.iter().map(|&f| u32::from(f)).sum::<u32>();
+            assert_eq!(spikes[0], fired_n, "trial {trial}: spikes");
             odd += usize::from(o.total() > 0);
             tails += usize::from(n % 8 != 0);
         }

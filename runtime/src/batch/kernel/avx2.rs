@@ -130,7 +130,7 @@ unsafe fn st<T>(p: *mut T, at: usize, v: __m256i) {
 /// pointers: slicing each of the ten arrays per lane and segment cost more than the loop
 /// itself on a small core, and a function of its own keeps the loop's registers free of the
 /// step loop's.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt,bmi1")]
 #[inline(never)]
 pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
     c: Consts<DU, DV>,
@@ -147,6 +147,7 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
     // compartments or the padding that every register and parameter array has for it.
     let span = if tail > 0 { full + 8 } else { full };
     let end = (k - 1) * stride + s.at + span;
+    let words_end = (k - 1) * s.word_stride + s.w1;
     assert!(
         [
             s.regs.q.len(),
@@ -158,10 +159,14 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
         ]
         .iter()
         .all(|&len| len >= end)
-            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= span),
+            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= span)
+            && s.fired.len() >= words_end
+            && s.w0 <= s.w1,
         "a segment's lanes reach past their arrays"
     );
-    let ptrs = |s: &mut Lanes<'_>| Ptrs {
+    // The pointers once for every lane (rebuilt per lane, they were copied to the stack
+    // each time: a fifth of a small segment's instructions).
+    let ptrs = Ptrs {
         q: s.regs.q.as_mut_ptr(),
         u: s.regs.u.as_mut_ptr(),
         v: s.regs.v.as_mut_ptr(),
@@ -173,11 +178,13 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
         vth: p.vth.as_ptr(),
         refract: p.refract.as_ptr(),
     };
+    let fired = s.fired.as_mut_ptr();
+    let n_words = s.w1 - s.w0;
     for l in 0..k {
         let at = l * stride + s.at;
-        let ptrs = ptrs(s);
-        let lane = l * s.word_stride;
-        let words = &mut s.fired[lane + s.w0..lane + s.w1];
+        // SAFETY: `l * word_stride + w1 ≤ words_end ≤ fired.len()` (checked above), and no
+        // other reference to `fired` is used while `words` lives.
+        let words = unsafe { std::slice::from_raw_parts_mut(fired.add(l * s.word_stride + s.w0), n_words) };
         // SAFETY: `at + span ≤ end` for every lane, and every register array holds `end`
         // (checked above); the parameters hold `span`. The arrays are distinct `Vec`s,
         // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and `p`
@@ -188,6 +195,7 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
             let (t, m) = unsafe { masked::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at + full, full, tail) };
             or_bits(words, bit0 + full, u64::from(m));
             stats.add_activity(&t);
+            stats.spikes += m.count_ones();
         }
         s.record(l, &stats);
     }
@@ -212,7 +220,7 @@ fn or_bits(words: &mut [u64], at: usize, bits: u64) {
 /// # Safety
 /// Those ranges must be in bounds of `ptrs`' arrays, the mutable ones not borrowed
 /// elsewhere.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt,bmi1")]
 #[inline]
 unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
     k: Consts<DU, DV>,
@@ -235,11 +243,13 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
         acc |= u64::from(m) << shift;
         shift += 8;
         if shift == 64 {
+            stats.spikes += acc.count_ones();
             or_bits(words, bit0 + i + 8 - 64, acc);
             (acc, shift) = (0, 0);
         }
     }
     if shift > 0 {
+        stats.spikes += acc.count_ones();
         or_bits(words, bit0 + full - shift, acc);
     }
     stats.active = full as u32 - hsum(idle);
@@ -255,7 +265,7 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
 /// # Safety
 /// `x..x + 8` of the registers and `i..i + 8` of the parameters must be in bounds, the
 /// mutable ones not borrowed elsewhere.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt,bmi1")]
 #[inline(never)]
 unsafe fn masked<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
     k: Consts<DU, DV>,
