@@ -179,10 +179,16 @@ struct Plan {
     n_axons: usize,
     /// Per axon of every core: its row.
     axon_row: Vec<Delivery>,
-    /// Per position: the axons (`axon_base[c] + axon`) its spikes are delivered to,
-    /// `out_axon[out_start[p]..out_start[p + 1]]`.
-    out_axon: Vec<u32>,
-    out_start: Vec<u32>,
+    /// Per position: what one spike of the compartment adds to synaptic operations, per
+    /// receiving core and per layer of the receiving compartments, as `(index, synops)`
+    /// pairs: `spike_synops[synops_start[p]..synops_start[p + 1]]`, cores at index `c` and
+    /// layers at `n_cores + layer`. The results take every core's and layer's synaptic
+    /// operations from the spike counts through these, with no count per axon.
+    spike_synops: Vec<(u32, u32)>,
+    synops_start: Vec<u32>,
+    /// Per axon of every core: the synapses of its row that end in each layer, as
+    /// `(layer, synapses)` (for host spikes, which arrive per axon).
+    axon_layers: Vec<Vec<(u32, u32)>>,
 }
 
 impl Plan {
@@ -240,15 +246,33 @@ impl Plan {
             uniform_send.push(send[core_off[c]..core_off[c] + t.n_cx()].iter().all(same).then_some(first));
             projections.push(project(&outs, &weights, &mut proj_weights, &mut proj_mantissas));
         }
-        let (mut out_axon, mut out_start) = (Vec::new(), Vec::with_capacity(stride + 1));
+        let mut axon_layers = vec![Vec::new(); n_axons];
         for (c, t) in tables.iter().enumerate() {
-            out_start.resize(core_off[c], out_axon.len() as u32);
-            for cx in 0..t.n_cx() {
-                out_start.push(out_axon.len() as u32);
-                out_axon.extend(t.outs_of(cx).iter().map(|d| (axon_base[d.core as usize] + d.axon as usize) as u32));
+            for &(axon, layer, n) in &t.axon_layers {
+                axon_layers[axon_base[c] + axon as usize].push((layer as u32, n));
             }
         }
-        out_start.resize(stride + 1, out_axon.len() as u32);
+        let (mut spike_synops, mut synops_start) = (Vec::new(), Vec::with_capacity(stride + 1));
+        for (c, t) in tables.iter().enumerate() {
+            synops_start.resize(core_off[c], spike_synops.len() as u32);
+            for cx in 0..t.n_cx() {
+                synops_start.push(spike_synops.len() as u32);
+                let mut sums: Vec<(u32, u32)> = Vec::new();
+                let mut add = |index: u32, n: u32| match sums.iter_mut().find(|(i, _)| *i == index) {
+                    Some((_, sum)) => *sum += n,
+                    None => sums.push((index, n)),
+                };
+                for d in t.outs_of(cx) {
+                    let a = axon_base[d.core as usize] + d.axon as usize;
+                    add(d.core, tables[d.core as usize].rows[d.axon as usize].len);
+                    for &(layer, n) in &axon_layers[a] {
+                        add(tables.len() as u32 + layer, n);
+                    }
+                }
+                spike_synops.extend(sums);
+            }
+        }
+        synops_start.resize(stride + 1, spike_synops.len() as u32);
         let shapes: Vec<Vec<Shape>> =
             tables.iter().map(|t| t.segments.iter().map(|seg| Shape::of(t, seg)).collect()).collect();
         let mut seg_base = Vec::with_capacity(tables.len());
@@ -308,8 +332,9 @@ impl Plan {
             axon_base,
             n_axons,
             axon_row,
-            out_axon,
-            out_start,
+            spike_synops,
+            synops_start,
+            axon_layers,
         }
     }
 }
@@ -395,8 +420,8 @@ struct Fast {
 /// Buffers for assembling one lane's result (kept so that it does not allocate).
 #[derive(Debug, Clone, Default)]
 struct Scratch {
-    /// Deliveries per axon of every core (`axon_base[c] + axon`).
-    delivered: Vec<u32>,
+    /// Synaptic operations per core, then per layer.
+    synops: Vec<u64>,
     counts: Vec<Counts>,
     /// Per core, per layer.
     layer_counts: Vec<Counts>,
@@ -773,9 +798,23 @@ impl Fast {
         );
         let (n_cores, n_layers) = (tables.len(), self.n_layers);
         let steps = u64::from(program.timesteps);
-        let Scratch { delivered, counts, layer_counts } = &mut self.scratch;
-        delivered.clear();
-        delivered.extend_from_slice(&self.host_delivered[l * plan.n_axons..(l + 1) * plan.n_axons]);
+        let Scratch { synops, counts, layer_counts } = &mut self.scratch;
+        // Synaptic operations per core (`c`) and per layer (`n_cores + layer`): the host's
+        // spikes per axon, then every compartment's spikes times what each sends.
+        synops.clear();
+        synops.resize(n_cores + n_layers, 0);
+        if self.host_spikes[l * n_cores..(l + 1) * n_cores].iter().any(|&n| n > 0) {
+            let host = &self.host_delivered[l * plan.n_axons..(l + 1) * plan.n_axons];
+            for (c, t) in tables.iter().enumerate() {
+                let base = plan.axon_base[c];
+                for (a, (row, &n)) in t.rows.iter().zip(&host[base..base + t.rows.len()]).enumerate() {
+                    synops[c] += u64::from(n) * u64::from(row.len);
+                    for &(layer, syn) in &plan.axon_layers[base + a] {
+                        synops[n_cores + layer as usize] += u64::from(n) * u64::from(syn);
+                    }
+                }
+            }
+        }
         counts.clear();
         counts.resize(n_cores, Counts::default());
         layer_counts.clear();
@@ -789,13 +828,13 @@ impl Fast {
                 k.cx_inactive = steps * (seg.end - seg.start) as u64 - k.cx_active;
                 let (base, pos) = (l * plan.stride + plan.core_off[c], plan.core_off[c] + seg.start);
                 let cxs = spike_count[base + seg.start..base + seg.end].iter().zip(&t.fanout[seg.start..seg.end]);
-                let outs = plan.out_start[pos..=pos + seg.end - seg.start].windows(2);
+                let sends = plan.synops_start[pos..=pos + seg.end - seg.start].windows(2);
                 // (No branch on `n == 0`: it mispredicted, and adding 0 costs less.)
-                for ((&n, f), out) in cxs.zip(outs) {
-                    for &a in &plan.out_axon[out[0] as usize..out[1] as usize] {
-                        delivered[a as usize] += n;
-                    }
+                for ((&n, f), send) in cxs.zip(sends) {
                     let n = u64::from(n);
+                    for &(i, syn) in &plan.spike_synops[send[0] as usize..send[1] as usize] {
+                        synops[i as usize] += n * u64::from(syn);
+                    }
                     k.spikes += n;
                     k.spike_msgs += n * u64::from(f.msgs);
                     k.hops_ew += n * u64::from(f.hops_ew);
@@ -816,17 +855,18 @@ impl Fast {
                 layer.add(sat);
             }
         }
-        for (c, (core, t)) in counts.iter_mut().zip(tables).enumerate() {
-            let d = &delivered[plan.axon_base[c]..plan.axon_base[c] + t.rows.len()];
-            core.synops = t.rows.iter().zip(d).map(|(row, &n)| u64::from(n) * u64::from(row.len)).sum();
+        for (core, &n) in counts.iter_mut().zip(&synops[..n_cores]) {
+            core.synops = n;
+        }
+        // A layer's synaptic operations go with the first core's counts of it (the results
+        // sum every core's).
+        for (layer, &n) in layer_counts[..n_layers].iter_mut().zip(&synops[n_cores..]) {
+            layer.synops += n;
         }
         assemble_counters_into(
             program,
             tables,
-            (0..n_cores).map(|c| {
-                let d = &delivered[plan.axon_base[c]..plan.axon_base[c] + tables[c].rows.len()];
-                (&counts[c], &layer_counts[c * n_layers..(c + 1) * n_layers], d)
-            }),
+            (0..n_cores).map(|c| (&counts[c], &layer_counts[c * n_layers..(c + 1) * n_layers], None)),
             steps,
             &mut inf.counters,
         );
@@ -916,8 +956,10 @@ impl Fast {
             // The core's fire words in a lane.
             let (w0, w1) = (off / 64, (off + t.n_cx()).div_ceil(64));
             let (active, spikes) = (&mut self.active[..k], &mut self.spikes[..k]);
-            active.fill(0);
-            spikes.fill(0);
+            if t.segments.is_empty() {
+                active.fill(0);
+                spikes.fill(0);
+            }
             for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
                 let n = plan.kernel_len[c][s][usize::from(AVX2)];
                 // From the segment's first compartment on (the kernel reads its `n`, the AVX2
@@ -946,6 +988,7 @@ impl Fast {
                     tot_at: plan.seg_base[c] + s,
                     active,
                     spikes,
+                    first: s == 0,
                 };
                 shape.update::<AVX2>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
             }
@@ -1258,6 +1301,8 @@ fn add_chunk<T: Sum, const W: usize>(
     let per_row = width / W;
     let aligned = width.is_multiple_of(W);
     let (first, last) = (start / 64, (end - 1) / 64);
+    // The run's bits in its first and last words (the same word, for a run within one).
+    let (lo, hi) = (u64::MAX << (start % 64), u64::MAX >> ((64 - end % 64) % 64));
     for (l, n) in added.iter_mut().enumerate() {
         let q0 = l * stride + p.q as usize + col;
         let slot: &mut [i32; W] = (&mut q[q0..q0 + W]).try_into().expect("W columns");
@@ -1267,7 +1312,13 @@ fn add_chunk<T: Sum, const W: usize>(
         // work is a few instructions, so the iterator's own overhead showed).
         let mut count = 0;
         for w in first..=last {
-            let mut m = run_word(fired, w, start, end);
+            let mut m = fired[w];
+            if w == first {
+                m &= lo;
+            }
+            if w == last {
+                m &= hi;
+            }
             count += m.count_ones();
             let from = (64 * w).wrapping_sub(start);
             while m != 0 {

@@ -732,7 +732,7 @@ impl Simulator {
         assemble_counters(
             &self.program,
             &self.tables,
-            self.states.iter().map(|s| (&s.counts, &s.layer_counts[..], &s.delivered[..])),
+            self.states.iter().map(|s| (&s.counts, &s.layer_counts[..], Some(&s.delivered[..]))),
             self.steps,
         )
     }
@@ -807,11 +807,12 @@ pub(crate) fn count_bias_saturation(t: &CoreTables, cx: usize, counts: &mut Coun
 }
 
 /// The counters of a run from each core's counts, per-layer counts and deliveries per input
-/// axon (synaptic operations are attributed to layers from the deliveries).
+/// axon (synaptic operations are attributed to layers from the deliveries; without them, the
+/// per-layer counts must hold their synaptic operations already).
 pub(crate) fn assemble_counters<'a>(
     program: &Program,
     tables: &[CoreTables],
-    cores: impl Iterator<Item = (&'a Counts, &'a [Counts], &'a [u32])>,
+    cores: impl Iterator<Item = (&'a Counts, &'a [Counts], Option<&'a [u32]>)>,
     steps: u64,
 ) -> Counters {
     let mut out = Counters::default();
@@ -824,7 +825,7 @@ pub(crate) fn assemble_counters<'a>(
 pub(crate) fn assemble_counters_into<'a>(
     program: &Program,
     tables: &[CoreTables],
-    cores: impl Iterator<Item = (&'a Counts, &'a [Counts], &'a [u32])>,
+    cores: impl Iterator<Item = (&'a Counts, &'a [Counts], Option<&'a [u32]>)>,
     steps: u64,
     out: &mut Counters,
 ) {
@@ -845,8 +846,12 @@ pub(crate) fn assemble_counters_into<'a>(
         for (layer, c) in out.per_layer.iter_mut().zip(layer_counts) {
             layer.counts.add(c);
         }
-        for &(axon, layer, n) in &t.axon_layers {
-            out.per_layer[layer].counts.synops += u64::from(delivered[axon as usize]) * u64::from(n);
+        // Without the deliveries per axon, the layers' counts hold their synaptic
+        // operations already.
+        if let Some(delivered) = delivered {
+            for &(axon, layer, n) in &t.axon_layers {
+                out.per_layer[layer].counts.synops += u64::from(delivered[axon as usize]) * u64::from(n);
+            }
         }
     }
 }

@@ -56,7 +56,9 @@ pub(super) struct Registers<'a> {
 /// lane `l`'s registers are `l * stride + at..l * stride + at + n` of each array, its fire
 /// words `fired[l * word_stride + w0..l * word_stride + w1]` (the segment's core's words,
 /// into which it ORs its flags from bit `bit0`), its totals `totals[l * tot_stride + tot_at]`
-/// and its core's active updates and spikes, `active[l]` and `spikes[l]`.
+/// and its core's active updates and spikes, `active[l]` and `spikes[l]` (set by the core's
+/// `first` segment, added to by the others: zeroing them per core and step took a call to
+/// `memset` each).
 pub(super) struct Lanes<'a> {
     /// Every lane's registers: the whole arrays.
     pub regs: Registers<'a>,
@@ -73,6 +75,7 @@ pub(super) struct Lanes<'a> {
     pub tot_at: usize,
     pub active: &'a mut [u32],
     pub spikes: &'a mut [u32],
+    pub first: bool,
 }
 
 impl Lanes<'_> {
@@ -102,8 +105,12 @@ impl Lanes<'_> {
         if (st.q_wrap | st.u_wrap | st.u2_wrap | st.v_clip_max | st.v_clip_min) != 0 {
             st.add_overflows_to(&mut t.overflows);
         }
-        self.active[l] += st.active;
-        self.spikes[l] += st.spikes;
+        if self.first {
+            (self.active[l], self.spikes[l]) = (st.active, st.spikes);
+        } else {
+            self.active[l] += st.active;
+            self.spikes[l] += st.spikes;
+        }
     }
 }
 
@@ -581,6 +588,7 @@ mod tests {
                 tot_at: 0,
                 active: &mut active,
                 spikes: &mut spikes,
+                first: true,
             };
             #[allow(unsafe_code)]
             // SAFETY: the CPU has AVX2, POPCNT and BMI1 (checked above).
