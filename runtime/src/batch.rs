@@ -1311,8 +1311,8 @@ fn add_chunk<T: Sum, const W: usize>(
         // The run's fire bits, word by word (a plain loop rather than `bits`: the per-spike
         // work is a few instructions, so the iterator's own overhead showed).
         let mut count = 0;
-        for w in first..=last {
-            let mut m = fired[w];
+        for (w, &word) in (first..).zip(&fired[first..=last]) {
+            let mut m = word;
             if w == first {
                 m &= lo;
             }
