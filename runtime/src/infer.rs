@@ -349,26 +349,13 @@ impl Io {
                     let n = targets.len();
                     self.affine.clear();
                     self.affine.resize(n, -0.0);
-                    // Sixteen targets at a time, so that their sums stay in registers over
-                    // the inputs (each target's own adds keep their order).
-                    const B: usize = 16;
-                    for (i0, sums) in (0..n).step_by(B).zip(self.affine.chunks_mut(B)) {
-                        if let Ok(sums) = <&mut [f64; B]>::try_from(&mut *sums) {
-                            let mut acc = *sums;
-                            for (k, &xk) in x.iter().enumerate() {
-                                let w: &[f64; B] = weight[k * n + i0..k * n + i0 + B].try_into().expect("B weights");
-                                for j in 0..B {
-                                    acc[j] += w[j] * f64::from(xk);
-                                }
-                            }
-                            *sums = acc;
-                        } else {
-                            for (k, &xk) in x.iter().enumerate() {
-                                let w = &weight[k * n + i0..k * n + i0 + sums.len()];
-                                for (acc, &w) in sums.iter_mut().zip(w) {
-                                    *acc += w * f64::from(xk);
-                                }
-                            }
+                    // (Blocks of targets summed in registers over every input were 1.4× slower
+                    // on the 1024-wide MLP, whose 8 MB of weights they read with a stride of a
+                    // row: this loop streams them.)
+                    for (k, &xk) in x.iter().enumerate() {
+                        let xk = f64::from(xk);
+                        for (acc, &w) in self.affine.iter_mut().zip(&weight[k * n..(k + 1) * n]) {
+                            *acc += w * xk;
                         }
                     }
                     for (i, &slot) in targets.iter().enumerate() {
