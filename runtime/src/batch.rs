@@ -24,9 +24,13 @@
 //! load, add and store plus the row's bookkeeping per spike. Where the rows share one weight
 //! exponent and no column can sum past 16 bits even if every row fires (the actors' layers
 //! of 64: 8-bit mantissas), the rows are stored as mantissas and summed in `i16`, 16 per
-//! vector, then shifted once into `q`. Sparse rows are scattered one by one. The counts that follow from the spike counts (spikes, messages, hops, synaptic
-//! operations, deliveries per axon) are derived when a lane's result is assembled; per step
-//! only the step record is kept.
+//! vector, then shifted once into `q`. Sparse rows are scattered one by one.
+//!
+//! **Counts.** Per step, only each core's step record is kept, written in place in the
+//! lane's log; the kernel counts the spikes from its fire masks. The counts that follow
+//! from the spike counts (spikes, messages, hops, and synaptic operations per core and per
+//! layer, through a table of what one spike of each compartment adds) are derived when a
+//! lane's result is assembled; host spikes, which arrive per axon, are counted per axon.
 //!
 //! **Kernel.** The compartment update (`kernel.rs`) is the reference's
 //! (`sim::update_range`, LOIHI.md §4.2) rewritten branch-free in 32-bit integers, in copies
@@ -369,8 +373,8 @@ impl CoreParams {
 
 /// The state of every lane. Registers are lane-major: lane `l`'s position `p` is at
 /// `l * plan.stride + p`. Counts that follow from the spike counts (spikes, messages, hops,
-/// synaptic operations, deliveries per axon) are derived when a lane's result is assembled,
-/// not counted per spike.
+/// synaptic operations) are derived when a lane's result is assembled, not counted per
+/// spike.
 #[derive(Debug, Clone)]
 struct Fast {
     plan: Arc<Plan>,

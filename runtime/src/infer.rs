@@ -177,8 +177,9 @@ pub(crate) struct Io {
     scale: Vec<f32>,
     /// The clamped observation (scratch, so encoding does not allocate).
     clamped: Vec<f32>,
-    /// The host affine ports' sums (scratch).
+    /// The host affine ports' sums, then their rounded biases (scratch).
     affine: Vec<f64>,
+    rounded: Vec<i64>,
 }
 
 impl Io {
@@ -285,6 +286,7 @@ impl Io {
             writes: Vec::with_capacity(n_writes),
             clamped: Vec::with_capacity(clip.len()),
             affine: Vec::new(),
+            rounded: Vec::new(),
             scale: program
                 .inputs
                 .iter()
@@ -358,10 +360,18 @@ impl Io {
                             *acc += w * xk;
                         }
                     }
-                    for (i, &slot) in targets.iter().enumerate() {
-                        let j = bias[i] + self.affine[i];
-                        self.writes.push((slot, host_bias(name, i, scale * j)?));
+                    // Each step over every target before the next (each target's chain of
+                    // dependent operations is long; side by side they overlap).
+                    for (acc, &b) in self.affine.iter_mut().zip(bias) {
+                        *acc = scale * (b + *acc);
                     }
+                    if let Some((i, &value)) = self.affine.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                        return Err(SimError::NonFiniteBias { port: name.clone(), target: i, value });
+                    }
+                    self.rounded.clear();
+                    self.rounded.extend(self.affine.iter().map(|&v| round_to_i64(v)));
+                    self.writes
+                        .extend(targets.iter().zip(&self.rounded).map(|(&slot, &b)| (slot, lif::bias_to_manexp(b))));
                 }
             }
         }
@@ -375,9 +385,14 @@ fn host_bias(port: &str, target: usize, value: f64) -> Result<BiasWrite, SimErro
     if !value.is_finite() {
         return Err(SimError::NonFiniteBias { port: port.into(), target, value });
     }
-    // Beyond ±2^62 the write saturates anyway; clamping first keeps the cast exact.
-    let rounded = round_half_away(value).clamp(-(2f64.powi(62)), 2f64.powi(62)) as i64;
-    Ok(lif::bias_to_manexp(rounded))
+    Ok(lif::bias_to_manexp(round_to_i64(value)))
+}
+
+/// `round(value)` (ties away from zero) as an integer, for a finite `value`. Beyond ±2^62
+/// the write saturates anyway; clamping first keeps the cast exact.
+#[inline(always)]
+fn round_to_i64(value: f64) -> i64 {
+    round_half_away(value).clamp(-(2f64.powi(62)), 2f64.powi(62)) as i64
 }
 
 /// `x.round()` without the call into libm that it compiles to on x86-64 (no instruction rounds

@@ -176,6 +176,30 @@ fn non_finite_program_weights_are_an_error_not_a_panic() {
 }
 
 #[test]
+fn a_bias_that_overflows_is_an_error_naming_the_port_and_target() {
+    // Finite weights and observations, but a scale that takes the current past f64.
+    let mut program = synth::build(&synth::random_network(1, &RandomOptions::mlp(2, &[3], 0))).unwrap();
+    let s2act_ir::program::InputEncoding::HostAffine { scale, weight, .. } = &mut program.inputs[0].encoding else {
+        unreachable!()
+    };
+    *scale = 1e300;
+    weight.iter_mut().for_each(|w| *w = 0.0);
+    weight[2] = 1e30; // target 1, observation value 0
+    let port = program.inputs[0].name.clone();
+    let mut sim = Simulator::new(&program).unwrap();
+    let err = sim.infer(&[1.0, 0.0]).unwrap_err();
+    assert!(
+        matches!(&err, SimError::NonFiniteBias { port: p, target: 1, value } if *p == port && value.is_infinite()),
+        "{err}"
+    );
+    let mut batch = s2act_runtime::BatchSimulator::new(&program, 2).unwrap();
+    let err = batch.infer_batch(&[[0.0f32, 0.0], [1.0, 0.0]]).unwrap_err();
+    assert!(err.to_string().starts_with("observation 1 of the batch"), "{err}");
+    // Without the overflowing input, both run.
+    assert!(sim.infer(&[0.0, 1.0]).is_ok() && batch.infer_batch(&[[0.0f32, 1.0]]).is_ok());
+}
+
+#[test]
 fn invalid_programs_report_every_problem() {
     let mut program = chain(2);
     program.cores[0].output_axons[0].dest_axon = 99;
