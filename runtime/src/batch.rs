@@ -183,13 +183,15 @@ struct Plan {
     n_axons: usize,
     /// Per axon of every core: its row.
     axon_row: Vec<Delivery>,
-    /// Per position: what one spike of the compartment adds to synaptic operations, per
-    /// receiving core and per layer of the receiving compartments, as `(index, synops)`
-    /// pairs: `spike_synops[synops_start[p]..synops_start[p + 1]]`, cores at index `c` and
-    /// layers at `n_cores + layer`. The results take every core's and layer's synaptic
-    /// operations from the spike counts through these, with no count per axon.
-    spike_synops: Vec<(u32, u32)>,
-    synops_start: Vec<u32>,
+    /// Per segment of every core (`seg_base[c] + s`): what one spike of each of its
+    /// compartments adds to the synaptic operations of a receiving core or layer, as
+    /// `(index, column)`: cores at index `c`, layers at `n_cores + layer`, and the column
+    /// (one entry per compartment of the segment, 0 for those that send nothing there) at
+    /// `spike_synops[column..]`. The results take every core's and layer's synaptic
+    /// operations from the spike counts through these, one dot product each, with no count
+    /// per axon (and no sum that one compartment after another adds to in memory).
+    seg_synops: Vec<Vec<(u32, u32)>>,
+    spike_synops: Vec<u32>,
     /// Per axon of every core: the synapses of its row that end in each layer, as
     /// `(layer, synapses)` (for host spikes, which arrive per axon).
     axon_layers: Vec<Vec<(u32, u32)>>,
@@ -256,27 +258,42 @@ impl Plan {
                 axon_layers[axon_base[c] + axon as usize].push((layer as u32, n));
             }
         }
-        let (mut spike_synops, mut synops_start) = (Vec::new(), Vec::with_capacity(stride + 1));
-        for (c, t) in tables.iter().enumerate() {
-            synops_start.resize(core_off[c], spike_synops.len() as u32);
-            for cx in 0..t.n_cx() {
-                synops_start.push(spike_synops.len() as u32);
-                let mut sums: Vec<(u32, u32)> = Vec::new();
-                let mut add = |index: u32, n: u32| match sums.iter_mut().find(|(i, _)| *i == index) {
-                    Some((_, sum)) => *sum += n,
-                    None => sums.push((index, n)),
-                };
-                for d in t.outs_of(cx) {
-                    let a = axon_base[d.core as usize] + d.axon as usize;
-                    add(d.core, tables[d.core as usize].rows[d.axon as usize].len);
-                    for &(layer, n) in &axon_layers[a] {
-                        add(tables.len() as u32 + layer, n);
+        let (mut seg_synops, mut spike_synops) = (Vec::new(), Vec::new());
+        for t in tables {
+            for seg in &t.segments {
+                // Per receiving core or layer, its column over the segment's compartments.
+                let mut columns: Vec<(u32, Vec<u32>)> = Vec::new();
+                for (i, cx) in (seg.start..seg.end).enumerate() {
+                    let mut add = |index: u32, n: u32| {
+                        let at = match columns.iter().position(|(x, _)| *x == index) {
+                            Some(at) => at,
+                            None => {
+                                columns.push((index, vec![0; seg.end - seg.start]));
+                                columns.len() - 1
+                            }
+                        };
+                        columns[at].1[i] += n;
+                    };
+                    for d in t.outs_of(cx) {
+                        let a = axon_base[d.core as usize] + d.axon as usize;
+                        add(d.core, tables[d.core as usize].rows[d.axon as usize].len);
+                        for &(layer, n) in &axon_layers[a] {
+                            add(tables.len() as u32 + layer, n);
+                        }
                     }
                 }
-                spike_synops.extend(sums);
+                seg_synops.push(
+                    columns
+                        .into_iter()
+                        .map(|(index, column)| {
+                            let at = spike_synops.len() as u32;
+                            spike_synops.extend(column);
+                            (index, at)
+                        })
+                        .collect(),
+                );
             }
         }
-        synops_start.resize(stride + 1, spike_synops.len() as u32);
         let shapes: Vec<Vec<Shape>> =
             tables.iter().map(|t| t.segments.iter().map(|seg| Shape::of(t, seg)).collect()).collect();
         let mut seg_base = Vec::with_capacity(tables.len());
@@ -336,8 +353,8 @@ impl Plan {
             axon_base,
             n_axons,
             axon_row,
+            seg_synops,
             spike_synops,
-            synops_start,
             axon_layers,
         }
     }
@@ -830,15 +847,17 @@ impl Fast {
                 let mut k = self.totals[l * plan.n_segs + plan.seg_base[c] + s];
                 // The kernel counts active updates only: the rest of the segment's were inactive.
                 k.cx_inactive = steps * (seg.end - seg.start) as u64 - k.cx_active;
-                let (base, pos) = (l * plan.stride + plan.core_off[c], plan.core_off[c] + seg.start);
-                let cxs = spike_count[base + seg.start..base + seg.end].iter().zip(&t.fanout[seg.start..seg.end]);
-                let sends = plan.synops_start[pos..=pos + seg.end - seg.start].windows(2);
+                let base = l * plan.stride + plan.core_off[c];
+                let counts = &spike_count[base + seg.start..base + seg.end];
+                let cxs = counts.iter().zip(&t.fanout[seg.start..seg.end]);
+                for &(index, column) in &plan.seg_synops[plan.seg_base[c] + s] {
+                    let column = &plan.spike_synops[column as usize..column as usize + counts.len()];
+                    let dot: u64 = counts.iter().zip(column).map(|(&n, &syn)| u64::from(n) * u64::from(syn)).sum();
+                    synops[index as usize] += dot;
+                }
                 // (No branch on `n == 0`: it mispredicted, and adding 0 costs less.)
-                for ((&n, f), send) in cxs.zip(sends) {
+                for (&n, f) in cxs {
                     let n = u64::from(n);
-                    for &(i, syn) in &plan.spike_synops[send[0] as usize..send[1] as usize] {
-                        synops[i as usize] += n * u64::from(syn);
-                    }
                     k.spikes += n;
                     k.spike_msgs += n * u64::from(f.msgs);
                     k.hops_ew += n * u64::from(f.hops_ew);
