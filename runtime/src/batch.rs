@@ -108,7 +108,8 @@ struct Delivery {
 /// (for one `j`) each goes to the same dense span `q..q + len` of core `dest`: their rows
 /// are stored one after another from `w` in `Plan::proj_weights`, each padded with zeros to
 /// `width` (a multiple of 8), so that delivery adds them into that span in register-sized
-/// chunks. A sparse row is a projection of one compartment (`sparse`; `w` then indexes
+/// chunks, and with zero rows before and after the run to whole fire words (64 rows each),
+/// so that a fired row is found from its bit alone. A sparse row is a projection of one compartment (`sparse`; `w` then indexes
 /// `Plan::weights` and `Plan::targets`).
 ///
 /// A projection is `narrow` when its rows share one shift and no column's mantissas can sum
@@ -1147,18 +1148,28 @@ fn project(
                     }
                 }
                 p.narrow = rows().all(|d| d.shift == p.shift) && sums.iter().all(|&s| s <= i64::from(i16::MAX));
+                // Stored from the first compartment of the run's first fire word to the last of
+                // its last, zero rows around the run, so that a fired row is found from its bit
+                // in a word alone (`add_chunk`).
+                let (pad_before, pad_after) =
+                    ((p.src_start % 64) as usize, (p.src_end.next_multiple_of(64) - p.src_end) as usize);
+                let width = p.width as usize;
                 if p.narrow {
                     p.w = proj_mantissas.len() as u32;
+                    proj_mantissas.resize(proj_mantissas.len() + pad_before * width, 0);
                     for d in rows() {
                         proj_mantissas.extend(row(d).iter().map(|&x| (x >> p.shift) as i16));
                         proj_mantissas.resize(proj_mantissas.len() + (p.width - p.len) as usize, 0);
                     }
+                    proj_mantissas.resize(proj_mantissas.len() + pad_after * width, 0);
                 } else {
                     p.w = proj_weights.len() as u32;
+                    proj_weights.resize(proj_weights.len() + pad_before * width, 0);
                     for d in rows() {
                         proj_weights.extend_from_slice(row(d));
                         proj_weights.resize(proj_weights.len() + (p.width - p.len) as usize, 0);
                     }
+                    proj_weights.resize(proj_weights.len() + pad_after * width, 0);
                 }
             }
             out.push(p);
@@ -1319,11 +1330,14 @@ fn add_chunk<T: Sum, const W: usize>(
     let width = p.width as usize;
     let base = p.w as usize + col;
     let (start, end) = (p.src_start as usize, p.src_end as usize);
-    let rows = &weights[base..base + (end - start - 1) * width + W];
+    let (first, last) = (start / 64, (end - 1) / 64);
+    // Rows from the run's first word on (`project` pads them): row `64 * (w - first) + b` is
+    // the one of bit `b` of word `w`.
+    let n_rows = 64 * (last - first + 1);
+    let rows = &weights[base..base + (n_rows - 1) * width + W];
     let (chunks, _) = rows.as_chunks::<W>();
     let per_row = width / W;
     let aligned = width.is_multiple_of(W);
-    let (first, last) = (start / 64, (end - 1) / 64);
     // The run's bits in its first and last words (the same word, for a run within one).
     let (lo, hi) = (u64::MAX << (start % 64), u64::MAX >> ((64 - end % 64) % 64));
     for (l, n) in added.iter_mut().enumerate() {
@@ -1343,14 +1357,18 @@ fn add_chunk<T: Sum, const W: usize>(
                 m &= hi;
             }
             count += m.count_ones();
-            let from = (64 * w).wrapping_sub(start);
+            let from = 64 * (w - first);
+            // A row of exactly one chunk is the common case: the word's 64 rows as an array,
+            // indexed by the bit alone (no bounds check per row then). A row wider than one
+            // chunk but narrower than two is not aligned to the chunks.
+            let word_rows: Option<&[[T; W]; 64]> =
+                if width == W { chunks[from..from + 64].try_into().ok() } else { None };
             while m != 0 {
-                let i = from.wrapping_add(m.trailing_zeros() as usize);
+                let bit = m.trailing_zeros() as usize;
+                let i = from + bit;
                 m &= m - 1;
-                // (A row of exactly one chunk is the common case: no multiply then. A row
-                // wider than one chunk but narrower than two is not aligned to the chunks.)
-                let row: &[T; W] = if width == W {
-                    &chunks[i]
+                let row: &[T; W] = if let Some(word_rows) = word_rows {
+                    &word_rows[bit & 63]
                 } else if aligned {
                     &chunks[i * per_row]
                 } else {
