@@ -36,10 +36,10 @@
 //! (`sim::update_range`, LOIHI.md §4.2) rewritten branch-free in 32-bit integers, in copies
 //! specialized at load by what each segment can do: no synaptic input, no possible wrap or
 //! clip, no refractory period. Weights are stored pre-shifted as `i32`. On x86-64 the step
-//! loop is compiled three times, for the baseline target, AVX2 and AVX-512; the AVX2 copy runs
-//! a hand-written intrinsics kernel (`kernel/avx2.rs`) and is chosen at load wherever the CPU
-//! has AVX2 ([`BatchSimulator::set_kernel`] picks another: the AVX-512 copy runs the portable
-//! kernel vectorized 16 wide, which no machine here could measure). A program
+//! loop is compiled three times, for the baseline target, AVX2 and AVX-512, each with its own
+//! kernel: the portable one, vectorized by the compiler, and hand-written intrinsics kernels
+//! of 8 and 16 compartments per vector (`kernel/avx2.rs`, `kernel/avx512.rs`). The widest
+//! the CPU runs is chosen at load ([`BatchSimulator::set_kernel`] picks another). A program
 //! whose synaptic input could exceed 32 bits in one step (the reference then keeps `q` in 64
 //! bits) runs each lane on a reference [`Simulator`] instead, with the same results.
 //!
@@ -552,7 +552,7 @@ impl BatchSimulator {
     }
 
     /// How the lanes run: `"avx2"`, `"avx512"` or `"portable"` for the vectorized kernel
-    /// (`"avx2"` by default wherever the CPU has it), `"reference"` when the program needs
+    /// (the widest the CPU runs by default), `"reference"` when the program needs
     /// 64-bit synaptic input.
     pub fn kernel(&self) -> &'static str {
         match &self.engine {
@@ -717,7 +717,7 @@ impl BatchSimulator {
 /// The copies of the step loop: one source, compiled for these instruction sets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Isa {
-    /// AVX-512 (F, BW, VL, DQ, with POPCNT and BMI1/2): 16 compartments per vector.
+    /// AVX-512 (F, BW, VL, DQ, with AVX2, POPCNT and BMI1/2): 16 compartments per vector.
     Avx512,
     /// AVX2 (with POPCNT and BMI1/2): 8 compartments per vector.
     Avx2,
@@ -743,14 +743,14 @@ impl Isa {
             // POPCNT and BMI1/2 come with every AVX2 CPU in practice; they are checked all the
             // same, since the copies are compiled with them (spike counts, bit scans).
             let scalar = has!("popcnt") && has!("bmi1") && has!("bmi2");
-            // AVX2 first, also where AVX-512 runs: its copy has the hand-written kernel,
-            // the one these tests and benches measured (the AVX-512 copy keeps the portable
-            // kernel, vectorized 16 wide by the compiler, and no machine here runs it).
-            if has!("avx2") && scalar {
-                out.push(Isa::Avx2);
-            }
+            // The widest first: on the one AVX-512 CPU measured (an AMD EPYC of the Zen 5
+            // family, whose vector units are 512 bits wide) its kernel was 1.1-1.2x the AVX2
+            // one on the actors (README, Runtime).
             if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq") && has!("avx2") && scalar {
                 out.push(Isa::Avx512);
+            }
+            if has!("avx2") && scalar {
+                out.push(Isa::Avx2);
             }
         }
         out.push(Isa::Portable);
@@ -930,23 +930,23 @@ impl Fast {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
     fn run_avx512(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_with::<false>(tables, k, n);
+        self.run_with::<true, true>(tables, k, n);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
     fn run_avx2(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_with::<true>(tables, k, n);
+        self.run_with::<true, false>(tables, k, n);
     }
 
     fn run_portable(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_with::<false>(tables, k, n);
+        self.run_with::<false, false>(tables, k, n);
     }
 
-    /// The step loop; `AVX2` picks the intrinsics kernel (the AVX-512 copy keeps the portable
-    /// kernel, which LLVM vectorizes 16 lanes wide there).
+    /// The step loop; `AVX2` picks an intrinsics kernel, the AVX2 one or with `AVX512` the
+    /// AVX-512 one (only the copies compiled with those features pass them).
     #[inline(always)]
-    fn run_with<const AVX2: bool>(&mut self, tables: &[CoreTables], k: usize, n: u32) {
+    fn run_with<const AVX2: bool, const AVX512: bool>(&mut self, tables: &[CoreTables], k: usize, n: u32) {
         let host = self.io.first().is_some_and(Io::has_host_spikes);
         for _ in 0..n {
             if host {
@@ -961,7 +961,7 @@ impl Fast {
                     }
                 }
             }
-            self.update::<AVX2>(tables, k);
+            self.update::<AVX2, AVX512>(tables, k);
             self.deliver(tables.len(), k);
             self.finish_step(tables.len(), k);
         }
@@ -971,7 +971,7 @@ impl Fast {
     /// by lane inside one dispatch, its fire flags packed into bits, its counts into the
     /// lanes' totals and step records.
     #[inline(always)]
-    fn update<const AVX2: bool>(&mut self, tables: &[CoreTables], k: usize) {
+    fn update<const AVX2: bool, const AVX512: bool>(&mut self, tables: &[CoreTables], k: usize) {
         let plan = &*self.plan;
         let n_cores = tables.len();
         self.fired[..k * plan.words].fill(0);
@@ -1014,7 +1014,7 @@ impl Fast {
                     spikes,
                     first: s == 0,
                 };
-                shape.update::<AVX2>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
+                shape.update::<AVX2, AVX512>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
             }
             // Each lane's record of the core, with its spikes (counted by the kernel); where
             // every compartment's spike sends the same, its messages and slowest route too

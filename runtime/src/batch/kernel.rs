@@ -27,6 +27,8 @@
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
 
 use crate::counters::Counts;
 use crate::lif;
@@ -169,10 +171,11 @@ impl Shape {
     /// The update of one segment of one lane on the copy this shape selects.
     #[inline(always)]
     /// Fire flags go to `words` from bit `bit0`; `fired` is scratch of at least the segment's
-    /// length rounded up to 8. `AVX2` selects the intrinsics kernel: only the AVX2 and AVX-512
-    /// copies of the step loop pass it, which run only where the CPU has AVX2.
+    /// length rounded up to 8. `AVX2` selects an intrinsics kernel, the AVX-512 one with
+    /// `AVX512`: only the copies of the step loop compiled with those features pass them, which
+    /// run only where the CPU has them.
     #[allow(clippy::too_many_arguments)] // the kernel's inputs, passed through
-    pub fn update<const AVX2: bool>(
+    pub fn update<const AVX2: bool, const AVX512: bool>(
         self,
         vmin: i32,
         vmax: i32,
@@ -186,10 +189,10 @@ impl Shape {
             ($du:expr, $dv:expr) => {{
                 let c = Consts { du: $du, dv: $dv, vmin, vmax, wraps: self.wraps };
                 match (self.checks, self.refract) {
-                    (true, true) => run::<_, _, true, true, AVX2>(c, p, s, k, fired),
-                    (true, false) => run::<_, _, true, false, AVX2>(c, p, s, k, fired),
-                    (false, true) => run::<_, _, false, true, AVX2>(c, p, s, k, fired),
-                    (false, false) => run::<_, _, false, false, AVX2>(c, p, s, k, fired),
+                    (true, true) => run::<_, _, true, true, AVX2, AVX512>(c, p, s, k, fired),
+                    (true, false) => run::<_, _, true, false, AVX2, AVX512>(c, p, s, k, fired),
+                    (false, true) => run::<_, _, false, true, AVX2, AVX512>(c, p, s, k, fired),
+                    (false, false) => run::<_, _, false, false, AVX2, AVX512>(c, p, s, k, fired),
                 }
             }};
         }
@@ -209,16 +212,32 @@ impl Shape {
     }
 }
 
-/// One segment of lanes `0..k` on the intrinsics kernel (`AVX2`) or on the portable one: the
-/// copy is chosen once per segment and step, and the lanes run inside it.
+/// One segment of lanes `0..k` on an intrinsics kernel (`AVX2`, or `AVX512` for the 16-wide
+/// one) or on the portable one: the copy is chosen once per segment and step, and the lanes
+/// run inside it.
 #[inline(always)]
-fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2: bool>(
+fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2: bool, const AVX512: bool>(
     c: Consts<DU, DV>,
     p: Params<'_>,
     s: &mut Lanes<'_>,
     k: usize,
     fired: &mut [u8],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX512 {
+        #[allow(unsafe_code)]
+        // SAFETY: `AVX512` is true only in the AVX-512 copy of the step loop, which runs only
+        // when `is_x86_feature_detected!` said the CPU has AVX-512 F, BW, VL and DQ, AVX2,
+        // POPCNT and BMI1 (`Isa::available`), all `lanes16` enables.
+        unsafe {
+            if CHECKS && c.vmin < 0 {
+                avx512::lanes16::<DU, DV, CHECKS, REFRACT, true>(c, p, s, k)
+            } else {
+                avx512::lanes16::<DU, DV, CHECKS, REFRACT, false>(c, p, s, k)
+            }
+        };
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if AVX2 {
         #[allow(unsafe_code)]
@@ -494,24 +513,35 @@ impl Decay for PerCx {
 mod tests {
     use super::*;
 
-    /// The AVX2 kernel against the portable one on random registers across their whole
-    /// ranges (inputs that wrap `q`, `u` and `u + bias` alone or together, voltages at both
-    /// clips, refractory counters), on segments of 1 to 24 compartments (a masked vector at
-    /// the end of those that do not fill their last one) that start anywhere in their core's
-    /// first fire word: registers, fire flags and counts must agree, and the 8 compartments
-    /// past the segment must be left as they were.
+    /// The AVX2 and AVX-512 kernels (each where the CPU has it) against the portable one on
+    /// random registers across their whole ranges (inputs that wrap `q`, `u` and `u + bias`
+    /// alone or together, voltages at both clips, refractory counters), on segments of 1 to
+    /// 40 compartments (a masked vector at the end of those that do not fill their last one)
+    /// that start anywhere in their core's first fire word: registers, fire flags and counts
+    /// must agree, and the 8 compartments past the segment must be left as they were.
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn the_avx2_kernel_equals_the_portable_one_on_random_registers() {
-        use rand::{RngExt, SeedableRng};
+    fn the_vector_kernels_equal_the_portable_one_on_random_registers() {
         use std::arch::is_x86_feature_detected as has;
-        if !(has!("avx2") && has!("popcnt") && has!("bmi1")) {
-            return;
+        let scalar = has!("popcnt") && has!("bmi1");
+        let avx2 = has!("avx2") && scalar;
+        let avx512 = avx2 && has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq");
+        for (width, runs) in [(8, avx2), (16, avx512)] {
+            if runs {
+                check_vector_kernel(width);
+            }
         }
+    }
+
+    /// [`the_vector_kernels_equal_the_portable_one_on_random_registers`] for the kernel of
+    /// `width` compartments per vector.
+    #[cfg(target_arch = "x86_64")]
+    fn check_vector_kernel(width: usize) {
+        use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let (mut odd, mut tails) = (0, 0);
         for trial in 0..4000 {
-            let n = rng.random_range(1..=24);
+            let n = rng.random_range(1..=40);
             // Where the segment starts in its core's fire words (anywhere in the first word,
             // so that its flags may run on into the second).
             let bit0 = rng.random_range(0..64);
@@ -561,7 +591,7 @@ mod tests {
                 spike_count: &mut sc1,
             };
             let st = kernel::<PerCx, PerCx, true, true>(c, p, regs, &mut fired1);
-            // The AVX2 one on the whole, as one lane of a segment.
+            // The vector one on the whole, as one lane of a segment.
             let (mut q2, mut u2, mut v2, mut refc2, mut sc2) =
                 (q.clone(), u.clone(), v.clone(), refc.clone(), sc.clone());
             let (mut words, mut totals, mut active, mut spikes) =
@@ -591,38 +621,44 @@ mod tests {
                 first: true,
             };
             #[allow(unsafe_code)]
-            // SAFETY: the CPU has AVX2, POPCNT and BMI1 (checked above).
+            // SAFETY: the CPU has the features of the kernel of this width (checked by the
+            // caller).
             unsafe {
-                if vmin < 0 {
-                    avx2::lanes8::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1)
-                } else {
-                    avx2::lanes8::<PerCx, PerCx, true, true, false>(c, p, &mut lanes, 1)
+                match (width, vmin < 0) {
+                    (8, true) => avx2::lanes8::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1),
+                    (8, false) => avx2::lanes8::<PerCx, PerCx, true, true, false>(c, p, &mut lanes, 1),
+                    (_, true) => avx512::lanes16::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1),
+                    (_, false) => avx512::lanes16::<PerCx, PerCx, true, true, false>(c, p, &mut lanes, 1),
                 }
             };
             let bits = u128::from(words[0]) | (u128::from(words[1]) << 64);
             let flags: Vec<u8> = (0..n).map(|i| ((bits >> (bit0 + i)) & 1) as u8).collect();
-            assert_eq!(bits & ((1 << bit0) - 1), 0, "trial {trial}: flags before the segment");
-            assert_eq!(bits >> (bit0 + n), 0, "trial {trial}: flags past the segment");
+            assert_eq!(bits & ((1 << bit0) - 1), 0, "width {width} trial {trial}: flags before the segment");
+            assert_eq!(bits >> (bit0 + n), 0, "width {width} trial {trial}: flags past the segment");
             assert_eq!(
                 (&q1[..], &u1[..], &v1[..], &refc1[..], &sc1[..], &fired1[..]),
                 (&q2[..n], &u2[..n], &v2[..n], &refc2[..n], &sc2[..n], &flags[..]),
-                "trial {trial}"
+                "width {width} trial {trial}"
             );
             assert_eq!(
                 (&q[n..], &u[n..], &v[n..], &refc[n..], &sc[n..]),
                 (&q2[n..], &u2[n..], &v2[n..], &refc2[n..], &sc2[n..]),
-                "trial {trial}: past the segment"
+                "width {width} trial {trial}: past the segment"
             );
             let mut o = crate::counters::Overflows::default();
             st.add_overflows_to(&mut o);
-            assert_eq!(totals[0].overflows, o, "trial {trial}: overflow counts");
-            assert_eq!((totals[0].cx_active, active[0]), (u64::from(st.active), st.active), "trial {trial}: activity");
+            assert_eq!(totals[0].overflows, o, "width {width} trial {trial}: overflow counts");
+            assert_eq!(
+                (totals[0].cx_active, active[0]),
+                (u64::from(st.active), st.active),
+                "width {width} trial {trial}: activity"
+            );
             let fired_n = fired1.iter().map(|&f| u32::from(f)).sum::<u32>();
-            assert_eq!(spikes[0], fired_n, "trial {trial}: spikes");
+            assert_eq!(spikes[0], fired_n, "width {width} trial {trial}: spikes");
             odd += usize::from(o.total() > 0);
-            tails += usize::from(n % 8 != 0);
+            tails += usize::from(n % width != 0);
         }
-        assert!(odd > 300 && tails > 2000, "only {odd} trials overflowed, {tails} had a tail");
+        assert!(odd > 300 && tails > 2000, "width {width}: only {odd} trials overflowed, {tails} had a tail");
     }
 
     #[test]

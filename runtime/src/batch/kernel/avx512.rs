@@ -1,0 +1,404 @@
+//! The compartment update in AVX-512 intrinsics: the AVX2 kernel's arithmetic
+//! (`super::avx2`), sixteen compartments per vector, with the comparisons as mask
+//! registers. A segment that does not fill its last vector ends in one vector whose loads
+//! and stores are masked to the segment (masked-off elements are neither read nor written,
+//! so it needs no padding past the segment and no blend to write the others back).
+//!
+//! Measured on an AMD EPYC of the Zen 5 family (whose AVX-512 units are 512 bits wide); on a
+//! CPU that splits 512-bit operations in two, the AVX2 kernel may be as fast.
+
+#![allow(unsafe_code)] // unaligned and masked vector loads and stores through pointers checked once per segment
+
+use std::arch::x86_64::{
+    __m512i, __mmask16, _mm512_abs_epi32, _mm512_add_epi32, _mm512_and_si512, _mm512_cmpgt_epi32_mask,
+    _mm512_cmpneq_epi32_mask, _mm512_loadu_si512, _mm512_mask_add_epi32, _mm512_mask_blend_epi32,
+    _mm512_mask_storeu_epi32, _mm512_maskz_loadu_epi32, _mm512_maskz_mov_epi32, _mm512_max_epi32, _mm512_min_epi32,
+    _mm512_mullo_epi32, _mm512_or_si512, _mm512_set1_epi32, _mm512_setzero_si512, _mm512_slli_epi32, _mm512_srai_epi32,
+    _mm512_srli_epi32, _mm512_storeu_si512, _mm512_sub_epi32, _mm512_test_epi32_mask, _mm512_xor_si512,
+};
+
+use super::{Consts, Decay, Kind, Lanes, Params};
+use crate::lif;
+use crate::sim::SegmentStats;
+
+/// `wrap(x, bits)` on every lane: two's complement in `bits` bits plus sign.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+fn wrap<const SHIFT: u32>(x: __m512i) -> __m512i {
+    _mm512_srai_epi32::<SHIFT>(_mm512_slli_epi32::<SHIFT>(x))
+}
+
+/// `super::sdiv12` on every lane.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+fn sdiv12(x: __m512i, r: __m512i) -> __m512i {
+    let a = _mm512_abs_epi32(x);
+    let hi = _mm512_mullo_epi32(_mm512_srli_epi32::<12>(a), r);
+    let lo = _mm512_srli_epi32::<12>(_mm512_mullo_epi32(_mm512_and_si512(a, _mm512_set1_epi32(4095)), r));
+    let sign = _mm512_srai_epi32::<31>(x);
+    _mm512_sub_epi32(_mm512_xor_si512(_mm512_add_epi32(hi, lo), sign), sign)
+}
+
+/// `super::sdiv12` on every lane, for `0 ≤ x < 2^24`: no sign to take off and put back.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+fn sdiv12_pos(x: __m512i, r: __m512i) -> __m512i {
+    let hi = _mm512_mullo_epi32(_mm512_srli_epi32::<12>(x), r);
+    let lo = _mm512_srli_epi32::<12>(_mm512_mullo_epi32(_mm512_and_si512(x, _mm512_set1_epi32(4095)), r));
+    _mm512_add_epi32(hi, lo)
+}
+
+/// Sixteen values from `p + at`, or with `TAIL` only those of `m` (the others 0).
+///
+/// # Safety
+/// `p + at..p + at + 16` must be readable, or with `TAIL` the elements of `m`.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+unsafe fn ld<T, const TAIL: bool>(p: *const T, at: usize, m: __mmask16) -> __m512i {
+    // SAFETY: the caller's; neither load has an alignment requirement, and a masked load
+    // does not touch the elements it masks off.
+    unsafe { if TAIL { _mm512_maskz_loadu_epi32(m, p.add(at).cast()) } else { _mm512_loadu_si512(p.add(at).cast()) } }
+}
+
+/// Stores sixteen values at `p + at`, or with `TAIL` only those of `m`.
+///
+/// # Safety
+/// `p + at..p + at + 16` (with `TAIL`, the elements of `m`) must be writable and not
+/// borrowed elsewhere.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+unsafe fn st<T, const TAIL: bool>(p: *mut T, at: usize, m: __mmask16, v: __m512i) {
+    // SAFETY: the caller's.
+    unsafe {
+        if TAIL { _mm512_mask_storeu_epi32(p.add(at).cast(), m, v) } else { _mm512_storeu_si512(p.add(at).cast(), v) }
+    }
+}
+
+/// The decay `d` of `x` (compartments `at..at + 16` of the factors `r`, those of `m` with
+/// `TAIL`), reading the factors only where `d` has no single one; `NEG` is false where `x`
+/// cannot be negative.
+///
+/// # Safety
+/// Where `d` has no single factor, those factors must be readable.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+unsafe fn decay<D: Decay, const NEG: bool, const TAIL: bool>(
+    d: D,
+    x: __m512i,
+    r: *const i32,
+    at: usize,
+    m: __mmask16,
+) -> __m512i {
+    match D::KIND {
+        Kind::Zero => _mm512_setzero_si512(),
+        Kind::Keep => x,
+        Kind::Mul => {
+            let r = match d.factor() {
+                Some(f) => _mm512_set1_epi32(f),
+                // SAFETY: the caller's.
+                None => unsafe { ld::<_, TAIL>(r, at, m) },
+            };
+            if NEG { sdiv12(x, r) } else { sdiv12_pos(x, r) }
+        }
+    }
+}
+
+/// The arrays of one segment as the vector loop reads them (see `super::avx2`).
+#[derive(Clone, Copy)]
+struct Ptrs {
+    q: *mut i32,
+    u: *mut i32,
+    v: *mut i32,
+    refc: *mut i32,
+    bias: *const i32,
+    spike_count: *mut u32,
+    r_u: *const i32,
+    r_v: *const i32,
+    vth: *const i32,
+    refract: *const i32,
+}
+
+/// `super::kernel` on AVX-512 for one segment of lanes `0..k` (see [`Lanes`]): sixteen
+/// compartments per vector, and the remainder as one more, masked to the segment. `NEG_V`
+/// is false where `vmin ≥ 0` (as in `super::avx2::lanes8`).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline(never)]
+pub(in crate::batch) fn lanes16<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
+    c: Consts<DU, DV>,
+    p: Params<'_>,
+    s: &mut Lanes<'_>,
+    k: usize,
+) {
+    let (n, stride, bit0) = (s.n, s.stride, s.bit0);
+    let (full, tail) = (n / 16 * 16, n % 16);
+    if k == 0 {
+        return;
+    }
+    // Masked loads and stores touch nothing past the segment.
+    let end = (k - 1) * stride + s.at + n;
+    let words_end = (k - 1) * s.word_stride + s.w1;
+    assert!(
+        [
+            s.regs.q.len(),
+            s.regs.u.len(),
+            s.regs.v.len(),
+            s.regs.refc.len(),
+            s.regs.bias.len(),
+            s.regs.spike_count.len()
+        ]
+        .iter()
+        .all(|&len| len >= end)
+            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= n)
+            && s.fired.len() >= words_end
+            && s.w0 <= s.w1,
+        "a segment's lanes reach past their arrays"
+    );
+    let ptrs = Ptrs {
+        q: s.regs.q.as_mut_ptr(),
+        u: s.regs.u.as_mut_ptr(),
+        v: s.regs.v.as_mut_ptr(),
+        refc: s.regs.refc.as_mut_ptr(),
+        bias: s.regs.bias.as_ptr(),
+        spike_count: s.regs.spike_count.as_mut_ptr(),
+        r_u: p.r_u.as_ptr(),
+        r_v: p.r_v.as_ptr(),
+        vth: p.vth.as_ptr(),
+        refract: p.refract.as_ptr(),
+    };
+    let fired = s.fired.as_mut_ptr();
+    let n_words = s.w1 - s.w0;
+    let m = ((1u32 << tail) - 1) as __mmask16;
+    for l in 0..k {
+        let at = l * stride + s.at;
+        // SAFETY: `l * word_stride + w1 ≤ words_end ≤ fired.len()` (checked above), and no
+        // other reference to `fired` is used while `words` lives.
+        let words = unsafe { std::slice::from_raw_parts_mut(fired.add(l * s.word_stride + s.w0), n_words) };
+        // SAFETY: `at + n ≤ end` for every lane, and every register array holds `end`
+        // (checked above); the parameters hold `n`. The arrays are distinct `Vec`s,
+        // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and `p`
+        // for this call, and nothing else touches them while `vector` runs.
+        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, words, bit0) };
+        if tail > 0 {
+            // SAFETY: as for `vector`: the tail's elements are `at + full..at + n`.
+            let (t, fire) = unsafe { masked::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at + full, full, m) };
+            or_bits(words, bit0 + full, u64::from(fire));
+            stats.add_activity(&t);
+            stats.spikes += fire.count_ones();
+        }
+        s.record(l, &stats);
+    }
+}
+
+/// ORs `bits` into `words` from bit `at` on (as `super::avx2`'s).
+#[inline(always)]
+fn or_bits(words: &mut [u64], at: usize, bits: u64) {
+    let (w, r) = (at / 64, at % 64);
+    words[w] |= bits << r;
+    if r > 0 && bits >> (64 - r) != 0 {
+        words[w + 1] |= bits >> (64 - r);
+    }
+}
+
+/// The vector part of one lane's segment: compartments `0..full` (a multiple of 16), at
+/// `at..at + full` of the registers and `0..full` of the parameters; the fire flags go to
+/// `words` from bit `bit0`, gathered 64 at a time.
+///
+/// # Safety
+/// Those ranges must be in bounds of `ptrs`' arrays, the mutable ones not borrowed
+/// elsewhere.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
+    k: Consts<DU, DV>,
+    p: Ptrs,
+    at: usize,
+    full: usize,
+    words: &mut [u64],
+    bit0: usize,
+) -> SegmentStats {
+    let c = VConsts::new(&k);
+    let mut stats = SegmentStats::default();
+    let (mut acc, mut shift, mut active) = (0u64, 0, 0);
+    for i in (0..full).step_by(16) {
+        // SAFETY: `at + i + 16 ≤ at + full`, `i + 16 ≤ full`.
+        let (fire, busy) =
+            unsafe { step16::<DU, DV, CHECKS, REFRACT, NEG_V, false>(&k, c, p, at + i, i, !0, &mut stats) };
+        active += busy.count_ones();
+        acc |= u64::from(fire) << shift;
+        shift += 16;
+        if shift == 64 {
+            stats.spikes += acc.count_ones();
+            or_bits(words, bit0 + i + 16 - 64, acc);
+            (acc, shift) = (0, 0);
+        }
+    }
+    if shift > 0 {
+        stats.spikes += acc.count_ones();
+        or_bits(words, bit0 + full - shift, acc);
+    }
+    stats.active = active;
+    stats
+}
+
+/// The masked vector at the end of a segment that does not fill its last one (see
+/// [`vector`]): the compartments of `m`, from `x` of the registers and `i` of the
+/// parameters; returns its counts and fire mask. Inlined (unlike the AVX2 kernel's, whose
+/// loop then spilled): called, its result came back through the stack, and reading the
+/// narrow mask back stalled on store forwarding; inlined, the actors ran 1.1x faster.
+///
+/// # Safety
+/// Those compartments must be in bounds, the mutable ones not borrowed elsewhere.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+unsafe fn masked<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
+    k: Consts<DU, DV>,
+    p: Ptrs,
+    x: usize,
+    i: usize,
+    m: __mmask16,
+) -> (SegmentStats, u16) {
+    let c = VConsts::new(&k);
+    let mut stats = SegmentStats::default();
+    // SAFETY: the caller's.
+    let (fire, busy) = unsafe { step16::<DU, DV, CHECKS, REFRACT, NEG_V, true>(&k, c, p, x, i, m, &mut stats) };
+    stats.active = busy.count_ones();
+    (stats, fire)
+}
+
+/// The vectors [`vector`] keeps across its loop (as `super::avx2`'s).
+#[derive(Clone, Copy)]
+struct VConsts {
+    zero: __m512i,
+    one: __m512i,
+    vmin: __m512i,
+    vmax: __m512i,
+    counted_min: __m512i,
+    q_half: __m512i,
+    u_half: __m512i,
+}
+
+impl VConsts {
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+    #[inline]
+    fn new<DU, DV>(k: &Consts<DU, DV>) -> VConsts {
+        VConsts {
+            zero: _mm512_setzero_si512(),
+            one: _mm512_set1_epi32(1),
+            vmin: _mm512_set1_epi32(k.vmin),
+            vmax: _mm512_set1_epi32(k.vmax),
+            counted_min: _mm512_set1_epi32(if k.vmin < 0 { k.vmin } else { i32::MIN }),
+            q_half: _mm512_set1_epi32(1 << lif::Q_BITS),
+            u_half: _mm512_set1_epi32(1 << lif::U_BITS),
+        }
+    }
+}
+
+/// Compartments `x..x + 16` of the registers and `i..i + 16` of the parameters: one vector
+/// of [`vector`]; returns its fire mask and the mask of its active compartments. With
+/// `TAIL`, only the compartments of `m` are read, written and counted (`m` is all of them
+/// otherwise).
+///
+/// # Safety
+/// Those compartments must be in bounds, the mutable ones not borrowed elsewhere.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
+#[inline]
+#[allow(clippy::too_many_arguments)] // the loop's state, passed through
+unsafe fn step16<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool, const TAIL: bool>(
+    k: &Consts<DU, DV>,
+    c: VConsts,
+    p: Ptrs,
+    x: usize,
+    i: usize,
+    m: __mmask16,
+    stats: &mut SegmentStats,
+) -> (u16, u16) {
+    let zero = c.zero;
+    // SAFETY (every `ld` and `st` below): `x..x + 16` of the registers and `i..i + 16` of
+    // the parameters, or with `TAIL` the compartments of `m`, are in bounds (the caller's
+    // contract).
+    let q_raw = if DU::INPUT {
+        let q = unsafe { ld::<_, TAIL>(p.q, x, m) };
+        unsafe { st::<_, TAIL>(p.q, x, m, zero) };
+        q
+    } else {
+        zero
+    };
+    let u0 = if DU::INPUT { unsafe { ld::<_, TAIL>(p.u, x, m) } } else { zero };
+    let du = unsafe { decay::<DU, true, TAIL>(k.du, u0, p.r_u, i, m) };
+    let bias = unsafe { ld::<_, TAIL>(p.bias, x, m) };
+    let v0 = unsafe { ld::<_, TAIL>(p.v, x, m) };
+    debug_assert!(
+        NEG_V || _mm512_cmpgt_epi32_mask(zero, v0) == 0,
+        "a voltage below 0 where vmin ≥ 0 (compartments {x}..{})",
+        x + 16
+    );
+    let dv = unsafe { decay::<DV, NEG_V, TAIL>(k.dv, v0, p.r_v, i, m) };
+    // The sums without wraps; with checks, one test per vector of whether any of them left
+    // its register's range (then the wrapped sums and the counts are taken again). Masked-off
+    // compartments were loaded as 0 and flag nothing.
+    let u_sum = _mm512_add_epi32(du, q_raw);
+    let u2_sum = _mm512_add_epi32(u_sum, bias);
+    let v_sum = _mm512_add_epi32(dv, u2_sum);
+    let (u1, v1) = if CHECKS {
+        let over = _mm512_cmpgt_epi32_mask(v_sum, c.vmax);
+        let under = if NEG_V { _mm512_cmpgt_epi32_mask(c.counted_min, v_sum) } else { 0 };
+        let clips = over | under;
+        // `x` is in `bits` bits plus sign exactly when `x + 2^bits`, unsigned, is below
+        // `2^(bits + 1)`.
+        let wrapped = || {
+            let q_out = _mm512_srli_epi32::<{ lif::Q_BITS + 1 }>(_mm512_add_epi32(q_raw, c.q_half));
+            let u_out = _mm512_srli_epi32::<{ lif::U_BITS + 1 }>(_mm512_or_si512(
+                _mm512_add_epi32(u_sum, c.u_half),
+                _mm512_add_epi32(u2_sum, c.u_half),
+            ));
+            let out = _mm512_or_si512(q_out, u_out);
+            _mm512_test_epi32_mask(out, out)
+        };
+        let odd = if k.wraps {
+            wrapped() | clips
+        } else {
+            debug_assert!(wrapped() == 0, "a segment proved free of wraps wrapped (compartments {x}..{})", x + 16);
+            clips
+        };
+        if odd != 0 {
+            // Wraps and clips are rare: the exact registers and counts only here.
+            let q_in = wrap::<{ 31 - lif::Q_BITS }>(q_raw);
+            let u_sum = _mm512_add_epi32(du, q_in);
+            let u1 = wrap::<{ 31 - lif::U_BITS }>(u_sum);
+            let u2_sum = _mm512_add_epi32(u1, bias);
+            let u2 = wrap::<{ 31 - lif::U_BITS }>(u2_sum);
+            let v_sum = _mm512_add_epi32(dv, u2);
+            let over = _mm512_cmpgt_epi32_mask(v_sum, c.vmax);
+            let under = if NEG_V { _mm512_cmpgt_epi32_mask(c.counted_min, v_sum) } else { 0 };
+            let differ = |a: __m512i, b: __m512i| _mm512_cmpneq_epi32_mask(a, b).count_ones();
+            stats.q_wrap += differ(q_in, q_raw);
+            stats.u_wrap += differ(u1, u_sum);
+            stats.u2_wrap += differ(u2, u2_sum);
+            stats.v_clip_max += over.count_ones();
+            stats.v_clip_min += under.count_ones();
+            (u1, _mm512_max_epi32(_mm512_min_epi32(v_sum, c.vmax), c.vmin))
+        } else {
+            // Nothing overflowed: the sums are the registers, and `v` is not above vmax.
+            (u_sum, _mm512_max_epi32(v_sum, c.vmin))
+        }
+    } else {
+        (u_sum, _mm512_max_epi32(v_sum, c.vmin))
+    };
+    let r0 = if REFRACT { unsafe { ld::<_, TAIL>(p.refc, x, m) } } else { zero };
+    let any = _mm512_or_si512(_mm512_or_si512(_mm512_or_si512(q_raw, u0), _mm512_or_si512(v0, v1)), r0);
+    // (Masked-off compartments are 0 throughout: neither active nor fired.)
+    let busy = _mm512_test_epi32_mask(any, any) & m;
+    let v2 = if REFRACT { _mm512_maskz_mov_epi32(!_mm512_cmpgt_epi32_mask(r0, zero), v1) } else { v1 };
+    let fire = _mm512_cmpgt_epi32_mask(v2, unsafe { ld::<_, TAIL>(p.vth, i, m) }) & m;
+    unsafe { st::<_, TAIL>(p.v, x, m, _mm512_maskz_mov_epi32(!fire, v2)) };
+    if REFRACT {
+        let next = _mm512_mask_blend_epi32(fire, r0, unsafe { ld::<_, TAIL>(p.refract, i, m) });
+        unsafe { st::<_, TAIL>(p.refc, x, m, _mm512_max_epi32(_mm512_sub_epi32(next, c.one), zero)) };
+    }
+    if DU::INPUT {
+        unsafe { st::<_, TAIL>(p.u, x, m, u1) };
+    }
+    let sc = unsafe { ld::<_, TAIL>(p.spike_count, x, m) };
+    unsafe { st::<_, TAIL>(p.spike_count, x, m, _mm512_mask_add_epi32(sc, fire, sc, c.one)) };
+    (fire, busy)
+}
