@@ -13,7 +13,9 @@
 //! emulator's steps/s on the same program with the same biases
 //! (`tests/interop/nengo/time_emulator.py`, in the `nengo` interop environment) and the
 //! ratio. Set `S2ACT_BENCH_NENGO=0` to skip the emulator. The batched rows reuse their
-//! results' buffers from call to call (`infer_batch_into`), as the evaluation loops do.
+//! results' buffers from call to call (`infer_batch_into`), as the evaluation loops do, and
+//! are timed in slices taken in turn with the one-inference path's, so that each row's ratio
+//! to it compares the same moments of a noisy machine.
 
 #![allow(clippy::print_stdout, clippy::print_stderr)] // a benchmark reports on stdout
 
@@ -80,22 +82,33 @@ fn bench(c: &mut Criterion, nets: &[Net]) {
     group.finish();
 }
 
-/// Inferences/s of the batched path with `lanes` lanes on `kernel` over a timed run of at
-/// least `min_time`, with the results' buffers reused from call to call as an evaluation
-/// loop reuses them (`infer_batch_into`).
-fn measure_batched(net: &Net, lanes: usize, kernel: &str, min_time: Duration) -> f64 {
+/// Inferences/s of the batched path with `lanes` lanes on `kernel`, and of the one-inference
+/// path, each the best of [`SLICES`] timed slices of `slice` taken in turn (one of each, then
+/// again): this machine's speed moves by tens of percent from one second to the next, and
+/// slices in turn see the same moments, so their ratio moves far less than two separate
+/// runs'. The batched slices reuse their results' buffers from call to call as an evaluation
+/// loop does (`infer_batch_into`).
+fn measure_batched(net: &Net, lanes: usize, kernel: &str, slice: Duration) -> (f64, f64) {
     let mut sim = BatchSimulator::new(&net.program, lanes).expect("loads");
     sim.set_kernel(kernel).expect("a kernel this CPU runs");
     // Many observations per call, so that a call fills every lane several times.
     let batch: Vec<&Vec<f32>> = net.observations.iter().cycle().take(lanes.max(64) * 4).collect();
-    let (mut n, mut out) = (0u64, Vec::new());
-    let start = Instant::now();
-    while start.elapsed() < min_time {
-        sim.infer_batch_into(&batch, &mut out).expect("infers");
-        n += out.len() as u64;
+    let mut out = Vec::new();
+    let (mut best, mut best_reference) = (0f64, 0f64);
+    for _ in 0..SLICES {
+        best_reference = best_reference.max(measure(net, SimOptions::default(), slice).0);
+        let (mut n, start) = (0u64, Instant::now());
+        while start.elapsed() < slice {
+            sim.infer_batch_into(&batch, &mut out).expect("infers");
+            n += out.len() as u64;
+        }
+        best = best.max(n as f64 / start.elapsed().as_secs_f64());
     }
-    n as f64 / start.elapsed().as_secs_f64()
+    (best, best_reference)
 }
+
+/// Timed slices per path in [`measure_batched`].
+const SLICES: usize = 5;
 
 /// Inferences/s, steps/s and synaptic events/s over a timed batch of at least `min_time`.
 fn measure(net: &Net, options: SimOptions, min_time: Duration) -> (f64, f64, f64) {
@@ -178,13 +191,15 @@ fn summary(nets: &[Net]) {
             );
         }
     }
-    println!("\nbatched (BatchSimulator, one thread; the same networks and observations, measured in this run)");
+    println!("\nbatched (BatchSimulator, one thread; the same networks and observations, measured in this run;");
     println!(
-        "{:<24} {:>8} {:>10} {:>12} {:>16} {:>16}",
-        "network", "lanes", "kernel", "inferences/s", "vs reference", "vs nengo"
+        "best of {SLICES} slices each, taken in turn with slices of the one-inference path, whose best is `one at a time`)"
+    );
+    println!(
+        "{:<24} {:>8} {:>10} {:>12} {:>15} {:>9} {:>16}",
+        "network", "lanes", "kernel", "inferences/s", "one at a time", "ratio", "vs nengo"
     );
     for net in nets {
-        let (reference, _, _) = measure(net, SimOptions::default(), Duration::from_secs(2));
         let emulator_steps = match &python {
             Some(p) => emulator_steps_per_s(net, p, &root, if net.program.cores.len() > 3 { 64 } else { 2000 }),
             None => None,
@@ -193,12 +208,16 @@ fn summary(nets: &[Net]) {
         let kernels = BatchSimulator::kernels();
         let runs = [1, 8, 64].map(|l| (l, kernels[0])).into_iter().chain(kernels[1..].iter().map(|&k| (8, k)));
         for (lanes, kernel) in runs {
-            let inf_s = measure_batched(net, lanes, kernel, Duration::from_secs(3));
+            let (inf_s, reference) = measure_batched(net, lanes, kernel, Duration::from_millis(600));
             let nengo = match emulator_steps {
                 Some(e) => format!("{:.0}x", inf_s * f64::from(net.program.timesteps) / e),
                 None => "n/a".into(),
             };
-            println!("{:<24} {lanes:>8} {kernel:>10} {inf_s:>12.0} {:>15.1}x {nengo:>16}", net.name, inf_s / reference);
+            println!(
+                "{:<24} {lanes:>8} {kernel:>10} {inf_s:>12.0} {reference:>15.0} {:>8.1}x {nengo:>16}",
+                net.name,
+                inf_s / reference
+            );
         }
     }
     if python.is_none() {
