@@ -80,6 +80,78 @@ pub(super) struct Lanes<'a> {
     pub first: bool,
 }
 
+/// The arrays of one segment as a vector kernel's loop reads them (`avx2`, `avx512`): raw
+/// pointers, taken by [`Ptrs::checked`] from slices whose lengths it checked.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(super) struct Ptrs {
+    pub q: *mut i32,
+    pub u: *mut i32,
+    pub v: *mut i32,
+    pub refc: *mut i32,
+    pub bias: *const i32,
+    pub spike_count: *mut u32,
+    pub r_u: *const i32,
+    pub r_v: *const i32,
+    pub vth: *const i32,
+    pub refract: *const i32,
+    /// Lane 0's fire words of the core (`Lanes::w0` on).
+    pub fired: *mut u64,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Ptrs {
+    /// The pointers of a segment of lanes `0..k` (`k ≥ 1`), after checking that every
+    /// register array holds the last lane's `at + regs_span` values, every parameter array
+    /// `params_span`, and the fire words every lane's: the pointers once for every lane
+    /// (rebuilt per lane, they were copied to the stack each time: a fifth of a small
+    /// segment's instructions).
+    ///
+    /// # Panics
+    /// Where one does not.
+    #[inline(always)]
+    pub(super) fn checked(p: &Params<'_>, s: &mut Lanes<'_>, k: usize, regs_span: usize, params_span: usize) -> Ptrs {
+        let end = (k - 1) * s.stride + s.at + regs_span;
+        let words_end = (k - 1) * s.word_stride + s.w1;
+        let r = &s.regs;
+        assert!(
+            [r.q.len(), r.u.len(), r.v.len(), r.refc.len(), r.bias.len(), r.spike_count.len()]
+                .iter()
+                .all(|&len| len >= end)
+                && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= params_span)
+                && s.fired.len() >= words_end
+                && s.w0 <= s.w1,
+            "a segment's lanes reach past their arrays"
+        );
+        Ptrs {
+            q: s.regs.q.as_mut_ptr(),
+            u: s.regs.u.as_mut_ptr(),
+            v: s.regs.v.as_mut_ptr(),
+            refc: s.regs.refc.as_mut_ptr(),
+            bias: s.regs.bias.as_ptr(),
+            spike_count: s.regs.spike_count.as_mut_ptr(),
+            r_u: p.r_u.as_ptr(),
+            r_v: p.r_v.as_ptr(),
+            vth: p.vth.as_ptr(),
+            refract: p.refract.as_ptr(),
+            fired: s.fired[s.w0..].as_mut_ptr(),
+        }
+    }
+}
+
+/// ORs `bits` into `words` from bit `at` on (bit `i` of `bits` to bit `at + i`). Whole
+/// words only: a wider read of narrower stores just made stalls on store forwarding, and
+/// the words are read back soon, by the step record and the delivery.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(super) fn or_bits(words: &mut [u64], at: usize, bits: u64) {
+    let (w, r) = (at / 64, at % 64);
+    words[w] |= bits << r;
+    if r > 0 && bits >> (64 - r) != 0 {
+        words[w + 1] |= bits >> (64 - r);
+    }
+}
+
 impl Lanes<'_> {
     /// Lane `l`'s registers and fire words.
     #[inline(always)]

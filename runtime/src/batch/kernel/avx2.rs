@@ -19,7 +19,7 @@ use std::arch::x86_64::{
     _mm256_srai_epi32, _mm256_srli_epi32, _mm256_storeu_si256, _mm256_sub_epi32, _mm256_testz_si256, _mm256_xor_si256,
 };
 
-use super::{Consts, Decay, Kind, Lanes, Params};
+use super::{Consts, Decay, Kind, Lanes, Params, Ptrs, or_bits};
 use crate::lif;
 use crate::sim::SegmentStats;
 
@@ -82,22 +82,6 @@ unsafe fn decay<D: Decay, const NEG: bool>(d: D, x: __m256i, r: *const i32, at: 
     }
 }
 
-/// The arrays of one segment as the vector loop reads them: raw pointers, taken from slices
-/// whose lengths [`lanes8`] checked to hold every compartment the loop touches.
-#[derive(Clone, Copy)]
-struct Ptrs {
-    q: *mut i32,
-    u: *mut i32,
-    v: *mut i32,
-    refc: *mut i32,
-    bias: *const i32,
-    spike_count: *mut u32,
-    r_u: *const i32,
-    r_v: *const i32,
-    vth: *const i32,
-    refract: *const i32,
-}
-
 /// Eight values from `p + at`.
 ///
 /// # Safety
@@ -146,47 +130,16 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
     // What the vectors touch: a tail's vector runs on past the segment, into the core's next
     // compartments or the padding that every register and parameter array has for it.
     let span = if tail > 0 { full + 8 } else { full };
-    let end = (k - 1) * stride + s.at + span;
-    let words_end = (k - 1) * s.word_stride + s.w1;
-    assert!(
-        [
-            s.regs.q.len(),
-            s.regs.u.len(),
-            s.regs.v.len(),
-            s.regs.refc.len(),
-            s.regs.bias.len(),
-            s.regs.spike_count.len()
-        ]
-        .iter()
-        .all(|&len| len >= end)
-            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= span)
-            && s.fired.len() >= words_end
-            && s.w0 <= s.w1,
-        "a segment's lanes reach past their arrays"
-    );
-    // The pointers once for every lane (rebuilt per lane, they were copied to the stack
-    // each time: a fifth of a small segment's instructions).
-    let ptrs = Ptrs {
-        q: s.regs.q.as_mut_ptr(),
-        u: s.regs.u.as_mut_ptr(),
-        v: s.regs.v.as_mut_ptr(),
-        refc: s.regs.refc.as_mut_ptr(),
-        bias: s.regs.bias.as_ptr(),
-        spike_count: s.regs.spike_count.as_mut_ptr(),
-        r_u: p.r_u.as_ptr(),
-        r_v: p.r_v.as_ptr(),
-        vth: p.vth.as_ptr(),
-        refract: p.refract.as_ptr(),
-    };
-    let fired = s.fired.as_mut_ptr();
+    let ptrs = Ptrs::checked(&p, s, k, span, span);
     let n_words = s.w1 - s.w0;
     for l in 0..k {
         let at = l * stride + s.at;
-        // SAFETY: `l * word_stride + w1 ≤ words_end ≤ fired.len()` (checked above), and no
-        // other reference to `fired` is used while `words` lives.
-        let words = unsafe { std::slice::from_raw_parts_mut(fired.add(l * s.word_stride + s.w0), n_words) };
-        // SAFETY: `at + span ≤ end` for every lane, and every register array holds `end`
-        // (checked above); the parameters hold `span`. The arrays are distinct `Vec`s,
+        // SAFETY: lane `l`'s words `l * word_stride + w0..l * word_stride + w1` are in
+        // `fired` (`Ptrs::checked`), and no other reference to `fired` is used while `words`
+        // lives.
+        let words = unsafe { std::slice::from_raw_parts_mut(ptrs.fired.add(l * s.word_stride), n_words) };
+        // SAFETY: every register array holds the last lane's `at + span`
+        // (`Ptrs::checked`); the parameters hold `span`. The arrays are distinct `Vec`s,
         // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and `p`
         // for this call, and nothing else touches them while `vector` runs.
         let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, words, bit0) };
@@ -198,18 +151,6 @@ pub(in crate::batch) fn lanes8<DU: Decay, DV: Decay, const CHECKS: bool, const R
             stats.spikes += m.count_ones();
         }
         s.record(l, &stats);
-    }
-}
-
-/// ORs `bits` into `words` from bit `at` on (bit `i` of `bits` to bit `at + i`). Whole
-/// words only: a wider read of narrower stores just made stalls on store forwarding, and
-/// the words are read back soon, by the step record and the delivery.
-#[inline(always)]
-fn or_bits(words: &mut [u64], at: usize, bits: u64) {
-    let (w, r) = (at / 64, at % 64);
-    words[w] |= bits << r;
-    if r > 0 && bits >> (64 - r) != 0 {
-        words[w + 1] |= bits >> (64 - r);
     }
 }
 

@@ -17,7 +17,7 @@ use std::arch::x86_64::{
     _mm512_srli_epi32, _mm512_storeu_si512, _mm512_sub_epi32, _mm512_test_epi32_mask, _mm512_xor_si512,
 };
 
-use super::{Consts, Decay, Kind, Lanes, Params};
+use super::{Consts, Decay, Kind, Lanes, Params, Ptrs, or_bits};
 use crate::lif;
 use crate::sim::SegmentStats;
 
@@ -103,21 +103,6 @@ unsafe fn decay<D: Decay, const NEG: bool, const TAIL: bool>(
     }
 }
 
-/// The arrays of one segment as the vector loop reads them (see `super::avx2`).
-#[derive(Clone, Copy)]
-struct Ptrs {
-    q: *mut i32,
-    u: *mut i32,
-    v: *mut i32,
-    refc: *mut i32,
-    bias: *const i32,
-    spike_count: *mut u32,
-    r_u: *const i32,
-    r_v: *const i32,
-    vth: *const i32,
-    refract: *const i32,
-}
-
 /// `super::kernel` on AVX-512 for one segment of lanes `0..k` (see [`Lanes`]): sixteen
 /// compartments per vector, and the remainder as one more, masked to the segment. `NEG_V`
 /// is false where `vmin ≥ 0` (as in `super::avx2::lanes8`).
@@ -135,46 +120,17 @@ pub(in crate::batch) fn lanes16<DU: Decay, DV: Decay, const CHECKS: bool, const 
         return;
     }
     // Masked loads and stores touch nothing past the segment.
-    let end = (k - 1) * stride + s.at + n;
-    let words_end = (k - 1) * s.word_stride + s.w1;
-    assert!(
-        [
-            s.regs.q.len(),
-            s.regs.u.len(),
-            s.regs.v.len(),
-            s.regs.refc.len(),
-            s.regs.bias.len(),
-            s.regs.spike_count.len()
-        ]
-        .iter()
-        .all(|&len| len >= end)
-            && [p.r_u.len(), p.r_v.len(), p.vth.len(), p.refract.len()].iter().all(|&len| len >= n)
-            && s.fired.len() >= words_end
-            && s.w0 <= s.w1,
-        "a segment's lanes reach past their arrays"
-    );
-    let ptrs = Ptrs {
-        q: s.regs.q.as_mut_ptr(),
-        u: s.regs.u.as_mut_ptr(),
-        v: s.regs.v.as_mut_ptr(),
-        refc: s.regs.refc.as_mut_ptr(),
-        bias: s.regs.bias.as_ptr(),
-        spike_count: s.regs.spike_count.as_mut_ptr(),
-        r_u: p.r_u.as_ptr(),
-        r_v: p.r_v.as_ptr(),
-        vth: p.vth.as_ptr(),
-        refract: p.refract.as_ptr(),
-    };
-    let fired = s.fired.as_mut_ptr();
+    let ptrs = Ptrs::checked(&p, s, k, n, n);
     let n_words = s.w1 - s.w0;
     let m = ((1u32 << tail) - 1) as __mmask16;
     for l in 0..k {
         let at = l * stride + s.at;
-        // SAFETY: `l * word_stride + w1 ≤ words_end ≤ fired.len()` (checked above), and no
-        // other reference to `fired` is used while `words` lives.
-        let words = unsafe { std::slice::from_raw_parts_mut(fired.add(l * s.word_stride + s.w0), n_words) };
-        // SAFETY: `at + n ≤ end` for every lane, and every register array holds `end`
-        // (checked above); the parameters hold `n`. The arrays are distinct `Vec`s,
+        // SAFETY: lane `l`'s words `l * word_stride + w0..l * word_stride + w1` are in
+        // `fired` (`Ptrs::checked`), and no other reference to `fired` is used while `words`
+        // lives.
+        let words = unsafe { std::slice::from_raw_parts_mut(ptrs.fired.add(l * s.word_stride), n_words) };
+        // SAFETY: every register array holds the last lane's `at + n`
+        // (`Ptrs::checked`); the parameters hold `n`. The arrays are distinct `Vec`s,
         // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and `p`
         // for this call, and nothing else touches them while `vector` runs.
         let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, words, bit0) };
@@ -186,16 +142,6 @@ pub(in crate::batch) fn lanes16<DU: Decay, DV: Decay, const CHECKS: bool, const 
             stats.spikes += fire.count_ones();
         }
         s.record(l, &stats);
-    }
-}
-
-/// ORs `bits` into `words` from bit `at` on (as `super::avx2`'s).
-#[inline(always)]
-fn or_bits(words: &mut [u64], at: usize, bits: u64) {
-    let (w, r) = (at / 64, at % 64);
-    words[w] |= bits << r;
-    if r > 0 && bits >> (64 - r) != 0 {
-        words[w + 1] |= bits >> (64 - r);
     }
 }
 
