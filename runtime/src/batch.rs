@@ -159,8 +159,9 @@ struct Plan {
     /// block and 8 past it with inert compartments (no decay, a threshold nothing reaches).
     params: Vec<CoreParams>,
     /// Per core, per segment: how many compartments the kernel updates, for the portable
-    /// kernel and for the AVX2 one. The last segment of a core runs on into the padding, up
-    /// to a multiple of 32 (the portable kernel's vector loop) or 8 (one AVX2 vector), so
+    /// kernel and for the intrinsics ones. The last segment of a core runs on into the
+    /// padding, up to a multiple of 32 (the portable kernel's vector loop) or 8 (one AVX2
+    /// vector; the AVX-512 kernel masks its last vector to that length), so
     /// that a small core runs on vectors rather than on a scalar remainder; the padding's
     /// registers stay 0.
     kernel_len: Vec<Vec<[usize; 2]>>,
@@ -930,23 +931,24 @@ impl Fast {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
     fn run_avx512(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_with::<true, true>(tables, k, n);
+        self.run_with::<16>(tables, k, n);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
     fn run_avx2(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_with::<true, false>(tables, k, n);
+        self.run_with::<8>(tables, k, n);
     }
 
     fn run_portable(&mut self, tables: &[CoreTables], k: usize, n: u32) {
-        self.run_with::<false, false>(tables, k, n);
+        self.run_with::<0>(tables, k, n);
     }
 
-    /// The step loop; `AVX2` picks an intrinsics kernel, the AVX2 one or with `AVX512` the
-    /// AVX-512 one (only the copies compiled with those features pass them).
+    /// The step loop on the kernel of `VECTOR` compartments per vector (`kernel::Shape::update`):
+    /// 16 (AVX-512) or 8 (AVX2), passed only by the copies compiled with those features, or 0
+    /// for the portable kernel.
     #[inline(always)]
-    fn run_with<const AVX2: bool, const AVX512: bool>(&mut self, tables: &[CoreTables], k: usize, n: u32) {
+    fn run_with<const VECTOR: usize>(&mut self, tables: &[CoreTables], k: usize, n: u32) {
         let host = self.io.first().is_some_and(Io::has_host_spikes);
         for _ in 0..n {
             if host {
@@ -961,7 +963,7 @@ impl Fast {
                     }
                 }
             }
-            self.update::<AVX2, AVX512>(tables, k);
+            self.update::<VECTOR>(tables, k);
             self.deliver(tables.len(), k);
             self.finish_step(tables.len(), k);
         }
@@ -971,7 +973,7 @@ impl Fast {
     /// by lane inside one dispatch, its fire flags packed into bits, its counts into the
     /// lanes' totals and step records.
     #[inline(always)]
-    fn update<const AVX2: bool, const AVX512: bool>(&mut self, tables: &[CoreTables], k: usize) {
+    fn update<const VECTOR: usize>(&mut self, tables: &[CoreTables], k: usize) {
         let plan = &*self.plan;
         let n_cores = tables.len();
         self.fired[..k * plan.words].fill(0);
@@ -985,7 +987,7 @@ impl Fast {
                 spikes.fill(0);
             }
             for (s, (seg, shape)) in t.segments.iter().zip(&plan.shapes[c]).enumerate() {
-                let n = plan.kernel_len[c][s][usize::from(AVX2)];
+                let n = plan.kernel_len[c][s][usize::from(VECTOR > 0)];
                 // From the segment's first compartment on (the kernel reads its `n`, the AVX2
                 // kernel's masked vector a few past).
                 let p = plan.params[c].all();
@@ -1014,7 +1016,7 @@ impl Fast {
                     spikes,
                     first: s == 0,
                 };
-                shape.update::<AVX2, AVX512>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
+                shape.update::<VECTOR>(t.vmin, t.vmax, p, &mut lanes, k, &mut self.flags);
             }
             // Each lane's record of the core, with its spikes (counted by the kernel); where
             // every compartment's spike sends the same, its messages and slowest route too

@@ -243,11 +243,12 @@ impl Shape {
     /// The update of one segment of one lane on the copy this shape selects.
     #[inline(always)]
     /// Fire flags go to `words` from bit `bit0`; `fired` is scratch of at least the segment's
-    /// length rounded up to 8. `AVX2` selects an intrinsics kernel, the AVX-512 one with
-    /// `AVX512`: only the copies of the step loop compiled with those features pass them, which
-    /// run only where the CPU has them.
+    /// length rounded up to 8. `VECTOR` selects the kernel: the intrinsics kernel of 8
+    /// (AVX2) or 16 (AVX-512) compartments per vector, or with 0 the portable one. Only the
+    /// copy of the step loop compiled with a kernel's features passes its width, and that copy
+    /// runs only where the CPU has them.
     #[allow(clippy::too_many_arguments)] // the kernel's inputs, passed through
-    pub fn update<const AVX2: bool, const AVX512: bool>(
+    pub fn update<const VECTOR: usize>(
         self,
         vmin: i32,
         vmax: i32,
@@ -261,10 +262,10 @@ impl Shape {
             ($du:expr, $dv:expr) => {{
                 let c = Consts { du: $du, dv: $dv, vmin, vmax, wraps: self.wraps };
                 match (self.checks, self.refract) {
-                    (true, true) => run::<_, _, true, true, AVX2, AVX512>(c, p, s, k, fired),
-                    (true, false) => run::<_, _, true, false, AVX2, AVX512>(c, p, s, k, fired),
-                    (false, true) => run::<_, _, false, true, AVX2, AVX512>(c, p, s, k, fired),
-                    (false, false) => run::<_, _, false, false, AVX2, AVX512>(c, p, s, k, fired),
+                    (true, true) => run::<_, _, true, true, VECTOR>(c, p, s, k, fired),
+                    (true, false) => run::<_, _, true, false, VECTOR>(c, p, s, k, fired),
+                    (false, true) => run::<_, _, false, true, VECTOR>(c, p, s, k, fired),
+                    (false, false) => run::<_, _, false, false, VECTOR>(c, p, s, k, fired),
                 }
             }};
         }
@@ -284,11 +285,11 @@ impl Shape {
     }
 }
 
-/// One segment of lanes `0..k` on an intrinsics kernel (`AVX2`, or `AVX512` for the 16-wide
-/// one) or on the portable one: the copy is chosen once per segment and step, and the lanes
-/// run inside it.
+/// One segment of lanes `0..k` on the intrinsics kernel of `VECTOR` compartments per vector
+/// (8 or 16), or with 0 on the portable one: the copy is chosen once per segment and step,
+/// and the lanes run inside it.
 #[inline(always)]
-fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2: bool, const AVX512: bool>(
+fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const VECTOR: usize>(
     c: Consts<DU, DV>,
     p: Params<'_>,
     s: &mut Lanes<'_>,
@@ -296,9 +297,9 @@ fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2
     fired: &mut [u8],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if AVX512 {
+    if VECTOR == 16 {
         #[allow(unsafe_code)]
-        // SAFETY: `AVX512` is true only in the AVX-512 copy of the step loop, which runs only
+        // SAFETY: `VECTOR` is 16 only in the AVX-512 copy of the step loop, which runs only
         // when `is_x86_feature_detected!` said the CPU has AVX-512 F, BW, VL and DQ, AVX2,
         // POPCNT and BMI1 (`Isa::available`), all `lanes16` enables.
         unsafe {
@@ -311,11 +312,11 @@ fn run<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const AVX2
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if AVX2 {
+    if VECTOR == 8 {
         #[allow(unsafe_code)]
-        // SAFETY: `AVX2` is true only in the AVX2 and AVX-512 copies of the step loop, which
-        // run only when `is_x86_feature_detected!` said the CPU has AVX2, POPCNT and BMI1
-        // (`Isa::available`), all `lanes8` enables.
+        // SAFETY: `VECTOR` is 8 only in the AVX2 copy of the step loop, which runs only when
+        // `is_x86_feature_detected!` said the CPU has AVX2, POPCNT and BMI1 (`Isa::available`),
+        // all `lanes8` enables.
         unsafe {
             // Without checks, vmin ≥ 0 (`Shape::of`).
             if CHECKS && c.vmin < 0 {
@@ -594,12 +595,10 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_vector_kernels_equal_the_portable_one_on_random_registers() {
-        use std::arch::is_x86_feature_detected as has;
-        let scalar = has!("popcnt") && has!("bmi1");
-        let avx2 = has!("avx2") && scalar;
-        let avx512 = avx2 && has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512dq");
-        for (width, runs) in [(8, avx2), (16, avx512)] {
-            if runs {
+        use crate::batch::Isa;
+        let available = Isa::available();
+        for (width, isa) in [(8, Isa::Avx2), (16, Isa::Avx512)] {
+            if available.contains(&isa) {
                 check_vector_kernel(width);
             }
         }
@@ -693,8 +692,8 @@ mod tests {
                 first: true,
             };
             #[allow(unsafe_code)]
-            // SAFETY: the CPU has the features of the kernel of this width (checked by the
-            // caller).
+            // SAFETY: the CPU has the features of the kernel of this width (the caller checked
+            // `Isa::available`).
             unsafe {
                 match (width, vmin < 0) {
                     (8, true) => avx2::lanes8::<PerCx, PerCx, true, true, true>(c, p, &mut lanes, 1),

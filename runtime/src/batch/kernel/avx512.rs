@@ -115,14 +115,12 @@ pub(in crate::batch) fn lanes16<DU: Decay, DV: Decay, const CHECKS: bool, const 
     k: usize,
 ) {
     let (n, stride, bit0) = (s.n, s.stride, s.bit0);
-    let (full, tail) = (n / 16 * 16, n % 16);
     if k == 0 {
         return;
     }
     // Masked loads and stores touch nothing past the segment.
     let ptrs = Ptrs::checked(&p, s, k, n, n);
     let n_words = s.w1 - s.w0;
-    let m = ((1u32 << tail) - 1) as __mmask16;
     for l in 0..k {
         let at = l * stride + s.at;
         // SAFETY: lane `l`'s words `l * word_stride + w0..l * word_stride + w1` are in
@@ -133,21 +131,17 @@ pub(in crate::batch) fn lanes16<DU: Decay, DV: Decay, const CHECKS: bool, const 
         // (`Ptrs::checked`); the parameters hold `n`. The arrays are distinct `Vec`s,
         // borrowed exclusively (or shared, for `bias` and the parameters) through `s` and `p`
         // for this call, and nothing else touches them while `vector` runs.
-        let mut stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, full, words, bit0) };
-        if tail > 0 {
-            // SAFETY: as for `vector`: the tail's elements are `at + full..at + n`.
-            let (t, fire) = unsafe { masked::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at + full, full, m) };
-            or_bits(words, bit0 + full, u64::from(fire));
-            stats.add_activity(&t);
-            stats.spikes += fire.count_ones();
-        }
+        let stats = unsafe { vector::<DU, DV, CHECKS, REFRACT, NEG_V>(c, ptrs, at, n, words, bit0) };
         s.record(l, &stats);
     }
 }
 
-/// The vector part of one lane's segment: compartments `0..full` (a multiple of 16), at
-/// `at..at + full` of the registers and `0..full` of the parameters; the fire flags go to
-/// `words` from bit `bit0`, gathered 64 at a time.
+/// One lane's segment: compartments `0..n`, at `at..at + n` of the registers and `0..n` of
+/// the parameters, 16 per vector, and the remainder as one more vector masked to the segment;
+/// the fire flags go to `words` from bit `bit0`, gathered 64 at a time. The masked vector is
+/// part of this function: called as a function of its own, its result came back through the
+/// stack and reading its narrow fire mask back stalled on store forwarding (inlined, the
+/// actors ran 1.1x faster).
 ///
 /// # Safety
 /// Those ranges must be in bounds of `ptrs`' arrays, the mutable ones not borrowed
@@ -158,11 +152,12 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
     k: Consts<DU, DV>,
     p: Ptrs,
     at: usize,
-    full: usize,
+    n: usize,
     words: &mut [u64],
     bit0: usize,
 ) -> SegmentStats {
     let c = VConsts::new(&k);
+    let (full, tail) = (n / 16 * 16, n % 16);
     let mut stats = SegmentStats::default();
     let (mut acc, mut shift, mut active) = (0u64, 0, 0);
     for i in (0..full).step_by(16) {
@@ -178,37 +173,24 @@ unsafe fn vector<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, 
             (acc, shift) = (0, 0);
         }
     }
-    if shift > 0 {
+    // Bit 0 of `acc` is this compartment's flag.
+    let base = full - shift;
+    if tail > 0 {
+        let m = ((1u32 << tail) - 1) as __mmask16;
+        // SAFETY: the tail's compartments `at + full..at + n` and `full..n` are in bounds;
+        // the others of the vector are masked off.
+        let (fire, busy) =
+            unsafe { step16::<DU, DV, CHECKS, REFRACT, NEG_V, true>(&k, c, p, at + full, full, m, &mut stats) };
+        active += busy.count_ones();
+        // (`shift` is at most 48: the flags fit.)
+        acc |= u64::from(fire) << shift;
+    }
+    if shift > 0 || tail > 0 {
         stats.spikes += acc.count_ones();
-        or_bits(words, bit0 + full - shift, acc);
+        or_bits(words, bit0 + base, acc);
     }
     stats.active = active;
     stats
-}
-
-/// The masked vector at the end of a segment that does not fill its last one (see
-/// [`vector`]): the compartments of `m`, from `x` of the registers and `i` of the
-/// parameters; returns its counts and fire mask. Inlined (unlike the AVX2 kernel's, whose
-/// loop then spilled): called, its result came back through the stack, and reading the
-/// narrow mask back stalled on store forwarding; inlined, the actors ran 1.1x faster.
-///
-/// # Safety
-/// Those compartments must be in bounds, the mutable ones not borrowed elsewhere.
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,avx2,popcnt,bmi1")]
-#[inline]
-unsafe fn masked<DU: Decay, DV: Decay, const CHECKS: bool, const REFRACT: bool, const NEG_V: bool>(
-    k: Consts<DU, DV>,
-    p: Ptrs,
-    x: usize,
-    i: usize,
-    m: __mmask16,
-) -> (SegmentStats, u16) {
-    let c = VConsts::new(&k);
-    let mut stats = SegmentStats::default();
-    // SAFETY: the caller's.
-    let (fire, busy) = unsafe { step16::<DU, DV, CHECKS, REFRACT, NEG_V, true>(&k, c, p, x, i, m, &mut stats) };
-    stats.active = busy.count_ones();
-    (stats, fire)
 }
 
 /// The vectors [`vector`] keeps across its loop (as `super::avx2`'s).
