@@ -170,11 +170,15 @@ fn summary(nets: &[Net]) {
         "{:<24} {:>8} {:>12} {:>14} {:>16} {:>16} {:>9}",
         "network", "threads", "inferences/s", "steps/s", "synaptic ev/s", "nengo steps/s", "ratio"
     );
-    for net in nets {
-        let emulator_steps = match (&python, net.program.cores.len()) {
-            (Some(p), n) => emulator_steps_per_s(net, p, &root, if n > 3 { 64 } else { 2000 }),
-            (None, _) => None,
-        };
+    // The emulator once per network, for both tables.
+    let emulator: Vec<Option<f64>> = nets
+        .iter()
+        .map(|net| {
+            let steps = if net.program.cores.len() > 3 { 64 } else { 2000 };
+            python.as_ref().and_then(|p| emulator_steps_per_s(net, p, &root, steps))
+        })
+        .collect();
+    for (net, &emulator_steps) in nets.iter().zip(&emulator) {
         for threads in [1, 2] {
             if threads > 1 && net.program.cores.len() < 4 {
                 continue;
@@ -199,11 +203,7 @@ fn summary(nets: &[Net]) {
         "{:<24} {:>8} {:>10} {:>12} {:>15} {:>9} {:>16}",
         "network", "lanes", "kernel", "inferences/s", "one at a time", "ratio", "vs nengo"
     );
-    for net in nets {
-        let emulator_steps = match &python {
-            Some(p) => emulator_steps_per_s(net, p, &root, if net.program.cores.len() > 3 { 64 } else { 2000 }),
-            None => None,
-        };
+    for (net, &emulator_steps) in nets.iter().zip(&emulator) {
         // Every lane count on the default kernel, then the other kernels at 8 lanes.
         let kernels = BatchSimulator::kernels();
         let runs = [1, 8, 64].map(|l| (l, kernels[0])).into_iter().chain(kernels[1..].iter().map(|&k| (8, k)));
